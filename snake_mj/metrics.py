@@ -1,0 +1,123 @@
+"""Tracking metrics of a run, computed from its :class:`~snake_mj.record.RunRecord`.
+
+:func:`compute_metrics` returns the ``metrics.json`` contract (README "Outputs"); other tools
+read it, so its keys only grow. Every value is a plain float (NaN becomes ``null`` in JSON).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .record import RunRecord
+
+FINAL_KEYS = ("px", "py", "theta", "vt", "vt_ref", "lambda_dot", "phi_o", "cross_track",
+              "pt_err", "sync_err")
+RMS_KEYS = ("joint_err", "heading_err", "cross_track", "vt_err", "sync_err")
+MEAN_KEYS = ("vt", "cross_track", "sync_err")
+WINDOW_S = 10.0
+"""Length of the final window of the rms_last_10s / mean_last_10s statistics [s]."""
+JOINT_SETTLE_S = 5.0
+"""max_abs.joint_err_after_5s ignores the first 5 s (the initial transient of (13))."""
+
+
+def _f(x) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def compute_metrics(record: RunRecord) -> dict[str, Any]:
+    """The metrics of one run (see the module docstring)."""
+    t = record.t
+    sc = record.scenario
+    window = t >= t[-1] - WINDOW_S - 1e-9
+    settled = t >= JOINT_SETTLE_S - 1e-9
+    robots = []
+    for j, rb in enumerate(sc.formation.robots):
+        def sig(name, j=j):
+            return record.get(name)[:, j]
+
+        robots.append({
+            "id": rb.id,
+            "y_path": rb.y_path,
+            "final": {k: _f(sig(k)[-1]) for k in FINAL_KEYS},
+            "rms_last_10s": {k: _f(np.sqrt(np.mean(sig(k)[window] ** 2))) for k in RMS_KEYS},
+            "mean_last_10s": {k: _f(np.mean(sig(k)[window])) for k in MEAN_KEYS},
+            "max_abs": {
+                "phi_o": _f(np.max(np.abs(sig("phi_o")))),
+                "joint_err_after_5s": _f(np.max(np.abs(sig("joint_err")[settled])))
+                if settled.any() else None,
+            },
+        })
+    sync_final = [abs(r["final"]["sync_err"]) for r in robots if r["final"]["sync_err"] is not None]
+    wall = float(record.meta.get("wall_s", float("nan")))
+    duration = float(t[-1]) if len(t) else 0.0
+    return {
+        "scenario": sc.name,
+        "plant": record.plant,
+        "duration_s": duration,
+        "dt_s": sc.simulation.dt,
+        "wall_s": wall,
+        "realtime_factor": _f(duration / wall) if wall > 0 else None,
+        "completed": bool(record.meta.get("completed", True)),
+        "failure": record.meta.get("failure"),
+        "controller": record.meta.get("controller"),
+        "robots": robots,
+        "formation": {"max_abs_sync_err_final": _f(max(sync_final)) if sync_final else None},
+    }
+
+
+def write_json(data: dict[str, Any], path: str | Path) -> None:
+    """Write JSON atomically (a ``.part`` file renamed into place)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".part")
+    tmp.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    tmp.replace(path)
+
+
+def summary_table(metrics: dict[str, Any]) -> str:
+    """A short plain-text table of a run's metrics, one row per robot."""
+    head = (f"{metrics['scenario']} on {metrics['plant']}: {metrics['duration_s']:.1f} s simulated "
+            f"in {metrics['wall_s']:.2f} s (x{metrics['realtime_factor'] or float('nan'):.1f} real time)")
+    cols = ("robot", "cross_track", "heading_err", "vt", "vt_ref", "sync_err", "|phi_o|max")
+    rows = [cols]
+    for r in metrics["robots"]:
+        fin, rms = r["final"], r["rms_last_10s"]
+
+        def fmt(v):
+            return "nan" if v is None else f"{v:+.4f}"
+        rows.append((str(r["id"]), fmt(fin["cross_track"]), fmt(rms["heading_err"]), fmt(fin["vt"]),
+                     fmt(fin["vt_ref"]), fmt(fin["sync_err"]), fmt(r["max_abs"]["phi_o"])))
+    widths = [max(len(row[i]) for row in rows) for i in range(len(cols))]
+    lines = [head, "  ".join(c.rjust(w) for c, w in zip(rows[0], widths))]
+    lines += ["  ".join(c.rjust(w) for c, w in zip(row, widths)) for row in rows[1:]]
+    lines.append("(final samples; heading_err is the rms over the last 10 s; lengths in m, "
+                 "angles in rad, speeds in m/s)")
+    return "\n".join(lines)
+
+
+def gait_metrics(record: RunRecord, **gait: float) -> dict[str, Any]:
+    """``gait.json`` of an open-loop gait run (one entry per robot, robot 1 first at top level).
+
+    mean_forward_speed [m/s]: centre-of-mass displacement along the initial heading over the
+    second half of the run, divided by that half's duration. heading_drift [rad]: θ(end) - θ(0).
+    """
+    t = record.t
+    half = int(np.searchsorted(t, t[-1] / 2.0))
+    span = t[-1] - t[half]
+    per_robot = []
+    for j in range(record.n_robots):
+        th0 = record["theta"][0, j]
+        dx = record["px"][-1, j] - record["px"][half, j]
+        dy = record["py"][-1, j] - record["py"][half, j]
+        speed = (dx * np.cos(th0) + dy * np.sin(th0)) / span if span > 0 else float("nan")
+        per_robot.append({"id": j + 1, "mean_forward_speed": _f(speed),
+                          "heading_drift": _f(record["theta"][-1, j] - th0)})
+    return {"scenario": record.scenario.name, "plant": record.plant,
+            "duration_s": float(t[-1]), **{k: float(v) for k, v in gait.items()},
+            "mean_forward_speed": per_robot[0]["mean_forward_speed"],
+            "heading_drift": per_robot[0]["heading_drift"], "robots": per_robot}

@@ -1,0 +1,51 @@
+"""Writing a run's files: the output directory, the resolved config, arrays and metrics.
+
+Rules every writer here keeps: nothing is written before the inputs are validated; each file
+is written under a temporary name and renamed into place, so a reader never sees half a file;
+an output directory holds exactly one run's files (files a previous run left are removed
+first).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from . import config as cfg
+from .metrics import compute_metrics, write_json
+from .record import RunRecord
+
+RUN_FILES = ("metrics.json", "timeseries.npz", "scenario.toml", "gait.json", "run.rrd",
+             "video.mp4", "transfer.json", "transfer.md")
+"""Files snake_mj writes into a run directory (figures go to ``figures/``)."""
+
+
+def prepare_dir(path: str | Path) -> Path:
+    """Create ``path`` and remove the files an earlier run left there."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise cfg.ConfigError(f"--out {path}: exists and is not a directory")
+    path.mkdir(parents=True, exist_ok=True)
+    for name in RUN_FILES:
+        for p in (path / name, path / (name + ".part")):
+            if p.exists():
+                p.unlink()
+    figures = path / "figures"
+    if figures.is_dir():
+        for p in figures.glob("*.png"):
+            p.unlink()
+    return path
+
+
+def write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".part")
+    tmp.write_text(text, encoding="utf-8")
+    tmp.replace(path)
+
+
+def write_run(record: RunRecord, out_dir: Path) -> dict:
+    """Write ``scenario.toml``, ``timeseries.npz`` and ``metrics.json``; return the metrics."""
+    write_text(out_dir / "scenario.toml", cfg.dumps_toml(record.scenario))
+    record.save(out_dir / "timeseries.npz")
+    metrics = compute_metrics(record)
+    write_json(metrics, out_dir / "metrics.json")
+    return metrics

@@ -1,0 +1,94 @@
+"""The reduced state: the only thing a controller sees of a plant.
+
+Both plants (the simplified model and MuJoCo, through its estimator) produce a
+:class:`ReducedState` every control step, and every controller consumes one. Arrays carry a
+leading robot axis ``R`` so one object describes the whole formation. Units are the simplified
+model's: ``phi`` is a transversal link displacement in metres, not an angle (NOTES.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from .control.gait import joint_control
+
+
+@dataclass(frozen=True)
+class ReducedState:
+    """Reduced state of ``R`` snakes with ``N`` links each.
+
+    Attributes:
+      phi: (R, N-1) joint coordinates [m].
+      v_phi: (R, N-1) joint velocities [m/s].
+      theta: (R,) heading [rad], continuous (not wrapped to ±π).
+      v_theta: (R,) heading rate [rad/s].
+      px, py: (R,) centre-of-mass position [m].
+      vt, vn: (R,) centre-of-mass velocity along / across the heading [m/s].
+      pt: (R,) tangential position, the integral of vt [m].
+    """
+
+    phi: np.ndarray
+    v_phi: np.ndarray
+    theta: np.ndarray
+    v_theta: np.ndarray
+    px: np.ndarray
+    py: np.ndarray
+    vt: np.ndarray
+    vn: np.ndarray
+    pt: np.ndarray
+
+    @property
+    def n_robots(self) -> int:
+        return self.theta.shape[0]
+
+    def is_finite(self) -> str | None:
+        """Name of the first field holding NaN or inf, or None when every value is finite."""
+        for f in fields(self):
+            if not np.all(np.isfinite(getattr(self, f.name))):
+                return f.name
+        return None
+
+
+@dataclass(frozen=True)
+class JointCommand:
+    """What a controller asks of a plant's joints over one control period, for ``R`` robots.
+
+    The command is a joint reference with its first three derivatives at the start of the
+    period and the gains of the joint law (12). Plants evaluate (12) at their own rate (every
+    RK4 stage, every MuJoCo physics step) on the reference's third-order Taylor extension over
+    the period (τ = time into the period), as a joint servo loop runs faster than the planner
+    on a real robot. Holding ū, or the feedforward φ̈_ref, over the period instead makes an
+    error that grows with the period: at 10 ms and λ̇ ≈ 10 rad/s a held φ̈_ref leaves a 2.4 mm
+    (5 % of α) joint error; the jerk term brings it below 0.1 mm.
+
+    Attributes:
+      phi_ref: (R, N-1) joint reference φ_ref [m].
+      phi_dot_ref: (R, N-1) its time derivative [m/s].
+      phi_ddot_ref: (R, N-1) its second time derivative [m/s^2].
+      phi_dddot_ref: (R, N-1) its third time derivative [m/s^3].
+      k_p: joint position gain of (12) [1/s^2]; k_d: joint velocity gain [1/s].
+    """
+
+    phi_ref: np.ndarray
+    phi_dot_ref: np.ndarray
+    phi_ddot_ref: np.ndarray
+    phi_dddot_ref: np.ndarray
+    k_p: float
+    k_d: float
+
+    def reference(self, tau: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(φ_ref, φ̇_ref, φ̈_ref) at ``tau`` [s] into the period."""
+        if tau == 0.0:
+            return self.phi_ref, self.phi_dot_ref, self.phi_ddot_ref
+        a, j = self.phi_ddot_ref, self.phi_dddot_ref
+        h2, h3 = 0.5 * tau * tau, tau * tau * tau / 6.0
+        return (self.phi_ref + tau * self.phi_dot_ref + h2 * a + h3 * j,
+                self.phi_dot_ref + tau * a + h2 * j,
+                a + tau * j)
+
+    def accel(self, tau: float, phi: np.ndarray, v_phi: np.ndarray) -> np.ndarray:
+        """ū of (12) at ``tau`` [s] into the period for joint state (phi, v_phi), (R, N-1) [m/s^2]."""
+        ref, ref_dot, ref_ddot = self.reference(tau)
+        return joint_control(phi, v_phi, ref, ref_dot, ref_ddot, self.k_p, self.k_d)
