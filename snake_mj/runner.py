@@ -66,14 +66,15 @@ class _Recorder:
         return (("phi_ref", cmd.phi_ref), ("phi_dot_ref", cmd.phi_dot_ref),
                 ("phi_ddot_ref", cmd.phi_ddot_ref))
 
-    def add(self, state: ReducedState, out: ControlOutput, u_bar: np.ndarray) -> None:
+    def add(self, state: ReducedState, out: ControlOutput, u_bar: np.ndarray,
+            extra: dict[str, np.ndarray]) -> None:
         k = self.k
         if k == 0:
             for f in fields(state):
                 v = getattr(state, f.name)
                 self.arrays[f.name] = np.full((self.n,) + v.shape, np.nan)
             for name, v in (("u_bar", u_bar), *self._command_signals(out.command),
-                            *out.signals.items()):
+                            *out.signals.items(), *extra.items()):
                 v = np.asarray(v)
                 self.arrays[name] = np.full((self.n,) + v.shape, np.nan if v.dtype.kind == "f" else 0,
                                             dtype=float if v.dtype.kind == "f" else v.dtype)
@@ -85,6 +86,8 @@ class _Recorder:
         for name, v in self._command_signals(out.command):
             a[name][k] = v
         for name, v in out.signals.items():
+            a[name][k] = v
+        for name, v in extra.items():
             a[name][k] = v
         self.k = k + 1
 
@@ -117,6 +120,8 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
     rec = _Recorder(n_steps + 1)
     state = plant.reset()
     controller.reset(state)
+    # plants with real links (MuJoCo) report their poses, (R, N, 3) = (x, y, angle)
+    link_poses = getattr(plant, "link_poses", None)
     failure = None
     wall0 = _time.perf_counter()
     next_report = 1.0
@@ -129,7 +134,7 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
                 bad = state.is_finite()
                 signal = f"reduced state {bad}" if bad else "controller joint command"
                 raise PlantDiverged(t, signal, "non-finite value")
-            rec.add(state, out, u_bar)
+            rec.add(state, out, u_bar, {"link_pose": link_poses()} if link_poses else {})
             if k == n_steps:
                 break
             plant.step(out.command, dt)

@@ -1,0 +1,1 @@
+"""The MuJoCo full-dynamics plant (under construction)."""
