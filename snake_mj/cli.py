@@ -61,7 +61,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--plant", choices=PLANTS, default="simplified")
     run.add_argument("--duration", type=_positive("--duration"), help="simulated time [s]")
     run.add_argument("--out", type=Path, help="output directory (default out/<scenario>-<plant>)")
-    run.add_argument("--quiet", action="store_true", help="no summary table")
+    _add_output_flags(run)
+
+    demo = sub.add_parser("demo", help="the paper's triangle on MuJoCo with every output "
+                          "(video, recording, figures, metrics) in out/demo/")
+    demo.add_argument("--duration", type=_positive("--duration"))
+    demo.add_argument("--out", type=Path, default=Path("out") / "demo")
+    _add_output_flags(demo)
 
     gait = sub.add_parser("gait", help="run the gait open-loop (no heading or speed control)")
     gait.add_argument("config", type=Path)
@@ -77,7 +83,31 @@ def build_parser() -> argparse.ArgumentParser:
     gait.add_argument("--kd", type=_positive("--kd"), help="servo gain [N m s/rad] (MuJoCo)")
     gait.add_argument("--out", type=Path)
     gait.add_argument("--quiet", action="store_true")
+    tr = sub.add_parser("transfer", help="run a scenario on both plants and compare")
+    tr.add_argument("config", type=Path)
+    tr.add_argument("--duration", type=_positive("--duration"))
+    tr.add_argument("--out", type=Path, help="output directory (default out/<scenario>-transfer)")
+    tr.add_argument("--quiet", action="store_true")
     return p
+
+
+def _add_output_flags(p: argparse.ArgumentParser) -> None:
+    for name, what in (("video", "the offscreen MP4 video"), ("rrd", "the rerun recording run.rrd"),
+                       ("figures", "the PNG figures")):
+        p.add_argument(f"--{name}", action=argparse.BooleanOptionalAction, default=True,
+                       help=f"write {what} (default: yes)")
+    p.add_argument("--camera", choices=("track", "top"), default="track",
+                   help="video camera: 'track' follows the formation, 'top' is fixed")
+    p.add_argument("--fps", type=_positive("--fps"), default=30.0, help="video frame rate [1/s]")
+    p.add_argument("--size", default="640x480", help="video resolution WIDTHxHEIGHT [px]")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no summary table")
+
+
+def _video_size(text: str) -> tuple[int, int]:
+    w, sep, h = text.lower().partition("x")
+    if not (sep and w.isdigit() and h.isdigit() and 16 <= int(w) <= 4096 and 16 <= int(h) <= 4096):
+        raise cfg.ConfigError(f"--size = {text!r}: expected WIDTHxHEIGHT with each in [16, 4096]")
+    return int(w), int(h)
 
 
 def _scenario(args) -> cfg.Scenario:
@@ -92,22 +122,43 @@ def _out_dir(args, sc: cfg.Scenario, suffix: str = "") -> Path:
 
 
 def cmd_run(args) -> int:
+    sc = _scenario(args)
+    return _run_with_outputs(args, sc, args.plant, _out_dir(args, sc))
+
+
+def cmd_demo(args) -> int:
+    from .paths import experiments_dir
+    path = experiments_dir() / "paper_formation.toml"
+    sc = cfg.load(path)
+    if args.duration is not None:
+        sc = sc.replace(**{"simulation.duration": args.duration})
+    return _run_with_outputs(args, sc, "mujoco", args.out)
+
+
+def _run_with_outputs(args, sc: cfg.Scenario, plant: str, out_dir: Path) -> int:
+    """Run ``sc`` on ``plant`` and write every requested output into ``out_dir``."""
     from .metrics import summary_table
-    from .outputs import prepare_dir, write_run
+    from .outputs import OutputOptions, prepare_dir, write_outputs
+    from .progress import progress_bar
     from .runner import RunFailed, simulate
 
-    sc = _scenario(args)
-    out = prepare_dir(_out_dir(args, sc))
-    try:
-        record = simulate(sc, plant=args.plant)
-        code = EXIT_OK
-    except RunFailed as exc:
-        record, code = exc.record, EXIT_FAILED
-        print(f"snake-mj: {exc}", file=sys.stderr)
-    metrics = write_run(record, out)
+    opts = OutputOptions(rrd=args.rrd, video=args.video, figures=args.figures, camera=args.camera,
+                         fps=args.fps, size=_video_size(args.size))
+    out = prepare_dir(out_dir)
+    code = EXIT_OK
+    with progress_bar(sc.simulation.duration, enabled=not args.quiet) as progress:
+        try:
+            record = simulate(sc, plant=plant, progress=progress)
+        except RunFailed as exc:
+            record, code = exc.record, EXIT_FAILED
+    if code != EXIT_OK:
+        print(f"snake-mj: run failed: {record.meta['failure']}; writing what ran", file=sys.stderr)
+    metrics, written = write_outputs(record, out, opts)
     if not args.quiet:
         print(summary_table(metrics))
-        print(f"wrote {out}/ (metrics.json, timeseries.npz, scenario.toml)")
+        print(f"wrote {out}/:")
+        for path in written:
+            print(f"  {path}")
     return code
 
 
@@ -150,7 +201,38 @@ def cmd_gait(args) -> int:
     return code
 
 
-COMMANDS = {"run": cmd_run, "gait": cmd_gait}
+def cmd_transfer(args) -> int:
+    from .metrics import compute_metrics, summary_table, write_json
+    from .outputs import prepare_dir, write_text
+    from .runner import RunFailed, simulate
+    from . import transfer
+
+    sc = _scenario(args)
+    out = prepare_dir(args.out if args.out is not None else Path("out") / f"{sc.name}-transfer")
+    records, code = {}, EXIT_OK
+    for plant in ("simplified", "mujoco"):
+        try:
+            records[plant] = simulate(sc, plant=plant)
+        except RunFailed as exc:
+            records[plant], code = exc.record, EXIT_FAILED
+            print(f"snake-mj: {plant}: {exc}", file=sys.stderr)
+        records[plant].save(out / f"timeseries_{plant}.npz")
+    metrics = {plant: compute_metrics(rec) for plant, rec in records.items()}
+    result = transfer.compare(metrics["simplified"], metrics["mujoco"])
+    settings = transfer.mujoco_settings(records["mujoco"])
+    result["mujoco_settings"] = settings
+    write_json(result, out / "transfer.json")
+    write_text(out / "transfer.md", transfer.markdown(result, settings))
+    write_text(out / "scenario.toml", cfg.dumps_toml(sc))
+    plots = transfer.plot_overlays(records["simplified"], records["mujoco"], out / "figures")
+    if not args.quiet:
+        for plant in ("simplified", "mujoco"):
+            print(summary_table(metrics[plant]))
+        print(f"wrote {out}/ (transfer.json, transfer.md, timeseries_*.npz, {len(plots)} plots in figures/)")
+    return code
+
+
+COMMANDS = {"run": cmd_run, "demo": cmd_demo, "gait": cmd_gait, "transfer": cmd_transfer}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -8,6 +8,8 @@ first).
 
 from __future__ import annotations
 
+import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 from . import config as cfg
@@ -15,7 +17,8 @@ from .metrics import compute_metrics, write_json
 from .record import RunRecord
 
 RUN_FILES = ("metrics.json", "timeseries.npz", "scenario.toml", "gait.json", "run.rrd",
-             "video.mp4", "transfer.json", "transfer.md")
+             "video.mp4", "transfer.json", "transfer.md", "timeseries_simplified.npz",
+             "timeseries_mujoco.npz")
 """Files snake_mj writes into a run directory (figures go to ``figures/``)."""
 
 
@@ -49,3 +52,39 @@ def write_run(record: RunRecord, out_dir: Path) -> dict:
     metrics = compute_metrics(record)
     write_json(metrics, out_dir / "metrics.json")
     return metrics
+
+
+@dataclass(frozen=True)
+class OutputOptions:
+    """Which sinks a run feeds besides metrics, arrays and the resolved config."""
+
+    rrd: bool = True
+    video: bool = True
+    figures: bool = True
+    camera: str = "track"
+    fps: float = 30.0
+    size: tuple[int, int] = (640, 480)
+
+
+def write_outputs(record: RunRecord, out_dir: Path, opts: OutputOptions) -> tuple[dict, list[Path]]:
+    """Feed every requested sink from the one record; return (metrics, written paths).
+
+    A run that did not complete (divergence, Ctrl-C) still gets its metrics, arrays,
+    recording and figures; its video is skipped (no half-run video under the final name).
+    """
+    metrics = write_run(record, out_dir)
+    written = [out_dir / n for n in ("metrics.json", "timeseries.npz", "scenario.toml")]
+    if opts.rrd:
+        from .sinks.rerun_sink import write_rrd
+        written.append(write_rrd(record, out_dir / "run.rrd"))
+    if opts.figures:
+        from .figures import plot_run
+        written.extend(plot_run(record, out_dir / "figures"))
+    if opts.video:
+        if record.meta.get("completed", True):
+            from .sinks.video import write_video
+            written.append(write_video(record, out_dir / "video.mp4", fps=opts.fps,
+                                       width=opts.size[0], height=opts.size[1], camera=opts.camera))
+        else:
+            print("snake-mj: video skipped: the run did not complete", file=sys.stderr)
+    return metrics, written

@@ -53,46 +53,43 @@ def make_controller(scenario: Scenario) -> Controller:
 
 
 class _Recorder:
-    """Preallocated (T, R, ...) arrays filled one sample at a time."""
+    """Collects one sample per control step; arrays (T, R, ...) are stacked at the end.
 
-    def __init__(self, n_samples: int):
-        self.n = n_samples
+    Appending references is the cheapest per-step record (the loop's hot path); it relies on
+    plants and controllers returning fresh arrays each step, never mutating returned ones.
+    """
+
+    def __init__(self):
+        self.rows: dict[str, list] = {}
         self.k = 0
-        self.arrays: dict[str, np.ndarray] = {}
-        self._state_names = None
-
-    @staticmethod
-    def _command_signals(cmd):
-        return (("phi_ref", cmd.phi_ref), ("phi_dot_ref", cmd.phi_dot_ref),
-                ("phi_ddot_ref", cmd.phi_ddot_ref))
 
     def add(self, state: ReducedState, out: ControlOutput, u_bar: np.ndarray,
             extra: dict[str, np.ndarray]) -> None:
-        k = self.k
-        if k == 0:
-            for f in fields(state):
-                v = getattr(state, f.name)
-                self.arrays[f.name] = np.full((self.n,) + v.shape, np.nan)
-            for name, v in (("u_bar", u_bar), *self._command_signals(out.command),
-                            *out.signals.items(), *extra.items()):
-                v = np.asarray(v)
-                self.arrays[name] = np.full((self.n,) + v.shape, np.nan if v.dtype.kind == "f" else 0,
-                                            dtype=float if v.dtype.kind == "f" else v.dtype)
+        rows = self.rows
+        if not rows:
+            names = [f.name for f in fields(state)]
+            names += ["u_bar", "phi_ref", "phi_dot_ref", "phi_ddot_ref", *out.signals, *extra]
+            rows.update({name: [] for name in names})
             self._state_names = [f.name for f in fields(state)]
-        a = self.arrays
         for name in self._state_names:
-            a[name][k] = getattr(state, name)
-        a["u_bar"][k] = u_bar
-        for name, v in self._command_signals(out.command):
-            a[name][k] = v
+            rows[name].append(getattr(state, name))
+        cmd = out.command
+        rows["u_bar"].append(u_bar)
+        rows["phi_ref"].append(cmd.phi_ref)
+        rows["phi_dot_ref"].append(cmd.phi_dot_ref)
+        rows["phi_ddot_ref"].append(cmd.phi_ddot_ref)
         for name, v in out.signals.items():
-            a[name][k] = v
+            rows[name].append(v)
         for name, v in extra.items():
-            a[name][k] = v
-        self.k = k + 1
+            rows[name].append(v)
+        self.k += 1
 
-    def trimmed(self) -> dict[str, np.ndarray]:
-        return {name: v[:self.k] for name, v in self.arrays.items()}
+    def arrays(self) -> dict[str, np.ndarray]:
+        out = {}
+        for name, rows in self.rows.items():
+            a = np.array(rows)
+            out[name] = a.astype(float) if a.dtype.kind in "iuf" else a
+        return out
 
 
 def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
@@ -117,7 +114,7 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
     dt = scenario.simulation.dt
     duration = scenario.simulation.duration if duration is None else duration
     n_steps = int(round(duration / dt))
-    rec = _Recorder(n_steps + 1)
+    rec = _Recorder()
     state = plant.reset()
     controller.reset(state)
     # plants with real links (MuJoCo) report their poses, (R, N, 3) = (x, y, angle)
@@ -149,7 +146,7 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
     finally:
         plant.close()
     wall = _time.perf_counter() - wall0
-    signals = rec.trimmed()
+    signals = rec.arrays()
     t = np.arange(rec.k) * dt
     if rec.k:
         signals.update(derive(scenario, signals))

@@ -34,7 +34,9 @@ class SecondOrderReference:
         self.omega_n, self.damping = omega_n, damping
         a = np.array([[0.0, 1.0], [-omega_n**2, -2.0 * damping * omega_n]])
         b = np.array([[0.0], [omega_n**2]])
-        self._ad, self._bd = _zoh(a, b, dt)
+        ad, bd = _zoh(a, b, dt)
+        self._ad = ad.tolist()          # plain floats: cheaper than numpy scalars per step
+        self._bd = bd[:, 0].tolist()
         self.y = np.zeros(n_robots)
         self.y_dot = np.zeros(n_robots)
 
@@ -47,16 +49,17 @@ class SecondOrderReference:
         w = self.omega_n
         return -w * w * self.y - 2.0 * self.damping * w * self.y_dot + w * w * r
 
-    def jerk(self, r: np.ndarray) -> np.ndarray:
-        """y⃛ for input r held at the current state."""
+    def jerk(self, y_ddot: np.ndarray) -> np.ndarray:
+        """y⃛ with the input held, given ÿ = :meth:`accel` (r)."""
         w = self.omega_n
-        return -w * w * self.y_dot - 2.0 * self.damping * w * self.accel(r)
+        return -w * w * self.y_dot - 2.0 * self.damping * w * y_ddot
 
     def advance(self, r: np.ndarray) -> None:
         """Advance the state by dt with r held."""
-        ad, bd = self._ad, self._bd
-        y = ad[0, 0] * self.y + ad[0, 1] * self.y_dot + bd[0, 0] * r
-        self.y_dot = ad[1, 0] * self.y + ad[1, 1] * self.y_dot + bd[1, 0] * r
+        (a00, a01), (a10, a11) = self._ad
+        b0, b1 = self._bd
+        y = a00 * self.y + a01 * self.y_dot + b0 * r
+        self.y_dot = a10 * self.y + a11 * self.y_dot + b1 * r
         self.y = y
 
 

@@ -65,14 +65,15 @@ class PaperController:
 
     # -- the laws, evaluated on one reduced state ---------------------------------------------
 
-    def _heading_reference(self, state: ReducedState):
-        """θ_ref, θ̇_ref, θ̈_ref from (14) and p̄_y (R,) with the configured derivative source."""
+    def _heading_reference(self, state: ReducedState, c: np.ndarray, s: np.ndarray):
+        """θ_ref, θ̇_ref, θ̈_ref from (14) and p̄_y (R,) with the configured derivative source.
+        ``c``, ``s``: cos θ and sin θ."""
         mdl = self.model
-        pbx, pby, vbar_n = mdl.transformed(state.theta, state.px, state.py, state.vn, state.v_theta)
-        e = pby - self.y_path
+        eps = mdl.eps
+        e = state.py + eps * s - self.y_path          # p̄_y - y_path
+        vbar_n = state.vn + eps * state.v_theta
         if self.theta_filter is None:
             # "model": differentiate p̄_y through the simplified model on the reduced state.
-            c, s = np.cos(state.theta), np.sin(state.theta)
             e_dot = state.vt * s + vbar_n * c
             vt_dot = mdl.tangential_accel(state.vt, state.vn, state.phi.sum(-1),
                                           mdl.coupling(state.phi, state.v_phi))
@@ -93,7 +94,8 @@ class PaperController:
     def step(self, t: float, state: ReducedState) -> ControlOutput:
         sc, mdl = self.scenario, self.model
         g = sc.gains
-        theta_los, theta_ref, theta_ref_dot, theta_ref_ddot, e = self._heading_reference(state)
+        c, s = np.cos(state.theta), np.sin(state.theta)
+        theta_los, theta_ref, theta_ref_dot, theta_ref_ddot, e = self._heading_reference(state, c, s)
         theta_err = state.theta - theta_ref
 
         S, C = gait_vectors(self.lam, sc.gait.amplitude, self._phases)
@@ -104,7 +106,7 @@ class PaperController:
         flt = self.phi_o_filter
         phi_o, phi_o_dot, phi_o_ddot = flt.y, flt.y_dot, flt.accel(phi_o_cmd)
 
-        px_dot = state.vt * np.cos(state.theta) - state.vn * np.sin(state.theta)
+        px_dot = state.vt * c - state.vn * s
         vt_ref, vt_ref_dot, sync_err = self.formation.reference(state.px, px_dot)
 
         phi_ref_now = S + phi_o[:, None]
@@ -121,17 +123,18 @@ class PaperController:
                                       delta2_dot, g.k_z2)
 
         refs = gait_reference(S, C, self.lam_dot, u_lam, phi_o, phi_o_dot, phi_o_ddot,
-                              flt.jerk(phi_o_cmd))
+                              flt.jerk(phi_o_ddot))
         signals = {
             "theta_ref": theta_ref, "theta_ref_dot": theta_ref_dot, "theta_los": theta_los,
-            "vt_ref": vt_ref, "vt_ref_dot": vt_ref_dot, "pt_ref": self.pt_ref.copy(),
-            "lambda": self.lam.copy(), "lambda_dot": self.lam_dot.copy(), "u_lambda": u_lam,
-            "phi_o": phi_o.copy(), "phi_o_cmd": phi_o_cmd, "delta1": terms.delta1,
+            "vt_ref": vt_ref, "vt_ref_dot": vt_ref_dot, "pt_ref": self.pt_ref,
+            "lambda": self.lam, "lambda_dot": self.lam_dot, "u_lambda": u_lam,
+            "phi_o": phi_o, "phi_o_cmd": phi_o_cmd, "delta1": terms.delta1,
             "delta2": terms.delta2, "z1": terms.z1, "z2": z2,
             "vt_guard": vt_guarded, "delta1_guard": terms.guarded,
         }
 
-        # Advance the internal states over one period, inputs held.
+        # Advance the internal states over one period, inputs held (new arrays: the ones
+        # returned in ``signals`` above stay valid).
         dt = self.dt
         self.lam = self.lam + self.lam_dot * dt + 0.5 * u_lam * dt * dt
         self.lam_dot = self.lam_dot + u_lam * dt

@@ -28,7 +28,10 @@ class Plant(Protocol):
         """Put every robot in its initial state (from the scenario) and return it."""
 
     def state(self) -> ReducedState:
-        """The current reduced state (on MuJoCo: estimated from the full state)."""
+        """The current reduced state (on MuJoCo: estimated from the full state).
+
+        Its arrays are fresh each step and never mutated afterwards: the runner keeps them.
+        """
 
     def step(self, command: JointCommand, dt: float) -> None:
         """Advance by ``dt`` [s] with ``command`` held. Raises :class:`PlantDiverged`."""

@@ -27,9 +27,14 @@ from .base import PlantDiverged
 
 
 @lru_cache(maxsize=64)
-def _error_propagator(k_p: float, k_d: float, tau: float) -> np.ndarray:
-    """exp(A τ) for (13) written as d/dt (φ̃, φ̃̇) = A (φ̃, φ̃̇), A = [[0, 1], [-k_p, -k_d]]."""
-    return expm(np.array([[0.0, 1.0], [-k_p, -k_d]]) * tau)
+def _period_tables(k_p: float, k_d: float, dt: float):
+    """Stage times τ = (dt/2, dt) as (2, 1, 1) arrays: τ, τ²/2, τ³/6 and the entries of
+    exp(A τ) for (13) written as d/dt (φ̃, φ̃̇) = A (φ̃, φ̃̇), A = [[0, 1], [-k_p, -k_d]]."""
+    taus = np.array([0.5 * dt, dt])
+    props = np.stack([expm(np.array([[0.0, 1.0], [-k_p, -k_d]]) * tau) for tau in taus])
+    col = lambda v: np.asarray(v, dtype=float).reshape(2, 1, 1)  # noqa: E731
+    return (col(taus), col(taus**2 / 2), col(taus**3 / 6),
+            col(props[:, 0, 0]), col(props[:, 0, 1]), col(props[:, 1, 0]), col(props[:, 1, 1]))
 
 
 class SimplifiedPlant:
@@ -65,13 +70,15 @@ class SimplifiedPlant:
                             v_theta=x[:, 2 * k + 1], px=x[:, 2 * k + 2], py=x[:, 2 * k + 3],
                             vt=x[:, 2 * k + 4], vn=x[:, 2 * k + 5], pt=x[:, 2 * k + 6])
 
-    def _joints_at(self, command: JointCommand, e0: np.ndarray, ed0: np.ndarray, tau: float):
-        """Joint states (φ, v_φ) at ``tau`` into the period: reference plus the (13) error."""
-        ref, ref_dot, _ = command.reference(tau)
-        if tau == 0.0:
-            return ref + e0, ref_dot + ed0
-        p = _error_propagator(command.k_p, command.k_d, tau)
-        return ref + p[0, 0] * e0 + p[0, 1] * ed0, ref_dot + p[1, 0] * e0 + p[1, 1] * ed0
+    def _joints_ahead(self, command: JointCommand, phi0: np.ndarray, v_phi0: np.ndarray, dt: float):
+        """Joint states (φ, v_φ), each (2, R, N-1), at τ = dt/2 and dt into the period: the
+        command's reference φ_ref(τ) plus the error of (13) propagated from (phi0, v_phi0)."""
+        t1, t2, t3, p00, p01, p10, p11 = _period_tables(command.k_p, command.k_d, dt)
+        r, rd, a, j = command.phi_ref, command.phi_dot_ref, command.phi_ddot_ref, command.phi_dddot_ref
+        e0, ed0 = phi0 - r, v_phi0 - rd
+        phi = r + t1 * rd + t2 * a + t3 * j + p00 * e0 + p01 * ed0
+        v_phi = rd + t1 * a + t2 * j + p10 * e0 + p11 * ed0
+        return phi, v_phi
 
     def _body_rk4(self, y: np.ndarray, sigma, kappa, dt: float) -> np.ndarray:
         """One RK4 step of y = (θ, v_θ, p_x, p_y, v_t, v_n, p_t), (R, 7), under eqs (2), (7),
@@ -110,16 +117,12 @@ class SimplifiedPlant:
             u = command.accel(0.0, x[:, :k], x[:, k:2 * k])
             x = x + dt * self.model.derivatives(x, u)
         else:
-            e0 = x[:, :k] - command.phi_ref
-            ed0 = x[:, k:2 * k] - command.phi_dot_ref
-            phi = np.stack([x[:, :k], *(self._joints_at(command, e0, ed0, tau)[0]
-                                        for tau in (0.5 * dt, dt))])
-            v_phi = np.stack([x[:, k:2 * k], *(self._joints_at(command, e0, ed0, tau)[1]
-                                              for tau in (0.5 * dt, dt))])
-            sigma = phi.sum(-1).tolist()
-            kappa = self.model.coupling(phi, v_phi).tolist()
-            y = self._body_rk4(x[:, 2 * k:], sigma, kappa, dt)
-            x = np.concatenate([phi[2], v_phi[2], y], axis=-1)
+            phi0, v_phi0 = x[:, :k], x[:, k:2 * k]
+            phi, v_phi = self._joints_ahead(command, phi0, v_phi0, dt)
+            sigma = [phi0.sum(-1), *phi.sum(-1)]
+            kappa = [self.model.coupling(phi0, v_phi0), *self.model.coupling(phi, v_phi)]
+            y = self._body_rk4(x[:, 2 * k:], np.array(sigma).tolist(), np.array(kappa).tolist(), dt)
+            x = np.concatenate([phi[1], v_phi[1], y], axis=-1)
         self.time += dt
         if not np.isfinite(x).all():
             raise PlantDiverged(self.time, "simplified state", "non-finite value after the step")
