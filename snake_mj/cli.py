@@ -83,6 +83,15 @@ def build_parser() -> argparse.ArgumentParser:
     gait.add_argument("--kd", type=_positive("--kd"), help="servo gain [N m s/rad] (MuJoCo)")
     gait.add_argument("--out", type=Path)
     gait.add_argument("--quiet", action="store_true")
+    rg = sub.add_parser("regress", help="run the regression scenarios against the baseline")
+    rg.add_argument("--scenarios", type=Path, help="directory of regression scenario TOMLs "
+                    "(default experiments/regression)")
+    rg.add_argument("--baseline", type=Path, help="baseline JSON (default <scenarios>/baseline.json)")
+    rg.add_argument("--only", help="run only the scenario of this name")
+    rg.add_argument("--update", action="store_true",
+                    help="rewrite the baseline (with measured tolerances) and print the diff")
+    rg.add_argument("--all", action="store_true", help="list every metric, not only failures")
+
     tr = sub.add_parser("transfer", help="run a scenario on both plants and compare")
     tr.add_argument("config", type=Path)
     tr.add_argument("--duration", type=_positive("--duration"))
@@ -140,15 +149,16 @@ def _run_with_outputs(args, sc: cfg.Scenario, plant: str, out_dir: Path) -> int:
     from .metrics import summary_table
     from .outputs import OutputOptions, prepare_dir, write_outputs
     from .progress import progress_bar
-    from .runner import RunFailed, simulate
+    from .runner import RunFailed, make_controller, simulate
 
     opts = OutputOptions(rrd=args.rrd, video=args.video, figures=args.figures, camera=args.camera,
                          fps=args.fps, size=_video_size(args.size))
+    controller = make_controller(sc)  # a user's controller that fails to load is bad input
     out = prepare_dir(out_dir)
     code = EXIT_OK
     with progress_bar(sc.simulation.duration, enabled=not args.quiet) as progress:
         try:
-            record = simulate(sc, plant=plant, progress=progress)
+            record = simulate(sc, plant=plant, controller=controller, progress=progress)
         except RunFailed as exc:
             record, code = exc.record, EXIT_FAILED
     if code != EXIT_OK:
@@ -204,15 +214,16 @@ def cmd_gait(args) -> int:
 def cmd_transfer(args) -> int:
     from .metrics import compute_metrics, summary_table, write_json
     from .outputs import prepare_dir, write_text
-    from .runner import RunFailed, simulate
+    from .runner import RunFailed, make_controller, simulate
     from . import transfer
 
     sc = _scenario(args)
+    controllers = {plant: make_controller(sc) for plant in ("simplified", "mujoco")}
     out = prepare_dir(args.out if args.out is not None else Path("out") / f"{sc.name}-transfer")
     records, code = {}, EXIT_OK
     for plant in ("simplified", "mujoco"):
         try:
-            records[plant] = simulate(sc, plant=plant)
+            records[plant] = simulate(sc, plant=plant, controller=controllers[plant])
         except RunFailed as exc:
             records[plant], code = exc.record, EXIT_FAILED
             print(f"snake-mj: {plant}: {exc}", file=sys.stderr)
@@ -232,7 +243,57 @@ def cmd_transfer(args) -> int:
     return code
 
 
-COMMANDS = {"run": cmd_run, "demo": cmd_demo, "gait": cmd_gait, "transfer": cmd_transfer}
+def cmd_regress(args) -> int:
+    from . import regress
+    from .metrics import write_json
+
+    directory = args.scenarios
+    if directory is None:
+        from .paths import experiments_dir
+        directory = experiments_dir() / "regression"
+    baseline_path = args.baseline or directory / "baseline.json"
+    cases = regress.load_cases(directory, args.only)
+    if args.update:
+        old = regress.load_baseline(baseline_path) if baseline_path.exists() else None
+        new = regress.make_baseline(cases)
+        if old is not None and args.only is not None:  # keep the other cases
+            merged = dict(old, versions=new["versions"])
+            merged["cases"] = {**old["cases"], **new["cases"]}
+            new = merged
+        write_json(new, baseline_path)
+        print(regress.diff_baselines(old, new))
+        print(f"wrote {baseline_path}")
+        return EXIT_OK
+    baseline = regress.load_baseline(baseline_path)
+    rows = regress.check(cases, baseline)
+    print(regress.table(rows, all_rows=args.all))
+    failed = [r for r in rows if r.failed]
+    if failed:
+        names = ", ".join(sorted({f"{r.case}:{r.metric}" for r in failed}))
+        print(f"snake-mj: regression: {names}", file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+def cmd_figures(args) -> int:
+    from .figures import FiguresIncomplete, paper_figures
+
+    if args.replot and args.duration is not None:
+        raise cfg.ConfigError("--duration: --replot re-plots the saved records and simulates nothing")
+    try:
+        paths = paper_figures(args.out, resimulate=not args.replot,
+                              simulate_missing=not args.replot,
+                              experiments_dir=args.experiments, duration=args.duration)
+        code = EXIT_OK
+    except FiguresIncomplete as exc:
+        paths, code = exc.paths, EXIT_FAILED
+        print(f"snake-mj: {exc}", file=sys.stderr)
+    for path in paths:
+        print(path)
+    return code
+
+
+COMMANDS = {"regress": cmd_regress, "run": cmd_run, "demo": cmd_demo, "gait": cmd_gait, "transfer": cmd_transfer}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -212,6 +212,9 @@ class Scenario:
     """A complete scenario: everything a run depends on."""
 
     name: str = "scenario"
+    controller: str = "snake_mj.control.paper:PaperController"
+    """The controller class, ``"package.module:Class"``, built as ``Class(scenario)`` and
+    implementing :class:`snake_mj.control.base.Controller`. The paper's is the default."""
     robot: RobotConfig = field(default_factory=RobotConfig)
     gait: GaitConfig = field(default_factory=GaitConfig)
     gains: GainsConfig = field(default_factory=GainsConfig)
@@ -246,8 +249,8 @@ class Scenario:
 # Validation rules: one table, checked in one place.
 # --------------------------------------------------------------------------------------------
 
-_POSITIVE = (0.0, math.inf, False, True)  # (low, high, low inclusive, high inclusive)
-_NONNEG = (0.0, math.inf, True, True)
+_POSITIVE = (0.0, math.inf, False, False)  # (low, high, low inclusive, high inclusive)
+_NONNEG = (0.0, math.inf, True, False)  # inf is never a valid value (module docstring)
 
 _RANGES: dict[str, tuple[float, float, bool, bool]] = {
     "robot.n_links": (2, 1000, True, True),
@@ -274,7 +277,7 @@ _RANGES: dict[str, tuple[float, float, bool, bool]] = {
     "filter.delta1_min": _POSITIVE,
     "formation.v_d": _POSITIVE,
     "formation.a": _POSITIVE,
-    "formation.robots.vt0": (-math.inf, math.inf, True, True),
+    "formation.robots.vt0": (-math.inf, math.inf, False, False),
     "simulation.duration": (0.0, 1e6, False, True),
     "simulation.dt": (0.0, 1.0, False, True),
     "simulation.seed": (0, 2**32 - 1, True, True),

@@ -48,8 +48,19 @@ def load_controller_class(path: str) -> type:
 
 
 def make_controller(scenario: Scenario) -> Controller:
-    """The scenario's controller: the paper's by default."""
-    return PaperController(scenario)
+    """The scenario's controller (``scenario.controller``): the paper's by default."""
+    if scenario.controller == "snake_mj.control.paper:PaperController":
+        return PaperController(scenario)
+    cls = load_controller_class(scenario.controller)
+    try:
+        controller = cls(scenario)
+    except Exception as exc:  # a user's class failing to build is bad input, not a crash
+        raise ConfigError(f"controller = {scenario.controller!r}: construction failed ({exc})") from exc
+    missing = [m for m in ("reset", "step") if not callable(getattr(controller, m, None))]
+    if missing:
+        raise ConfigError(f"controller = {scenario.controller!r}: lacks {', '.join(missing)}() "
+                          "(see snake_mj.control.base.Controller)")
+    return controller
 
 
 class _Recorder:

@@ -73,13 +73,18 @@ class DirtyDerivative:
     def __init__(self, tau: float, dt: float, n_robots: int):
         self.tau = tau
         self._decay = float(np.exp(-dt / tau))
+        # Gain of the sampled derivative: the held (staircase) input makes x_f lag a ramp by
+        # τ + dt/2 rather than τ, so 1/τ would overestimate every slope by ≈ 1 + dt/(2τ)
+        # (5 % at the defaults; it slowed z2 in (36) by that fraction). (1 - e^{-dt/τ})/dt is
+        # exact for a sampled ramp and tends to 1/τ as dt/τ → 0.
+        self._gain = float(-np.expm1(-dt / tau) / dt)
         self.x_f = np.zeros(n_robots)
 
     def reset(self, x0: np.ndarray) -> None:
         self.x_f = np.array(x0, dtype=float)
 
     def derivative(self, x: np.ndarray) -> np.ndarray:
-        return (x - self.x_f) / self.tau
+        return (x - self.x_f) * self._gain
 
     def advance(self, x: np.ndarray) -> None:
         self.x_f = x + (self.x_f - x) * self._decay
