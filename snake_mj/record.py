@@ -53,6 +53,7 @@ SIGNALS: dict[str, tuple[str, str]] = {
     "z2": ("rad/s", "backstepping error z2 = λ̇ - δ2"),
     "vt_guard": ("bool", "singularity guard of (17) active"),
     "delta1_guard": ("bool", "singularity guard of (29) active"),
+    "link_pose": ("m, m, rad", "link centres and absolute angles (R, N, 3), MuJoCo runs"),
     # derived
     "pbar_x": ("m", "transformed position p̄_x"),
     "pbar_y": ("m", "transformed position p̄_y"),

@@ -1,0 +1,51 @@
+"""A user's controller, named by import path in the scenario, runs on the plants: the
+README's own example is extracted and run, so the README stays true."""
+
+from __future__ import annotations
+
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from snake_mj import config
+from snake_mj.runner import simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def readme_controller(tmp_path_factory):
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    block = re.search(r"<!-- user-controller-example -->\s*```python\n(.*?)```", text, re.S)
+    assert block, "README lost its user-controller example"
+    d = tmp_path_factory.mktemp("user")
+    (d / "my_controller.py").write_text(block.group(1), encoding="utf-8")
+    sys.path.insert(0, str(d))
+    yield "my_controller:ProportionalSteering"
+    sys.path.remove(str(d))
+    sys.modules.pop("my_controller", None)
+
+
+def test_readme_controller_steers_to_path_on_simplified_plant(readme_controller):
+    sc = config.load(ROOT / "experiments" / "paper_single.toml").replace(
+        controller=readme_controller, **{"simulation.duration": 40.0})
+    rec = simulate(sc, plant="simplified")
+    assert rec.meta["controller"] == readme_controller
+    cross = rec["cross_track"][:, 0]
+    assert abs(cross[0]) == pytest.approx(1.0, abs=1e-9)
+    assert np.abs(cross[-500:]).max() < 0.25          # converged towards y = 1
+    assert rec["px"][-1, 0] > 2.0                       # and moved forward
+    assert np.isnan(rec.get("lambda_dot")).all()        # not reported: NaN, not a crash
+
+
+def test_controller_import_errors_are_bad_input(tmp_path):
+    from snake_mj.cli import main
+    cfg_path = tmp_path / "s.toml"
+    cfg_path.write_text('controller = "no_such_module:Nope"\n[[formation.robots]]\nid = 1\n')
+    out = tmp_path / "out"
+    assert main(["run", str(cfg_path), "--out", str(out), "--quiet", "--no-video",
+                 "--no-rrd", "--no-figures"]) == 2
+    assert not out.exists()
