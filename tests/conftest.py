@@ -1,0 +1,85 @@
+"""Shared fixtures for the issue-2 suite: the paper's scenarios and the closed-loop runs that
+several test modules read.
+
+Every 60 s run is simulated once per session and shared; tests read the recorded signals
+(``RunRecord.signals``, (T, R[, N-1]) arrays) and check them against the paper's claims.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from snake_mj import config
+from snake_mj.runner import simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+EXPERIMENTS = ROOT / "experiments"
+
+
+def window(record, t0: float, t1: float | None = None) -> np.ndarray:
+    """Boolean mask of the samples with t0 <= t <= t1 (t1 defaults to the end)."""
+    t = record.t
+    t1 = t[-1] if t1 is None else t1
+    return (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
+
+
+def window_max(record, name: str, spans, robot: int = 0) -> list[float]:
+    """max |signal| of one robot over each (t0, t1) span."""
+    x = np.abs(record[name][:, robot])
+    return [float(x[window(record, a, b)].max()) for a, b in spans]
+
+
+@pytest.fixture(scope="session")
+def experiments_dir() -> Path:
+    return EXPERIMENTS
+
+
+@pytest.fixture(scope="session")
+def paper_single() -> config.Scenario:
+    """experiments/paper_single.toml: one robot, path y = 1, start at the origin (Figs 3-7)."""
+    return config.load(EXPERIMENTS / "paper_single.toml")
+
+
+@pytest.fixture(scope="session")
+def paper_formation() -> config.Scenario:
+    """experiments/paper_formation.toml: the triangle of Figs 8-11."""
+    return config.load(EXPERIMENTS / "paper_formation.toml")
+
+
+@pytest.fixture(scope="session")
+def single_run(paper_single):
+    """60 s of the paper's single-robot scenario on the simplified plant (default settings)."""
+    return simulate(paper_single, plant="simplified")
+
+
+@pytest.fixture(scope="session")
+def formation_run(paper_formation):
+    """60 s of the paper's triangle on the simplified plant."""
+    return simulate(paper_formation, plant="simplified")
+
+
+@pytest.fixture(scope="session")
+def fine_single_run(paper_single):
+    """20 s of the single-robot scenario with the approximations of the implementation made
+    small, so the paper's closed-loop identities can be checked tightly:
+
+    - dt = 2 ms (the reference's Taylor extension and the zero-order hold are then accurate),
+    - φ_o reference filter (19) at ω_n = 60 rad/s (φ_o ≈ the static compensator (17)),
+    - δ̇2 dirty-derivative time constant 10 ms (δ̇2 in (35) ≈ the true derivative).
+    """
+    sc = paper_single.replace(**{"simulation.dt": 0.002, "filter.omega_n": 60.0,
+                                 "filter.delta2_tau": 0.01, "simulation.duration": 20.0})
+    return simulate(sc, plant="simplified")
+
+
+@pytest.fixture(scope="session")
+def offpath_run():
+    """60 s of one robot started 0.5 m off its path y = 0 and headed 30° away from it."""
+    sc = config.Scenario().replace(**{
+        "name": "offpath",
+        "formation.robots": [{"id": 1, "y_path": 0.0, "y0": 0.5, "theta0_deg": 30.0}],
+    })
+    return simulate(sc, plant="simplified")
