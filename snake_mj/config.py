@@ -369,6 +369,11 @@ def _validate(sc: Scenario) -> None:
         )
     if mj.mu_n <= mj.mu_t:
         raise ConfigError(f"mujoco.mu_n = {mj.mu_n!r}: must be greater than mujoco.mu_t = {mj.mu_t!r}")
+    if mj.torque_limit > mj.max_torque:
+        raise ConfigError(
+            f"mujoco.torque_limit = {mj.torque_limit!r}: must not exceed mujoco.max_torque = "
+            f"{mj.max_torque!r} (a saturated servo would trip the divergence guard)"
+        )
     if mj.link_radius * 2 >= r.link_length:
         raise ConfigError(
             f"mujoco.link_radius = {mj.link_radius!r}: allowed range is (0, {r.link_length / 2:g}) "
@@ -534,8 +539,12 @@ def load(path: str | Path) -> Scenario:
 def dumps_toml(sc: Scenario) -> str:
     """The resolved scenario as TOML text (every field, defaults included)."""
     data = to_dict(sc)
-    lines = [f"name = {_toml_value(data.pop('name'))}", ""]
+    # top-level keys (name, controller) must precede the first [section] table
+    top = {key: value for key, value in data.items() if not isinstance(value, dict)}
+    lines = [f"{key} = {_toml_value(value)}" for key, value in top.items()] + [""]
     for section, values in data.items():
+        if section in top:
+            continue
         robots = values.pop("robots", None) if section == "formation" else None
         lines.append(f"[{section}]")
         for key, value in values.items():
