@@ -97,6 +97,17 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--duration", type=_positive("--duration"))
     tr.add_argument("--out", type=Path, help="output directory (default out/<scenario>-transfer)")
     tr.add_argument("--quiet", action="store_true")
+
+    fg = sub.add_parser("figures", help="the paper's Figs 3-11 (simplified plant)")
+    fg.add_argument("--out", type=Path, default=Path("out") / "figures",
+                    help="output directory (default out/figures); records go to <out>/data/")
+    fg.add_argument("--replot", action="store_true",
+                    help="re-plot from the saved <out>/data/*.npz without simulating")
+    fg.add_argument("--experiments", type=Path,
+                    help="directory of paper_single.toml and paper_formation.toml "
+                    "(default the package's experiments/)")
+    fg.add_argument("--duration", type=_positive("--duration"),
+                    help="simulated time [s] of the runs (default the scenarios')")
     return p
 
 
@@ -293,7 +304,8 @@ def cmd_figures(args) -> int:
     return code
 
 
-COMMANDS = {"regress": cmd_regress, "run": cmd_run, "demo": cmd_demo, "gait": cmd_gait, "transfer": cmd_transfer}
+COMMANDS = {"regress": cmd_regress, "run": cmd_run, "demo": cmd_demo, "gait": cmd_gait, "transfer": cmd_transfer,
+            "figures": cmd_figures}
 
 
 def main(argv: list[str] | None = None) -> int:
