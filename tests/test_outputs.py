@@ -1,0 +1,89 @@
+"""Safe output: an interrupted or diverged run leaves a closed, readable recording and the
+metrics of what ran, no half-written video, and the output directory holds one run's files."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from snake_mj import cli
+from snake_mj.plants.base import PlantDiverged
+from snake_mj.plants.simplified import SimplifiedPlant
+from snake_mj.record import RunRecord
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = str(ROOT / "experiments" / "paper_formation.toml")
+
+
+def _break_plant_at(monkeypatch, t_stop: float, exc_factory):
+    original = SimplifiedPlant.step
+
+    def step(self, command, dt):
+        if self.time >= t_stop:
+            raise exc_factory(self.time)
+        return original(self, command, dt)
+
+    monkeypatch.setattr(SimplifiedPlant, "step", step)
+
+
+@pytest.mark.parametrize("kind", ["interrupt", "diverge"])
+def test_failed_run_keeps_what_ran(tmp_path, monkeypatch, capsys, kind):
+    if kind == "interrupt":
+        _break_plant_at(monkeypatch, 1.0, lambda t: KeyboardInterrupt())
+    else:
+        _break_plant_at(monkeypatch, 1.0, lambda t: PlantDiverged(t, "test signal", "forced"))
+    out = tmp_path / "run"
+    code = cli.main(["run", CONFIG, "--duration", "3", "--out", str(out), "--quiet",
+                     "--no-figures", "--video"])
+    assert code == 1
+    err = capsys.readouterr().err
+    assert ("interrupted" in err) if kind == "interrupt" else ("test signal" in err and "t = 1.0" in err)
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["completed"] is False and metrics["failure"]
+    assert metrics["duration_s"] == pytest.approx(1.0, abs=0.011)
+    rec = RunRecord.load(out / "timeseries.npz")
+    assert len(rec.t) == 101 and np.isfinite(rec["vt"]).all()
+    # the recording is closed and readable, the video was not written at all
+    from snake_mj.sinks.rerun_sink import read_scalars
+    assert (out / "run.rrd").stat().st_size > 0
+    _, _, values = read_scalars(out / "run.rrd", "robots/1/speed/vt")
+    np.testing.assert_allclose(np.ravel(values), rec["vt"][:, 0])
+    assert not (out / "video.mp4").exists()
+    assert not list(out.glob("*.part*"))
+
+
+def test_output_dir_holds_one_run(tmp_path):
+    out = tmp_path / "run"
+    args = ["run", CONFIG, "--duration", "1", "--out", str(out), "--quiet", "--no-video"]
+    assert cli.main(args) == 0
+    assert (out / "run.rrd").exists() and list((out / "figures").glob("*.png"))
+    (out / "video.mp4").write_bytes(b"stale")        # as if an earlier run had made one
+    assert cli.main(args[:-1] + ["--no-video", "--no-rrd", "--no-figures"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["figures", "metrics.json", "scenario.toml",
+                                                      "timeseries.npz"]
+    assert not list((out / "figures").glob("*.png"))
+
+
+def test_no_progress_bar_when_not_a_terminal(tmp_path, capsys):
+    assert cli.main(["run", CONFIG, "--duration", "2", "--out", str(tmp_path / "o"),
+                     "--no-video", "--no-rrd", "--no-figures"]) == 0
+    captured = capsys.readouterr()
+    assert "sim s" not in captured.err               # tqdm's bar would write here
+    assert "robot" in captured.out                   # the summary table still prints
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["run", CONFIG, "--camera", "side"], "--camera"),
+    (["run", CONFIG, "--size", "10x10"], "--size"),
+    (["run", CONFIG, "--fps", "0"], "--fps"),
+    (["demo", "--duration", "-1"], "--duration"),
+])
+def test_bad_output_arguments_exit_2(tmp_path, capsys, argv, needle):
+    out = tmp_path / "never"
+    assert cli.main(argv + ["--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and err.count("\n") == 1
+    assert not out.exists()
