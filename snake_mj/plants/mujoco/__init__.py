@@ -1,1 +1,24 @@
-"""The MuJoCo full-dynamics plant (under construction)."""
+"""The MuJoCo full-dynamics plant (see plant.py) and its parts.
+
+- mjcf.py: model generation (MjSpec) and the committed models in ``models/``
+  (``python -m snake_mj.plants.mujoco.mjcf --write models/``)
+- friction.py: the viscous ground friction law, applied as forces
+- actuation.py: computed torque (collocated PFL) and PD servos
+- estimator.py: the reduced state from the full MuJoCo state
+- joint_map.py: φ [m] <-> joint angles q [rad]
+
+``MujocoPlant`` is imported on first use, so ``python -m snake_mj.plants.mujoco.mjcf`` runs
+without importing the plant first.
+"""
+
+__all__ = ["MujocoPlant"]
+
+
+def __getattr__(name: str):
+    if name == "MujocoPlant":
+        try:
+            from .plant import MujocoPlant
+        except AttributeError as exc:  # would read as "no attribute MujocoPlant" otherwise
+            raise ImportError(f"cannot import the MuJoCo plant: {exc!r}") from exc
+        return MujocoPlant
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -21,9 +21,16 @@ import numpy as np
 
 from ...config import ConfigError, Scenario
 
-SIGN = -1.0
-"""q_i = SIGN · φ_i / L. With q_i = θ_{i+1} - θ_i this makes φ_i ≈ l (θ_i - θ_{i+1}),
-Liljebäck's φ_i = θ_i - θ_{i+1} scaled by the link length."""
+SIGN = +1.0
+"""q_i = SIGN · φ_i / L, so φ_i ≈ L (θ_{i+1} - θ_i).
+
+Measured, not assumed (tests/test_mujoco_signs.py): on the simplified plant a constant
+positive offset φ_o turns the robot counter-clockwise (θ increases, (7)); on the MuJoCo plant
+positive hinge angles q_i = θ_{i+1} - θ_i bend the body to the left (counter-clockwise from
+tail to head) and the gait then carries it round to the left, θ increasing. SIGN = -1 (the
+literature's φ_i = θ_i - θ_{i+1}) makes the two plants turn in opposite directions, and the
+paper's heading loop then diverges on MuJoCo within 2 s of the triangle scenario. The gait's
+direction of travel (towards the head for λ̇ > 0) does not depend on the sign."""
 
 
 @dataclass(frozen=True)
