@@ -92,11 +92,13 @@ class GuidanceConfig:
 
     look_ahead: float = 2.8
     """Δ, look-ahead distance [m]."""
-    reference_derivatives: str = "model"
-    """How θ̇_ref and θ̈_ref are obtained: ``"model"`` differentiates (14) analytically through
-    the simplified model's d p̄_y/dt and d² p̄_y/dt² evaluated on the reduced state; ``"filter"``
-    passes θ_ref through a second-order reference model (natural frequency
-    ``derivative_filter_omega``, damping 1) and uses its states."""
+    reference_derivatives: str = "filter"
+    """How θ̇_ref and θ̈_ref are obtained: ``"filter"`` passes θ_ref through a second-order
+    reference model (natural frequency ``derivative_filter_omega``, damping 1) and uses its
+    states; ``"model"`` differentiates (14) analytically through the simplified model's
+    d p̄_y/dt and d² p̄_y/dt² evaluated on the reduced state. "filter" is the default because it
+    transfers: on a rotational snake the estimated v_θ and v_n sway with the gait, and "model"
+    turns that sway into a gait-frequency φ_o of nearly the gait's amplitude (README)."""
     derivative_filter_omega: float = 2.0
     """Natural frequency of the θ_ref reference model when ``reference_derivatives="filter"`` [rad/s]."""
     vt_min: float = 0.05

@@ -56,6 +56,14 @@ def single_run(paper_single):
 
 
 @pytest.fixture(scope="session")
+def single_run_model(paper_single):
+    """The single-robot run with θ̇_ref, θ̈_ref differentiated through the model: θ_ref is the
+    LOS heading itself, as the paper's analysis assumes."""
+    sc = paper_single.replace(**{"guidance.reference_derivatives": "model"})
+    return simulate(sc, plant="simplified")
+
+
+@pytest.fixture(scope="session")
 def formation_run(paper_formation):
     """60 s of the paper's triangle on the simplified plant."""
     return simulate(paper_formation, plant="simplified")
@@ -78,8 +86,18 @@ def fine_single_run(paper_single):
 @pytest.fixture(scope="session")
 def offpath_run():
     """60 s of one robot started 0.5 m off its path y = 0 and headed 30° away from it."""
-    sc = config.Scenario().replace(**{
+    return simulate(_offpath_scenario(), plant="simplified")
+
+
+@pytest.fixture(scope="session")
+def offpath_run_model():
+    """The off-path run with θ̇_ref, θ̈_ref differentiated through the model ("model")."""
+    sc = _offpath_scenario().replace(**{"guidance.reference_derivatives": "model"})
+    return simulate(sc, plant="simplified")
+
+
+def _offpath_scenario():
+    return config.Scenario().replace(**{
         "name": "offpath",
         "formation.robots": [{"id": 1, "y_path": 0.0, "y0": 0.5, "theta0_deg": 30.0}],
     })
-    return simulate(sc, plant="simplified")

@@ -380,15 +380,19 @@ def test_phi_o_within_alpha_in_the_papers_scenario(single_run):
     assert np.abs(rec["phi_o"][window(rec, 50.0), 0]).max() < 0.01 * alpha
 
 
-def test_phi_o_ultimately_bounded_by_alpha(offpath_run):
-    """Remark 1 claims an *ultimate* bound. Started 30° away from the path, the raw command
-    (17) exceeds α during the first half second (measured peak 0.055 m = 1.22 α, back within
-    α by t = 0.48 s); the filtered φ_o that the joints receive stays within α (0.033 m) and
-    after 1 s both are within α for the rest of the run."""
-    rec = offpath_run
+@pytest.mark.parametrize("mode", ["filter", "model"])
+def test_phi_o_ultimately_bounded_by_alpha(offpath_run, offpath_run_model, mode):
+    """Remark 1 claims an *ultimate* bound. Started 30° away from the path with θ̇_ref, θ̈_ref
+    from the model, the raw command (17) exceeds α during the first half second (measured
+    peak 0.055 m = 1.22 α, back within α by t = 0.48 s); with the θ_ref reference filter (the
+    default) it peaks at 0.041 m. In both, the filtered φ_o that the joints receive stays
+    within α and after 1 s both are within α for the rest of the run."""
+    rec = offpath_run if mode == "filter" else offpath_run_model
+    assert rec.scenario.guidance.reference_derivatives == mode
     alpha = rec.scenario.gait.amplitude
     raw = np.abs(rec["phi_o_cmd"][:, 0])
-    assert raw.max() > alpha                            # the honest part: it does overshoot
+    if mode == "model":
+        assert raw.max() > alpha                        # the honest part: it does overshoot
     assert raw[window(rec, 1.0)].max() <= alpha
     assert np.abs(rec["phi_o"][:, 0]).max() <= alpha
     assert np.abs(rec["phi_o"][window(rec, 50.0), 0]).max() < 0.01 * alpha
@@ -415,18 +419,24 @@ def test_cross_track_converges_to_zero(request, which):
     assert rec["px"][-1, 0] > 10.0          # while moving along the path at ≈ v_d
 
 
-def test_cross_track_decay_rate_on_the_path_following_manifold(single_run):
+@pytest.mark.parametrize("mode", ["model", "filter"])
+def test_cross_track_decay_rate_on_the_path_following_manifold(single_run_model, single_run, mode):
     """On Γ2 (θ = θ_ref, v_t = v_d) with small e, (14), (38) and (9) give
     ė = −v_d e/Δ + v̄_n,  v̄_n ≈ (X/Y) θ̇_ref ≈ −(X/Y) ė/Δ  ⇒  e ∝ exp(−v_d t/(Δ + X/Y)).
     The paper's (43) bounds v̄_n as a disturbance; here it speeds convergence by
-    Δ/(Δ + X/Y) ≈ 1.24 (X < 0). Measured decay rate over [30, 60] s within 5 % of the
-    prediction."""
-    rec = single_run
+    Δ/(Δ + X/Y) ≈ 1.24 (X < 0). With θ_ref = the LOS heading ("model") the measured decay
+    rate over [30, 60] s is within 5 % of the prediction; the θ_ref reference filter (the
+    default, ω = 2 rad/s, a lag of 2/ω = 1 s) steers by an older, larger heading and
+    converges faster still (measured 0.0932/s against 0.0883/s): within 10 %, and faster."""
+    rec = single_run_model if mode == "model" else single_run
+    assert rec.scenario.guidance.reference_derivatives == mode
     mdl = SimplifiedModel.from_config(rec.scenario.robot)
     vd, d = rec.scenario.formation.v_d, rec.scenario.guidance.look_ahead
     predicted = vd / (d + mdl.X / mdl.Y)
     e = np.abs(rec["cross_track"][:, 0])
     i, j = (int(np.searchsorted(rec.t, x - 1e-9)) for x in (30.0, 60.0))
     measured = -math.log(e[j] / e[i]) / (rec.t[j] - rec.t[i])
-    assert measured == pytest.approx(predicted, rel=0.05)
+    assert measured == pytest.approx(predicted, rel=0.05 if mode == "model" else 0.10)
+    if mode == "filter":
+        assert measured > predicted
     assert measured > 1.1 * vd / d                      # not the plain LOS rate v_d/Δ
