@@ -185,7 +185,8 @@ class MujocoConfig:
     ``"coulomb"`` (anisotropic Coulomb friction through capsule-floor contact pairs, gravity on)."""
     actuation: str = "computed_torque"
     """``"computed_torque"`` (collocated partial feedback linearisation, the joints follow ū) or
-    ``"servo"`` (PD position servos with a torque limit tracking the joint reference)."""
+    ``"servo"`` (torque-limited PD position servos, MuJoCo actuators integrated implicitly, with
+    velocity feedforward, tracking the set point ``servo_setpoint``)."""
     timestep: float = 0.001
     """Physics step [s]; simulation.dt must be an integer multiple of it."""
     link_radius: float = 0.02
@@ -199,12 +200,21 @@ class MujocoConfig:
     """Coulomb friction coefficient along a link (coulomb mode) [-]."""
     mu_n: float = 0.3
     """Coulomb friction coefficient across a link (coulomb mode) [-]."""
-    servo_kp: float = 20.0
-    """Servo position gain [N m/rad]."""
-    servo_kd: float = 1.0
-    """Servo velocity gain [N m s/rad]."""
-    torque_limit: float = 5.0
-    """Servo torque limit [N m]."""
+    servo_kp: float = 3000.0
+    """Servo position gain k_p [N m/rad] (servo actuation; default sized in
+    snake_mj/plants/mujoco/actuation.py: first bending mode of the servoed body at 88 rad/s,
+    8x the gait frequency)."""
+    servo_kd: float = 20.0
+    """Servo velocity gain k_v [N m s/rad], on the velocity error q̇_set - q̇ (velocity
+    feedforward); MuJoCo integrates it implicitly, so it is not bounded by the physics step."""
+    torque_limit: float = 80.0
+    """Servo torque limit [N m] (the gait needs about 8 N m in steady state and up to 54 N m in
+    the triangle's start-up, measured in computed-torque mode)."""
+    servo_setpoint: str = "joint_law"
+    """What the servos track: ``"joint_law"`` (the joint trajectory that the joint law (12)
+    commands: the set point integrates ū from the joints' state at the start, so its error to
+    φ_ref decays as (13), as under computed torque) or ``"reference"`` (φ_ref(τ) itself, which
+    steps the joints onto the gait at the start)."""
     max_torque: float = 1e3
     """Divergence guard: a commanded joint torque beyond this stops the run [N m]."""
 
@@ -299,6 +309,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "simulation.integrator": ("rk4", "euler"),
     "mujoco.friction": ("viscous", "coulomb"),
     "mujoco.actuation": ("computed_torque", "servo"),
+    "mujoco.servo_setpoint": ("joint_law", "reference"),
     "mujoco.joint_map": ("linear",),
 }
 

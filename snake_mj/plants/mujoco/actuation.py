@@ -1,10 +1,10 @@
-"""Joint actuation of the MuJoCo plant: computed torque (collocated PFL) or PD servos.
+"""Joint actuation of the MuJoCo plant: computed torque (collocated PFL) or PD position servos.
 
 Both turn the controller's :class:`~snake_mj.state.JointCommand` into hinge torques every
 physics step, at τ = time into the control period, through the joint map q = JointMap(φ).
-The plant applies the torques as generalised forces on the hinge dofs through
-``qfrc_applied``: the models carry no actuators, as the torque is the output of a control
-law whatever mode produced it, and ``qfrc_applied`` takes it without ctrl ranges or gears.
+Computed torque is a control law evaluated here: the plant applies its torques as generalised
+forces on the hinge dofs through ``qfrc_applied`` (the computed-torque scenes carry no
+actuators). The servos are MuJoCo actuators of the servo scenes, driven through ``ctrl``.
 
 ``computed_torque`` (default): collocated partial feedback linearisation. Per robot, with the
 generalised coordinates split into the unactuated root u (planar: x, y, yaw; free: 6 dofs)
@@ -28,14 +28,69 @@ q̈_a,des = JointMap.to_q(ū(τ, φ, v_φ)):
 
 so that MuJoCo's own joint accelerations equal q̈_a,des (tests/test_mujoco_actuation.py).
 
-``servo``: PD position servos τ = clip(k_p (q_ref - q) + k_d (q̇_ref - q̇), ±torque_limit)
-on q_ref = JointMap.to_q(φ_ref(τ)) and its rate (``mujoco.servo_kp``, ``servo_kd``,
-``torque_limit``): a joint position loop like a real snake robot's, with no model knowledge.
-The PD torque is explicit in the state (evaluated at the start of each physics step), so
-k_d h / I_eff must stay well below 2 (I_eff ≈ m l²/12 for an end joint of a floating chain,
-about 1.6e-3 kg m² for the paper's links: k_d ≲ 3 N m s/rad at h = 1 ms); stiffer servos
-would need MuJoCo position actuators with an implicit integrator. The servo lags the gait (no
-feedforward), and the paper's controller, which assumes (13), does not transfer through it.
+``servo``: torque-limited PD position servos, as on real hardware: a joint position loop
+with no model knowledge, with velocity feedforward,
+
+    τ = clip(k_p (q_s - q) + k_v (q̇_s - q̇), -τ_max, τ_max)
+
+(k_p = ``mujoco.servo_kp``, k_v = ``mujoco.servo_kd``, τ_max = ``mujoco.torque_limit``) on a set
+point (q_s, q̇_s) described below. These are MuJoCo actuators of the servo scene
+(mjcf.add_servos: ``general``, gain k_p, affine bias (0, -k_p, -k_v), forcelimited ±τ_max), not
+torques computed here: MuJoCo evaluates them in ``mj_step2`` and its ``implicitfast`` integrator
+treats the -k_v q̇ term implicitly, so k_v is not bounded by the physics step. (An explicit PD
+on these links, I = m l²/12 = 1.6e-3 kg m², an effective inertia of 1.0e-3 kg m² at a joint whose
+neighbours are free, is unstable for k_v h / I ≳ 2, i.e. k_v ≳ 2-3 N m s/rad at h = 1 ms.)
+A ``position`` actuator alone damps towards zero joint velocity, which makes a servo lag a
+moving set point by k_v q̇_s / k_p; :class:`Servo` instead commands
+
+    ctrl = q_s + (k_v / k_p) q̇_s    so that    k_p ctrl - k_p q - k_v q̇ = k_p (q_s - q) + k_v (q̇_s - q̇)
+
+exactly: the velocity feedforward of an industrial servo, through a single actuator per joint,
+so that the torque limit applies to the total torque (a second ``velocity`` actuator for the
+q̇_s term would have its own force range). There is no acceleration (torque) feedforward: the
+servo knows nothing of the robot's inertia or the ground, and the joint error is what its
+stiffness leaves, e ≈ (load + I q̈_s) / k_p.
+
+Set point (``mujoco.servo_setpoint``):
+
+- ``"joint_law"`` (default, :class:`JointLawSetPoint`): the joint trajectory the command's joint
+  law (12) asks for, q̈_s = JointMap.to_q(ū(τ, φ_s, φ̇_s)), integrated per physics step from the
+  joints' state at the start. Its error to φ_ref obeys (13), as the joints' own error does under
+  computed torque, which is what the paper's controller assumes; the servo then tracks it.
+  This is how an acceleration-level joint command is run on position-controlled joints.
+- ``"reference"``: φ_ref(τ) itself (q_s = JointMap.to_q(φ_ref(τ)), q̇_s likewise). The controller's
+  reference starts on the gait (φ_ref(0) = α sin((i-1)δ) + φ_o, up to 0.32 rad) while the body
+  starts straight, so the servos step the joints onto it at their torque limit. The kick stops
+  or reverses the robot (v_t < 0 within 0.1 s), the dynamic compensator (21)-(35) answers with a
+  large λ̇, the torque-limited servos cannot follow the faster gait, v_t falls further and λ̇
+  runs away (the heading spins, the robot tumbles). Whether a run survives the start depends
+  erratically on k_p, k_v and τ_max (kp 400 / kv 10 / limit 20 does; it fails at the defaults).
+
+Default gains (config.MujocoConfig: k_p = 3000 N m/rad, k_v = 20 N m s/rad, τ_max = 80 N m). The
+gait runs at λ̇ ≈ 7-11 rad/s (1.1-1.8 Hz; up to 27 rad/s in the triangle's start-up, robot 2)
+with a joint amplitude α / l ≈ 0.32 rad. Computed on the model (straight body, floating root):
+
+- one hinge with its neighbours held moves the two rigid sub-chains on either side: effective
+  inertia 1/(M⁻¹)_jj of (root, joint) = 4.8e-3 kg m² (end joints) ... 0.10 kg m² (middle joint,
+  the link's own 1.6e-3 plus the reflected body). At k_p = 3000 the middle joint has
+  sqrt(k_p / I) = 171 rad/s (15 x the gait) at damping k_v / (2 sqrt(k_p I)) = 0.57; the end
+  joints are overdamped, slowest pole ≈ k_p / k_v = 150 rad/s.
+- the whole servoed body (all hinges at k_p, k_v, viscous ground friction, free root): lowest
+  mode, the first body bending mode, at 88 rad/s (8 x the gait) with damping ratio 0.31; every
+  other mode is overdamped at 150 rad/s or faster.
+- stiffness, not bandwidth, sets k_p: the joint error is ≈ load / k_p, and the load is mostly
+  ground friction, so a servo much softer than this one lets the gait sag at high λ̇ during the
+  start-up and the same λ̇ runaway follows. The closed-loop triangle (20 s, joint_law set point)
+  works for k_p = 2000-4000 with k_v = 15-25 and τ_max = 60-120 N m; at k_p = 1500 only some k_v
+  do, at k_p ≤ 1000 few. The steady joint error is 1.1 % of α (0.75 % under computed torque).
+- k_v is also bounded above, by saturation: MuJoCo's implicit damping drops out while an
+  actuator is clamped (its force does not depend on q̇ there), so a saturated servo with
+  k_v h / I ≳ 2 can jump from one limit to the other in one step, and for k_v ≳ 30 it can lock
+  into that chatter (k_v = 45: a stepped servo still chatters after 0.3 s). k_v = 20 leaves a margin (a saturated servo settles within a few steps).
+- τ_max: measured in computed-torque mode on the triangle, the gait needs ≤ 8 N m in steady
+  state (3.8 N m rms) and 54 N m at its start-up peak (robot 2, t = 0.38 s, λ̇ = 27 rad/s).
+  80 N m is 1.5 x that peak; with it the servos saturate for 17 ms (robot 2) in a 60 s triangle
+  run. 60 N m also works; 40 N m does not (robot 2's start-up runs away).
 
 :class:`JointLaw` evaluates the joint law of the command at every physics step with a few
 vectorised operations: the joint map is linear, so JointMap.to_q(command.accel(τ, φ, v_φ))
@@ -214,21 +269,75 @@ class ComputedTorque:
         return self.tau
 
 
+def servo_torque(q, qd, q_ref, qd_ref, kp: float, kv: float, limit: float) -> np.ndarray:
+    """The servo law τ = clip(kp (q_ref - q) + kv (q̇_ref - q̇), ±limit) [N m] (reference form:
+    MuJoCo evaluates it in the servo scenes; tests compare the two)."""
+    tau = kp * (np.asarray(q_ref) - q) + kv * (np.asarray(qd_ref) - qd)
+    return np.clip(tau, -limit, limit)
+
+
 class Servo:
-    """PD position servos with a torque limit."""
+    """The joint servos of a servo scene (see the module docstring).
 
-    def __init__(self, kp: float, kd: float, limit: float, n_robots: int, n_joints: int):
-        self.kp, self.kd, self.limit = float(kp), float(kd), float(limit)
-        self.tau = np.zeros((n_robots, n_joints))
-        self._tmp = np.zeros((n_robots, n_joints))
+    The gains and limits are the model's own (``actuator_gainprm``, ``actuator_biasprm``,
+    ``actuator_forcerange``, one actuator per joint, as mjcf.add_servos builds them).
+    :meth:`command` writes the servo set points for a reference into ``ctrl``; after
+    ``mj_step2`` :attr:`torque` holds the torques MuJoCo applied in that step (clamped).
 
-    def torque(self, q, qd, q_ref, qd_ref) -> np.ndarray:
-        """τ (R, N-1) [N m] (a buffer)."""
-        tau, tmp = self.tau, self._tmp
-        np.subtract(q_ref, q, out=tau)
-        tau *= self.kp
-        np.subtract(qd_ref, qd, out=tmp)
-        tmp *= self.kd
-        tau += tmp
-        np.clip(tau, -self.limit, self.limit, out=tau)
-        return tau
+    Attributes:
+      kp, kv: (R, N-1) gains [N m/rad], [N m s/rad]; limit: (R, N-1) torque limit [N m].
+      ctrl: (R, N-1) view of ``data.ctrl``.
+      torque: (R, N-1) view of ``data.actuator_force`` [N m].
+    """
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, layout: Layout):
+        R, K = layout.n_robots, layout.n_joints
+        if layout.n_servos != R * K:
+            raise ValueError("servo actuation needs the servo scene (one actuator per joint): "
+                             f"the model has {model.nu} actuators, {R * K} joints")
+        if (model.actuator_gaintype != mujoco.mjtGain.mjGAIN_FIXED).any() or \
+                (model.actuator_biastype != mujoco.mjtBias.mjBIAS_AFFINE).any():
+            raise ValueError("servo actuators must be fixed-gain, affine-bias (mjcf.add_servos)")
+        self.kp = model.actuator_gainprm[:, 0].reshape(R, K).copy()
+        self.kv = -model.actuator_biasprm[:, 2].reshape(R, K).copy()
+        if not np.allclose(model.actuator_biasprm[:, 1].reshape(R, K), -self.kp):
+            raise ValueError("servo actuators: the position bias must be -kp (mjcf.add_servos)")
+        self.limit = model.actuator_forcerange[:, 1].reshape(R, K).copy()
+        self._ff = self.kv / self.kp
+        self.ctrl = data.ctrl.reshape(R, K)
+        self.torque = data.actuator_force.reshape(R, K)
+
+    def command(self, q_ref: np.ndarray, qd_ref: np.ndarray) -> None:
+        """ctrl = q_ref + (kv / kp) q̇_ref: the actuator force is then
+        clip(kp (q_ref - q) + kv (q̇_ref - q̇), ±limit)."""
+        np.multiply(qd_ref, self._ff, out=self.ctrl)
+        self.ctrl += q_ref
+
+
+class JointLawSetPoint:
+    """The servo set point of ``mujoco.servo_setpoint = "joint_law"``: the joint trajectory
+    the joint law (12) commands, (q_s, q̇_s) with q̈_s = JointMap.to_q(ū(τ, φ_s, φ̇_s)).
+
+    Started from the joints' own state (:meth:`start`, at reset), advanced by one physics step
+    per :meth:`advance` (semi-implicit Euler, like MuJoCo's). Its error to the reference then
+    obeys (13) exactly as the joints themselves do under computed torque, and the servo tracks
+    it. The set point is the plant's, not the controller's: the servo turns the command into
+    position and velocity set points, as an acceleration-level joint command is run on
+    position-controlled joints.
+    """
+
+    def __init__(self, n_robots: int, n_joints: int):
+        self.q = np.zeros((n_robots, n_joints))
+        self.qd = np.zeros((n_robots, n_joints))
+        self._dv = np.zeros((n_robots, n_joints))
+
+    def start(self, q: np.ndarray, qd: np.ndarray) -> None:
+        self.q[:] = q
+        self.qd[:] = qd
+
+    def advance(self, law: JointLaw, tau: float, h: float) -> None:
+        """One step h of q̈_s = law(τ, q_s, q̇_s) (the law at τ into the control period)."""
+        np.multiply(law.accel(tau, self.q, self.qd), h, out=self._dv)
+        self.qd += self._dv
+        np.multiply(self.qd, h, out=self._dv)
+        self.q += self._dv

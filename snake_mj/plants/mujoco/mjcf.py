@@ -40,7 +40,17 @@ Scenes (one snake per robot of ``formation.robots``, straight body, centre of ma
   ``top`` camera covering the run, an offscreen buffer of 1280 x 720, and per-link sensors
   ``r<id>_link<i>_vel`` (framelinvel: link centre velocity) and ``r<id>_link<i>_axis``
   (framexaxis: link axis), which the plant reads every physics step (:class:`Layout`).
-- Euler integrator (the plant uses MuJoCo's split step mj_step1 / mj_step2), auto-reset off.
+- ``mujoco.actuation = "computed_torque"``: no actuators (the plant writes the computed
+  torques into ``qfrc_applied``), Euler integrator.
+- ``mujoco.actuation = "servo"``: one position servo ``r<id>_servo<i>`` per hinge (a
+  ``general`` actuator, :func:`add_servos`): force = kp ctrl - kp q - kv q̇, clamped to
+  ±``mujoco.torque_limit`` (forcelimited), kp = ``mujoco.servo_kp``, kv = ``mujoco.servo_kd``;
+  ``implicitfast`` integrator, so that MuJoCo integrates the servo damping kv implicitly
+  (M + h kv instead of an explicit kv q̇: stable for any kv at the 1 ms step while the servo
+  is inside its limit, where an explicit PD on these light links is limited to kv ≲ 3 N m s/rad;
+  see actuation.py for the bound saturation puts on kv). The servo scenes are committed as
+  ``scenes/<name>_<friction>_servo.xml``.
+- the plant uses MuJoCo's split step mj_step1 / mj_step2; auto-reset off.
 """
 
 from __future__ import annotations
@@ -140,6 +150,45 @@ def add_snake(parent: mujoco.MjsBody, geom: SnakeGeometry, *, root: str, prefix:
     return first
 
 
+ACTUATIONS = ("computed_torque", "servo")
+SERVO_INTEGRATOR = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+"""Integrator of the servo scenes: implicit in the actuators' velocity derivative (kv)."""
+
+
+def add_servos(spec: mujoco.MjSpec, n_joints: int, *, kp: float, kv: float, limit: float,
+               prefix: str = "") -> None:
+    """Add one torque-limited PD position servo per hinge ``{prefix}joint1..{n_joints}``.
+
+    A ``general`` actuator with a fixed gain and an affine bias, the force MuJoCo computes is
+
+        τ = clip(kp ctrl - kp q - kv q̇, -limit, limit)
+
+    i.e. MuJoCo's ``position`` actuator (kp, kv) with a force range. A ``position`` actuator
+    damps towards zero joint velocity; the plant makes it a PD on the set point's position
+    *and* velocity by commanding ctrl = q_s + (kv/kp) q̇_s, which gives exactly
+    τ = kp (q_s - q) + kv (q̇_s - q̇) inside the limit (see actuation.py). One actuator per
+    joint (rather than a position plus a velocity actuator) keeps the torque limit on the
+    total torque, as a real servo's current limit is. With ``implicitfast`` MuJoCo integrates
+    the -kv q̇ term implicitly (except while the force is clamped, where it does not depend on
+    q̇). Actuators are added in joint order, so actuator r (N-1) + i - 1 drives robot r's
+    joint i (:class:`Layout` checks it).
+    """
+    for i in range(1, n_joints + 1):
+        act = spec.add_actuator(name=f"{prefix}servo{i}", target=f"{prefix}joint{i}",
+                                trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        act.dyntype = mujoco.mjtDyn.mjDYN_NONE
+        act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
+        act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
+        gain = [0.0] * len(act.gainprm)
+        bias = [0.0] * len(act.biasprm)
+        gain[0] = float(kp)
+        bias[1], bias[2] = -float(kp), -float(kv)
+        act.gainprm, act.biasprm = gain, bias
+        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
+        act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.forcerange = [-float(limit), float(limit)]
+
+
 def _new_spec(model_name: str, timestep: float) -> mujoco.MjSpec:
     spec = mujoco.MjSpec()
     spec.modelname = model_name
@@ -159,15 +208,25 @@ def robot_spec(geom: SnakeGeometry, root: str = "free", timestep: float = 0.001)
     return spec
 
 
-def scene_spec(scenario: Scenario, friction: str | None = None) -> mujoco.MjSpec:
-    """The scene of ``scenario``: one snake per robot, floor, path markers, cameras."""
+def scene_spec(scenario: Scenario, friction: str | None = None,
+               actuation: str | None = None) -> mujoco.MjSpec:
+    """The scene of ``scenario``: one snake per robot, floor, path markers, cameras, and for
+    ``actuation = "servo"`` the joint servos (``friction`` / ``actuation`` default to the
+    scenario's own)."""
     mj = scenario.mujoco
     friction = mj.friction if friction is None else friction
+    actuation = mj.actuation if actuation is None else actuation
     if friction not in ("viscous", "coulomb"):
         raise ValueError(f"friction = {friction!r}: allowed values are 'viscous', 'coulomb'")
+    if actuation not in ACTUATIONS:
+        raise ValueError(f"actuation = {actuation!r}: allowed values are "
+                         f"{', '.join(map(repr, ACTUATIONS))}")
     root = root_for(friction)
     geom = SnakeGeometry.from_scenario(scenario)
-    spec = _new_spec(f"{scenario.name}_{friction}", mj.timestep)
+    suffix = "_servo" if actuation == "servo" else ""
+    spec = _new_spec(f"{scenario.name}_{friction}{suffix}", mj.timestep)
+    if actuation == "servo":
+        spec.option.integrator = SERVO_INTEGRATOR
     spec.visual.global_.offwidth, spec.visual.global_.offheight = OFFSCREEN
     if friction == "viscous":
         spec.option.gravity = [0.0, 0.0, 0.0]
@@ -208,6 +267,9 @@ def scene_spec(scenario: Scenario, friction: str | None = None) -> mujoco.MjSpec
                 name = f"r{rb.id}_link{i}"
                 spec.add_pair(name=name, geomname1="floor", geomname2=name, condim=3,
                               friction=[mj.mu_t, mj.mu_n, 0.0, 0.0, 0.0])
+        if actuation == "servo":
+            add_servos(spec, geom.n_links - 1, kp=mj.servo_kp, kv=mj.servo_kd,
+                       limit=mj.torque_limit, prefix=f"r{rb.id}_")
 
     # per-link sensors the plant reads every physics step (contiguous blocks, robot-major):
     # centre-of-mass linear velocity and link axis (tail -> head), both in the world frame
@@ -271,7 +333,9 @@ def generated_files(experiments: Path = EXPERIMENTS) -> dict[str, str]:
     for name, toml in _SCENES.items():
         scenario = load(experiments / toml)
         for friction in ("viscous", "coulomb"):
-            files[f"scenes/{name}_{friction}.xml"] = scene_spec(scenario, friction)
+            files[f"scenes/{name}_{friction}.xml"] = scene_spec(scenario, friction,
+                                                                "computed_torque")
+            files[f"scenes/{name}_{friction}_servo.xml"] = scene_spec(scenario, friction, "servo")
     out = {}
     for rel, spec in files.items():
         spec.compile()  # to_xml needs a compiled spec; also checks the model
@@ -349,6 +413,8 @@ class Layout:
     """sensordata address of the (R, N, 3) block of link centre velocities [m/s]."""
     axis_adr: int
     """sensordata address of the (R, N, 3) block of link axes (unit, tail -> head)."""
+    n_servos: int = 0
+    """Number of joint servos (0, or R (N-1): actuator r (N-1) + i - 1 drives robot r's joint i)."""
 
     @property
     def bodies(self) -> slice:
@@ -388,7 +454,17 @@ class Layout:
                     if (sen.type[0] != stype or sen.objid[0] != body0 + r * n_links + i - 1
                             or sen.adr[0] != adr[kind] + 3 * (r * n_links + i - 1)):
                         raise ValueError(f"sensor r{rid}_link{i}_{kind} is out of order")
-        return cls(n_r, n_links, root, body0, nq_r, nv_r, root_nq, root_nv, adr["vel"], adr["axis"])
+        if model.nu not in (0, n_r * (n_links - 1)):
+            raise ValueError(f"scene has {model.nu} actuators; expected 0 or one per joint "
+                             f"({n_r * (n_links - 1)})")
+        for a in range(model.nu):
+            r, i = divmod(a, n_links - 1)
+            jid = model.joint(f"r{robot_ids[r]}_joint{i + 1}").id
+            if (model.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT
+                    or model.actuator_trnid[a, 0] != jid):
+                raise ValueError(f"actuator {a} does not drive joint r{robot_ids[r]}_joint{i + 1}")
+        return cls(n_r, n_links, root, body0, nq_r, nv_r, root_nq, root_nv, adr["vel"], adr["axis"],
+                   int(model.nu))
 
     def link_velocity(self, data: mujoco.MjData) -> np.ndarray:
         """(R, N, 3) view of the link centre velocity sensors (valid after mj_step1 / mj_forward)."""

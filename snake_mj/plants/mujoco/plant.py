@@ -7,11 +7,18 @@
     mj_step1's stages              positions, velocities, mass matrix, bias forces, sensors
     friction (viscous)             f_i = -R_i diag(c_t, c_n) R_iᵀ v_i at every link centre,
                                    into xfrc_applied (friction.py)
-    mj_fwdAcceleration             qfrc_smooth = every generalised force but the torque
-    q̈_a,des                        JointMap.to_q(command.accel(τ, φ, v_φ)), φ, v_φ from the
-                                   current hinge angles, τ = time into the period (actuation.py)
-    torque                         computed torque (PFL) or servo, into qfrc_applied
-    mj_step2                       constraint solve (Coulomb contacts), semi-implicit Euler
+    mj_fwdAcceleration             (computed torque) qfrc_smooth = every generalised force
+                                   but the torque
+    q̈_a,des                        (computed torque) JointMap.to_q(command.accel(τ, φ, v_φ)),
+                                   φ, v_φ from the current hinge angles, τ = time into the
+                                   period (actuation.py)
+    torque                         computed torque (PFL), into qfrc_applied; or, for the
+                                   servos, ctrl = q_s + (kv/kp) q̇_s on the set point (q_s, q̇_s):
+                                   the joint law's trajectory (q̈_s = the law at the set point,
+                                   advanced one step) or the reference itself
+    mj_step2                       actuators (servo scenes), constraint solve (Coulomb
+                                   contacts), semi-implicit Euler (computed torque) or
+                                   implicitfast (servo scenes: the servo damping implicit)
 
 and after the period the first stage of the next step runs on the new state and the
 estimator (estimator.py) turns the full state into the reduced state. Models come from
@@ -19,10 +26,12 @@ estimator (estimator.py) turns the full state into the reduced state. Models com
 with anisotropic contact pairs, gravity on).
 
 Divergence raises :class:`~snake_mj.plants.base.PlantDiverged` naming the time and signal:
-``"joint torque"`` (a hinge torque beyond ``mujoco.max_torque`` or non-finite) and
-``"mjWARN_BADQACC"`` (MuJoCo's bad-acceleration warning) are checked every physics step and
-report that step's start time; MuJoCo's other warnings (full contact / constraint buffers)
-and ``"qpos"`` / ``"qvel"`` (non-finite or beyond 1e10) are checked after every control
+``"joint torque"`` (a hinge torque beyond ``mujoco.max_torque`` or non-finite; the servos'
+torque is MuJoCo's actuator force of the step, checked after it), ``"mjWARN_BADQACC"``
+(MuJoCo's bad-acceleration warning) and, for the servos, ``"mjWARN_BADCTRL"`` (a non-finite
+set point, which MuJoCo would otherwise silently replace by ctrl = 0) are checked every physics
+step and report that step's start time; MuJoCo's other warnings (full contact / constraint
+buffers) and ``"qpos"`` / ``"qvel"`` (non-finite or beyond 1e10) are checked after every control
 period. Auto-reset is disabled in the models, so a blown-up state is never silently reset.
 """
 
@@ -36,16 +45,17 @@ import numpy as np
 from ...config import Scenario
 from ...state import JointCommand, ReducedState
 from ..base import PlantDiverged
-from .actuation import ComputedTorque, JointLaw, Servo
+from .actuation import ComputedTorque, JointLaw, JointLawSetPoint, Servo
 from .estimator import Estimator
 from .friction import ViscousFriction
 from .joint_map import JointMap
 from .mjcf import Layout, SnakeGeometry, scene_spec, tail_pose
 
 _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+_BADCTRL = int(mujoco.mjtWarning.mjWARN_BADCTRL)
 _WARNINGS = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
-             mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_CONTACTFULL,
-             mujoco.mjtWarning.mjWARN_CNSTRFULL)
+             mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADCTRL,
+             mujoco.mjtWarning.mjWARN_CONTACTFULL, mujoco.mjtWarning.mjWARN_CNSTRFULL)
 
 
 class MujocoPlant:
@@ -86,8 +96,9 @@ class MujocoPlant:
         self.law = JointLaw(self.joint_map, R, K)
         if self.pfl is not None:
             self.law.use_output(self.pfl.qacc_a)    # q̈_des straight into the PFL's vector
-        self.servo = (Servo(mj.servo_kp, mj.servo_kd, mj.torque_limit, R, K)
-                      if self.actuation == "servo" else None)
+        self.servo = Servo(m, d, lay) if self.actuation == "servo" else None
+        self.setpoint = (JointLawSetPoint(R, K)
+                         if self.servo is not None and mj.servo_setpoint == "joint_law" else None)
         self.max_torque = mj.max_torque
         self.estimator = Estimator(m, d, lay, self.joint_map)
         self.theta0 = np.array([math.radians(rb.theta0_deg) for rb in robots])
@@ -116,6 +127,8 @@ class MujocoPlant:
         self.time = 0.0
         self._warn0 = d.warning.number[self._warn_ids].copy()
         self._forward()
+        if self.setpoint is not None:
+            self.setpoint.start(self._q, self._qd)
         self._state = self.estimator.reset(self.theta0, 0.0)
         return self._state
 
@@ -147,8 +160,11 @@ class MujocoPlant:
         qvel[lay.root_nv:] = 0.0 if qd is None else qd
 
     def sync(self) -> ReducedState:
-        """Recompute kinematics after :meth:`set_robot` and re-estimate (p_t unchanged)."""
+        """Recompute kinematics after :meth:`set_robot` and re-estimate (p_t unchanged); the
+        servo set point (``servo_setpoint = "joint_law"``) restarts from the new joint state."""
         self._forward()
+        if self.setpoint is not None:
+            self.setpoint.start(self._q, self._qd)
         self._state = self.estimator.update(self.time)
         return self._state
 
@@ -173,7 +189,7 @@ class MujocoPlant:
             raise ValueError(f"dt = {dt!r}: must be a positive multiple of mujoco.timestep = {self.h!r}")
         m, d = self.model, self.data
         q, qd = self._q, self._qd
-        fr, pfl, servo, law = self.friction, self.pfl, self.servo, self.law
+        fr, pfl, servo, law, sp = self.friction, self.pfl, self.servo, self.law, self.setpoint
         qfrc_applied, tau_applied, smooth = d.qfrc_applied, self._tau_applied, d.qfrc_smooth
         other = self._other
         coulomb = fr is None
@@ -181,6 +197,7 @@ class MujocoPlant:
         limit2 = limit * limit
         wnum = self._warn_number
         badqacc0 = int(wnum[_BADQACC])
+        badctrl0 = int(wnum[_BADCTRL])
         law.set(command)
         tau = self.torque
         for k in range(n):
@@ -197,15 +214,23 @@ class MujocoPlant:
                     tau = pfl.torque(law.accel(tau_t, q, qd), other)
                 else:
                     tau = pfl.torque(law.accel(tau_t, q, qd), smooth)
+                if not np.vdot(tau, tau) <= limit2:    # max |τ| <= ||τ||; NaN fails too
+                    if not np.abs(tau).max() <= limit:
+                        self._torque_diverged(t0 + tau_t, tau, limit)
+                tau_applied[:] = tau
+            elif sp is not None:                            # ctrl; MuJoCo computes τ in step2
+                servo.command(sp.q, sp.qd)
+                sp.advance(law, tau_t, h)
             else:
                 q_ref, qd_ref = law.reference(tau_t)
-                tau = servo.torque(q, qd, q_ref, qd_ref)
-            if not np.vdot(tau, tau) <= limit2:    # max |τ| <= ||τ||; NaN fails too
-                if not np.abs(tau).max() <= limit:
-                    self._torque_diverged(t0 + tau_t, tau, limit)
-            tau_applied[:] = tau
+                servo.command(q_ref, qd_ref)
             mujoco.mj_step2(m, d)
-            if wnum[_BADQACC] != badqacc0:      # caught at its step, before it spreads
+            if servo is not None:
+                tau = servo.torque                          # actuator_force of this step
+                if not np.vdot(tau, tau) <= limit2:
+                    if not np.abs(tau).max() <= limit:
+                        self._torque_diverged(t0 + tau_t, tau, limit)
+            if wnum[_BADQACC] != badqacc0 or wnum[_BADCTRL] != badctrl0:   # at its step
                 self.time = t0 + tau_t
                 self._check()
             if coulomb:
@@ -233,7 +258,7 @@ class MujocoPlant:
             w = _WARNINGS[int(np.argmax(number > self._warn0))]
             raise PlantDiverged(self.time, w.name,
                                 f"MuJoCo warning, info {d.warning[w].lastinfo} (the dof for bad "
-                                "qpos/qvel/qacc)")
+                                "qpos/qvel/qacc, the actuator for bad ctrl)")
         for name, arr in (("qpos", d.qpos), ("qvel", d.qvel)):
             if not float(np.dot(arr, arr)) < 1e20:   # NaN, inf or beyond MuJoCo's 1e10 bound
                 raise PlantDiverged(self.time, name, "non-finite or beyond 1e10 in the MuJoCo state")
