@@ -535,18 +535,23 @@ def load(path: str | Path) -> Scenario:
     scenario's ``name`` defaults to the file's stem.
     """
     path = Path(path)
+    data = read_toml(path)
+    data.setdefault("name", path.stem)
+    return from_dict(data)
+
+
+def read_toml(path: Path, what: str = "scenario file") -> dict[str, Any]:
+    """The TOML file's tables; a missing, unreadable or malformed file is a ConfigError."""
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise ConfigError(f"{path}: scenario file not found") from None
+        raise ConfigError(f"{path}: {what} not found") from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read scenario file ({exc})") from None
+        raise ConfigError(f"{path}: cannot read {what} ({exc})") from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: malformed TOML ({exc})") from None
-    data.setdefault("name", path.stem)
-    return from_dict(data)
 
 
 def dumps_toml(sc: Scenario) -> str:

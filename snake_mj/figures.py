@@ -429,51 +429,44 @@ def fig_reference_velocities(record: RunRecord, robots: Sequence[int] | None = N
     return fig
 
 
+def _per_robot_error(record: RunRecord, robots: Sequence[int] | None, name: str,
+                     ylabel: str, title: str, needs_formation: bool = False) -> Figure:
+    """One error signal of every robot against time, converging to zero (Figs 9, 10)."""
+    js = _robots(record, robots)
+    fig, (ax,) = _new_figure(1)
+    values = _signal(record, name)
+    if needs_formation and record.n_robots < 2:
+        _missing(ax, f"single robot, no formation: {name}")
+    elif values is None:
+        _missing(ax, name)
+    else:
+        for j in js:
+            ax.plot(record.t, values[:, j], color=_robot_color(j), lw=_lw(j, js),
+                    label=_robot_label(record, j))
+        _final_note(ax, record, js, values, "m", 4)
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_ylabel(ylabel)
+    _legend(ax, loc="upper right")
+    _time_axis(ax)
+    _title(fig, record, title)
+    return fig
+
+
 def fig_cross_track(record: RunRecord, robots: Sequence[int] | None = None,
                     title: str | None = None) -> Figure:
     """Fig 9: cross-track errors p̄_y − y_j of every robot."""
-    js = _robots(record, robots)
-    t = record.t
-    fig, (ax,) = _new_figure(1)
-    e = _signal(record, "cross_track")
-    if e is None:
-        _missing(ax, "cross_track")
-    else:
-        for j in js:
-            ax.plot(t, e[:, j], color=_robot_color(j), lw=_lw(j, js),
-                    label=_robot_label(record, j))
-        _final_note(ax, record, js, e, "m", 4)
-    ax.axhline(0.0, color="k", lw=0.6)
-    ax.set_ylabel(r"cross-track error $\bar p_y - y_j$ [m]")
-    _legend(ax, loc="upper right")
-    _time_axis(ax)
-    _title(fig, record, title or "The cross-track errors of all snake robots converge to zero")
-    return fig
+    return _per_robot_error(record, robots, "cross_track", r"cross-track error $\bar p_y - y_j$ [m]",
+                            title or "The cross-track errors of all snake robots converge to zero")
 
 
 def fig_sync_errors(record: RunRecord, robots: Sequence[int] | None = None,
                     title: str | None = None) -> Figure:
     """Fig 10: synchronisation errors, the argument of g in (51):
     Σ_i γ_ji ((p_x^j − p_x^i) − d_ji)."""
-    js = _robots(record, robots)
-    t = record.t
-    fig, (ax,) = _new_figure(1)
-    s = _signal(record, "sync_err")
-    if record.n_robots < 2:
-        _missing(ax, "single robot, no formation: sync_err")
-    elif s is None:
-        _missing(ax, "sync_err")
-    else:
-        for j in js:
-            ax.plot(t, s[:, j], color=_robot_color(j), lw=_lw(j, js),
-                    label=_robot_label(record, j))
-        _final_note(ax, record, js, s, "m", 4)
-    ax.axhline(0.0, color="k", lw=0.6)
-    ax.set_ylabel(r"$\sum_i \gamma_{ji}\,((p_x^j - p_x^i) - d_{ji})$ [m]")
-    _legend(ax, loc="upper right")
-    _time_axis(ax)
-    _title(fig, record, title or "The synchronisation errors defined in (51) converge to zero")
-    return fig
+    return _per_robot_error(record, robots, "sync_err",
+                            r"$\sum_i \gamma_{ji}\,((p_x^j - p_x^i) - d_{ji})$ [m]",
+                            title or "The synchronisation errors defined in (51) converge to zero",
+                            needs_formation=True)
 
 
 def snapshot_indices(t: np.ndarray, n: int = N_SNAPSHOTS) -> list[int]:

@@ -29,7 +29,6 @@ from __future__ import annotations
 import json
 import math
 import platform
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -60,12 +59,7 @@ class Case:
 def load_case(path: str | Path) -> Case:
     """Read a regression case: a scenario TOML plus a ``[regression]`` table."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise cfg.ConfigError(f"{path}: regression scenario not found") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise cfg.ConfigError(f"{path}: malformed TOML ({exc})") from None
+    data = cfg.read_toml(path, "regression scenario")
     reg = data.pop("regression", None)
     if not isinstance(reg, dict):
         raise cfg.ConfigError(f"{path}: regression: missing [regression] table with plant = ...")
