@@ -165,16 +165,33 @@ def _run_with_outputs(args, sc: cfg.Scenario, plant: str, out_dir: Path) -> int:
     opts = OutputOptions(rrd=args.rrd, video=args.video, figures=args.figures, camera=args.camera,
                          fps=args.fps, size=_video_size(args.size))
     controller = make_controller(sc)  # a user's controller that fails to load is bad input
+    video = None
+    if opts.video:  # drawn while the run goes, by a worker process; closed by write_outputs
+        from .sinks.video import VideoStream
+        try:  # the run never waits for it when files follow: its backlog is drawn meanwhile
+            video = VideoStream(sc, Path(out_dir) / "video.mp4", fps=opts.fps,
+                                width=opts.size[0], height=opts.size[1], camera=opts.camera,
+                                max_lag=None if opts.rrd or opts.figures else 1.0)
+        except ValueError as exc:
+            raise cfg.ConfigError(f"video: {exc}") from None
     out = prepare_dir(out_dir)
     code = EXIT_OK
-    with progress_bar(sc.simulation.duration, enabled=not args.quiet) as progress:
-        try:
-            record = simulate(sc, plant=plant, controller=controller, progress=progress)
-        except RunFailed as exc:
-            record, code = exc.record, EXIT_FAILED
-    if code != EXIT_OK:
-        print(f"snake-mj: run failed: {record.meta['failure']}; writing what ran", file=sys.stderr)
-    metrics, written = write_outputs(record, out, opts)
+    try:
+        if video is not None:
+            video.start()
+        with progress_bar(sc.simulation.duration, enabled=not args.quiet) as progress:
+            try:
+                record = simulate(sc, plant=plant, controller=controller, progress=progress,
+                                  observers=[video] if video is not None else ())
+            except RunFailed as exc:
+                record, code = exc.record, EXIT_FAILED
+        if code != EXIT_OK:
+            print(f"snake-mj: run failed: {record.meta['failure']}; writing what ran",
+                  file=sys.stderr)
+        metrics, written = write_outputs(record, out, opts, video=video)
+    finally:
+        if video is not None:
+            video.abort()  # nothing once closed; on any error: no worker, no partial file
     if not args.quiet:
         print(summary_table(metrics))
         print(f"wrote {out}/:")

@@ -66,12 +66,21 @@ class OutputOptions:
     size: tuple[int, int] = (640, 480)
 
 
-def write_outputs(record: RunRecord, out_dir: Path, opts: OutputOptions) -> tuple[dict, list[Path]]:
+def write_outputs(record: RunRecord, out_dir: Path, opts: OutputOptions, *,
+                  video=None) -> tuple[dict, list[Path]]:
     """Feed every requested sink from the one record; return (metrics, written paths).
 
     A run that did not complete (divergence, Ctrl-C) still gets its metrics, arrays,
     recording and figures; its video is skipped (no half-run video under the final name).
+
+    ``video``: a :class:`~snake_mj.sinks.video.VideoStream` that watched the run (rendering
+    during it); it is closed last, so that its last frames are drawn while the other files
+    are written (aborted for a run that did not complete). Without one the video is rendered
+    from the record.
     """
+    complete = record.meta.get("completed", True)
+    if video is not None and not (opts.video and complete):
+        video.abort()  # no video for this run: stop the worker before writing the rest
     metrics = write_run(record, out_dir)
     written = [out_dir / n for n in ("metrics.json", "timeseries.npz", "scenario.toml")]
     if opts.rrd:
@@ -81,10 +90,12 @@ def write_outputs(record: RunRecord, out_dir: Path, opts: OutputOptions) -> tupl
         from .figures import plot_run
         written.extend(plot_run(record, out_dir / "figures"))
     if opts.video:
-        if record.meta.get("completed", True):
+        if not complete:
+            print("snake-mj: video skipped: the run did not complete", file=sys.stderr)
+        elif video is not None:
+            written.append(video.close())
+        else:
             from .sinks.video import write_video
             written.append(write_video(record, out_dir / "video.mp4", fps=opts.fps,
                                        width=opts.size[0], height=opts.size[1], camera=opts.camera))
-        else:
-            print("snake-mj: video skipped: the run did not complete", file=sys.stderr)
     return metrics, written

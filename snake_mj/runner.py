@@ -10,8 +10,9 @@ from __future__ import annotations
 import importlib
 import math
 import time as _time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import fields
+from typing import NamedTuple
 
 import numpy as np
 
@@ -103,9 +104,27 @@ class _Recorder:
         return out
 
 
+class Sample(NamedTuple):
+    """One recorded control step, as :func:`simulate` hands it to its observers.
+
+    Observers read it and must not change it: the arrays are the ones the record keeps."""
+
+    k: int
+    """Step index (the record's row)."""
+    t: float
+    """Time [s], ``k * dt``."""
+    state: ReducedState
+    output: ControlOutput
+    u_bar: np.ndarray
+    """(R, N-1) joint accelerations of the command at this sample."""
+    extra: dict[str, np.ndarray]
+    """Plant signals recorded with the sample: ``link_pose`` (R, N, 3) on MuJoCo."""
+
+
 def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
              controller: Controller | None = None, duration: float | None = None,
-             progress: Callable[[float, float], None] | None = None) -> RunRecord:
+             progress: Callable[[float, float], None] | None = None,
+             observers: Iterable[Callable[[Sample], None]] = ()) -> RunRecord:
     """Run ``scenario`` in closed loop and return the record.
 
     Args:
@@ -114,6 +133,11 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
       controller: defaults to the scenario's controller (the paper's).
       duration: overrides ``scenario.simulation.duration`` [s].
       progress: called as ``progress(t, wall_s)`` about every simulated second.
+      observers: each called as ``observer(sample)`` with every :class:`Sample` as it is
+        recorded, in order, from the loop itself (e.g.
+        :class:`snake_mj.sinks.video.VideoStream`); keep them quick. An exception from one
+        propagates (the plant is closed first); a KeyboardInterrupt ends the run as Ctrl-C
+        does.
 
     Raises:
       RunFailed: the plant diverged, the controller produced non-finite values, or the run was
@@ -125,6 +149,7 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
     dt = scenario.simulation.dt
     duration = scenario.simulation.duration if duration is None else duration
     n_steps = int(round(duration / dt))
+    observers = tuple(observers)
     rec = _Recorder()
     state = plant.reset()
     controller.reset(state)
@@ -142,7 +167,12 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
                 bad = state.is_finite()
                 signal = f"reduced state {bad}" if bad else "controller joint command"
                 raise PlantDiverged(t, signal, "non-finite value")
-            rec.add(state, out, u_bar, {"link_pose": link_poses()} if link_poses else {})
+            extra = {"link_pose": link_poses()} if link_poses else {}
+            rec.add(state, out, u_bar, extra)
+            if observers:
+                sample = Sample(k, t, state, out, u_bar, extra)
+                for observe in observers:
+                    observe(sample)
             if k == n_steps:
                 break
             plant.step(out.command, dt)

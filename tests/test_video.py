@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -260,3 +261,188 @@ def test_full_triangle_video(formation_run, tmp_path, gl_ready):
     out = video.write_video(formation_run, tmp_path / "triangle.mp4")
     meta, frames = _decode(out)
     assert frames.shape == (1801, 480, 640, 3)
+
+
+# --------------------------------------------------------------------------------------------
+# Streaming: the video drawn while the run goes (VideoStream), the runner's observers
+# --------------------------------------------------------------------------------------------
+
+
+def _group_alive(pgid):
+    """Processes (not zombies) of process group ``pgid``."""
+    out = []
+    for stat in os.listdir("/proc"):
+        if not stat.isdigit():
+            continue
+        try:
+            with open(f"/proc/{stat}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            out.append(int(stat))
+    return out
+
+
+def _streamed(scenario, path, duration, plant="simplified", **kw):
+    kw = {"fps": FPS, "width": W, "height": H, **kw}
+    with video.VideoStream(scenario, path, duration=duration, **kw) as stream:
+        record = simulate(scenario, plant=plant, duration=duration, observers=[stream])
+        assert stream.close() == path
+    return record, stream
+
+
+def test_observers_see_every_sample(paper_formation):
+    seen = []
+    record = simulate(paper_formation, plant="simplified", duration=0.5,
+                      observers=[seen.append, lambda s: None])
+    assert [s.k for s in seen] == list(range(len(record.t)))
+    assert np.array_equal([s.t for s in seen], record.t)
+    assert np.array_equal(np.stack([s.state.px for s in seen]), record["px"])
+    assert np.array_equal(np.stack([s.u_bar for s in seen]), record["u_bar"])
+    assert all(s.extra == {} for s in seen)  # the simplified plant has no link poses
+
+
+def test_picker_is_nearest():
+    """Samples one at a time pick what _nearest picks from the whole record."""
+    for dt, fps, n in [(0.01, 30, 301), (0.01, 10, 57), (0.03, 7, 40), (0.002, 24, 1001),
+                       (0.1, 30, 5), (0.05, 20, 1)]:
+        t = np.arange(n) * dt
+        for grid in (lambda i: i / fps, lambda i: i * video.TRAIL_DT):
+            picker, got, prev_t, prev = video._Picker(grid), [], None, None
+            for j, tj in enumerate(t):
+                picker.pick(tj, prev_t, prev, j, got)
+                prev_t, prev = tj, j
+            times = np.array([grid(i) for i, _ in got])
+            assert np.array_equal([j for _, j in got], video._nearest(t, times))
+            assert grid(len(got)) > t[-1]  # every grid time up to the end was decided
+
+
+def test_track_camera_streamed_equals_whole(spread_run):
+    """The camera of each frame, decided as frames come, is exactly the whole run's."""
+    scene = video.VideoScene(spread_run, fps=FPS, width=W, height=H, camera="track")
+    cm = np.stack([spread_run["px"], spread_run["py"]], -1)[video._nearest(spread_run.t,
+                                                                           scene.times)]
+    planner, plans = video._TrackPlanner(FPS, W / H), []
+    for k in range(scene.n_frames):
+        planner.push(scene.poses[k], video._frame_centre(cm[k], scene.poses[k]))
+        got = planner.ready()
+        assert all(j <= k - 3 * FPS for j, _, _ in got)  # 3 s of look-ahead
+        plans += got
+    planner.end()
+    plans += planner.ready()
+    assert [k for k, _, _ in plans] == list(range(scene.n_frames))
+    assert np.array_equal(np.array([p[1] for p in plans]), scene.camera.lookat)
+    assert np.array_equal(np.array([p[2] for p in plans]), scene.camera.distance)
+
+
+@pytest.mark.parametrize("camera", video.CAMERAS)
+def test_streamed_video_equals_post_rendered(paper_formation, gl_ready, tmp_path, camera):
+    out = tmp_path / "streamed.mp4"
+    record, stream = _streamed(paper_formation, out, 3.0, camera=camera)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["streamed.mp4"]  # no .part left
+    assert stream.stats["done_s"] > 0 and _group_alive(stream.pid) == []
+    meta, frames = _decode(out)
+    assert meta["fps"] == pytest.approx(FPS) and tuple(meta["size"]) == (W, H)
+    assert frames.shape == (len(video.frame_times(3.0, FPS)), H, W, 3) == (31, H, W, 3)
+    assert stream.frames_sent == 31
+    _, post = _decode(video.write_video(record, tmp_path / "post.mp4", fps=FPS, width=W,
+                                        height=H, camera=camera))
+    # the same frames (bit for bit where the link poses are: a simplified run's links are
+    # placed per sample while streaming, from the whole record afterwards)
+    assert np.abs(frames.astype(int) - post.astype(int)).mean() < 0.5
+    assert np.abs(frames[-1].astype(int) - frames[0].astype(int)).mean() > 1.0  # it moves
+
+
+def test_streamed_mujoco_video(paper_formation, gl_ready, tmp_path):
+    """A MuJoCo run streams its recorded link poses: the same file as afterwards."""
+    out = tmp_path / "mj.mp4"
+    record, stream = _streamed(paper_formation, out, 1.0, plant="mujoco", fps=5)
+    post = video.write_video(record, tmp_path / "post.mp4", fps=5, width=W, height=H)
+    assert out.read_bytes() == post.read_bytes()
+
+
+def test_stream_paces_the_run(paper_formation, gl_ready, tmp_path):
+    """The run waits for a worker more than ``max_lag`` behind the look-ahead it needs (here
+    one still starting: the simplified run is much faster), never with ``max_lag=None``."""
+    for lag, waits in ((0.0, True), (None, False)):
+        out = tmp_path / f"v{lag}.mp4"
+        _, stream = _streamed(paper_formation, out, 8.0, max_lag=lag)
+        assert (stream.waited_s > 0) == waits
+        assert stream.stats["drawn_at_end"] >= (81 - 3 * FPS - 3 if waits else 0)
+        assert _decode(out)[1].shape == (81, H, W, 3)
+
+
+@pytest.mark.parametrize("kind", ["diverge", "interrupt"])
+def test_failed_run_stream_leaves_nothing(paper_formation, gl_ready, tmp_path, monkeypatch,
+                                          kind):
+    """A run that fails while the worker is encoding: no file, no process left."""
+    from snake_mj.plants.base import PlantDiverged
+    from snake_mj.plants.simplified import SimplifiedPlant
+    from snake_mj.runner import RunFailed
+
+    out = tmp_path / "video.mp4"
+    part = video.part_path(out)
+    original = SimplifiedPlant.step
+
+    def step(self, command, dt):
+        if self.time >= 5.0:
+            for _ in range(300):  # until the worker has started encoding
+                if part.exists():
+                    break
+                time.sleep(0.05)
+            assert part.exists()
+            if kind == "diverge":
+                raise PlantDiverged(self.time, "test signal", "forced")
+            raise KeyboardInterrupt
+        return original(self, command, dt)
+
+    monkeypatch.setattr(SimplifiedPlant, "step", step)
+    stream = video.VideoStream(paper_formation, out, fps=FPS, width=W, height=H, duration=8.0)
+    with pytest.raises(RunFailed, match="test signal" if kind == "diverge" else "interrupted"):
+        with stream:
+            simulate(paper_formation, plant="simplified", duration=8.0, observers=[stream])
+    assert stream.frames_sent > 0
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(ProcessLookupError):
+        os.kill(stream.pid, 0)
+    assert _group_alive(stream.pid) == []  # the worker's ffmpeg is gone too
+    stream.abort()  # again: nothing happens
+
+
+def test_stream_encoder_failure(paper_formation, gl_ready, tmp_path, monkeypatch):
+    fake = tmp_path / "ffmpeg"
+    fake.write_text("#!/bin/sh\necho 'no encoder here' >&2\nexit 3\n")
+    fake.chmod(0o755)
+    monkeypatch.setenv("SNAKE_MJ_FFMPEG", str(fake))
+    out = tmp_path / "v.mp4"
+    with pytest.raises(RuntimeError, match="no encoder here"):
+        _streamed(paper_formation, out, 4.0)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ffmpeg"]
+
+
+def test_bgr_frames_are_rgb_reversed(short_run):
+    scene = video.VideoScene(short_run, fps=1, width=W + 2, height=H)  # rows not 4-aligned
+    with video.Offscreen(scene.model, W + 2, H) as off:
+        rgb = off.draw(scene.scene, scene.pose(2)).copy()
+        bgr = off.draw(scene.scene, scene.pose(2), bgr=True).copy()
+    assert np.array_equal(bgr, rgb[..., ::-1])
+
+
+def test_cli_streams_the_video(tmp_path, gl_ready, monkeypatch):
+    """``snake-mj run --video`` draws the video during the run, not from the record after."""
+    from snake_mj import cli
+
+    def no_post_render(*a, **k):
+        raise AssertionError("write_video called")
+
+    monkeypatch.setattr(video, "write_video", no_post_render)
+    out = tmp_path / "run"
+    config = os.path.join(os.path.dirname(__file__), "..", "experiments", "paper_formation.toml")
+    assert cli.main(["run", config, "--duration", "2", "--out", str(out), "--quiet",
+                     "--no-rrd", "--no-figures", "--size", f"{W}x{H}", "--fps", "10"]) == 0
+    meta, frames = _decode(out / "video.mp4")
+    assert frames.shape == (21, H, W, 3)
+    assert not list(out.glob("*.part*"))
+    assert cli.main(["run", config, "--duration", "1", "--out", str(out), "--quiet",
+                     "--size", "161x120"]) == 2  # odd width: bad input, before the run
