@@ -1146,6 +1146,15 @@ def part_path(path: str | Path) -> Path:
     return path.with_name(f"{path.stem}.part{path.suffix or '.mp4'}")
 
 
+def _discard(enc: "_Encoder | None", part: Path, exc: BaseException) -> None:
+    """After a failed encode: stop ffmpeg, remove the partial file, and when ffmpeg itself
+    failed raise the error with what it said (otherwise the caller re-raises ``exc``)."""
+    said = enc.abort() if enc is not None else ""
+    part.unlink(missing_ok=True)
+    if isinstance(exc, _EncoderError) and said:
+        raise _EncoderError(f"{exc}; {enc.ffmpeg} said: {said}") from exc
+
+
 class _EncoderError(RuntimeError):
     """ffmpeg stopped taking frames."""
 
@@ -1337,10 +1346,7 @@ def write_video(record: RunRecord, path: str | Path, *, fps: float = 30, width: 
         enc.finish()
         os.replace(part, path)
     except BaseException as exc:
-        said = enc.abort() if started else ""
-        part.unlink(missing_ok=True)
-        if isinstance(exc, _EncoderError) and said:
-            raise _EncoderError(f"{exc}; {enc.ffmpeg} said: {said}") from exc
+        _discard(enc if started else None, part, exc)
         raise
     finally:
         frames.close()
@@ -1851,10 +1857,7 @@ def _stream(reader: _Reader, cfg: dict, msgs: list, stats: dict, report=None) ->
             pass
         return done
     except BaseException as exc:
-        said = enc.abort() if started else ""
-        part.unlink(missing_ok=True)
-        if isinstance(exc, _EncoderError) and said:
-            raise _EncoderError(f"{exc}; {cfg['ffmpeg']} said: {said}") from exc
+        _discard(enc if started else None, part, exc)
         raise
     finally:
         if off is not None:
