@@ -60,8 +60,8 @@ class JointCommand:
     RK4 stage, every MuJoCo physics step) on the reference's third-order Taylor extension over
     the period (τ = time into the period), as a joint servo loop runs faster than the planner
     on a real robot. Holding ū, or the feedforward φ̈_ref, over the period instead makes an
-    error that grows with the period: at 10 ms and λ̇ ≈ 10 rad/s a held φ̈_ref leaves a 2.4 mm
-    (5 % of α) joint error; the jerk term brings it to about 0.1 mm.
+    error that grows with the period (README "Choices the paper leaves open" gives the joint
+    errors with and without the jerk term).
 
     Attributes:
       phi_ref: (R, N-1) joint reference φ_ref [m].

@@ -1,12 +1,9 @@
 """The paper's controller, unchanged, in closed loop with the MuJoCo plant.
 
 Transfer setting: θ̇_ref and θ̈_ref from the θ_ref reference filter
-(``guidance.reference_derivatives = "filter"``). With the default "model" derivatives the
-controller differentiates the LOS law through the simplified model evaluated on the
-estimated state; on the rotational snake the estimated θ, v_θ and v_n sway at the gait
-frequency (±0.14 rad, ±1.3 rad/s, ±0.03 m/s at λ̇ = 9 rad/s, where the simplified model has
-none), the model derivatives rectify that sway into a heading bias and the robots settle
-0.6-0.7 m off their paths.
+(``guidance.reference_derivatives = "filter"``, the default). README "Transfer" says, with
+numbers from experiments/readme_numbers.py, why the "model" derivatives leave robots 1 and 3
+of the triangle far off their paths on MuJoCo.
 """
 
 from __future__ import annotations

@@ -149,14 +149,17 @@ class PaperController:
 class OpenLoopGait:
     """The gait (10) at a fixed frequency ω with joint control (12): no heading or speed control.
 
-    λ = ω t, φ_o = 0. Used by ``snake-mj gait`` to measure what a gait does on a plant.
+    λ = ω t and a constant joint offset φ_o [m] (0 by default; a constant φ_o turns the snake,
+    which measures a plant's turning gain). Used by ``snake-mj gait`` to measure what a gait
+    does on a plant.
     """
 
-    def __init__(self, scenario: Scenario, *, omega: float):
+    def __init__(self, scenario: Scenario, *, omega: float, phi_o: float = 0.0):
         self.scenario = scenario
         self.omega = float(omega)
         self._phases = gait_phases(scenario.robot.n_links - 1, scenario.gait.phase_shift)
         self._zero = np.zeros(scenario.n_robots)
+        self._phi_o = np.full(scenario.n_robots, float(phi_o))
 
     def reset(self, state: ReducedState) -> None:
         pass
@@ -166,7 +169,7 @@ class OpenLoopGait:
         lam = np.full(state.n_robots, self.omega * t)
         lam_dot = np.full(state.n_robots, self.omega)
         S, C = gait_vectors(lam, sc.gait.amplitude, self._phases)
-        zero = self._zero
-        refs = gait_reference(S, C, lam_dot, zero, zero, zero, zero, zero)
+        zero, phi_o = self._zero, self._phi_o
+        refs = gait_reference(S, C, lam_dot, zero, phi_o, zero, zero, zero)
         return ControlOutput(JointCommand(*refs, sc.gains.k_p, sc.gains.k_d),
-                             {"lambda": lam, "lambda_dot": lam_dot, "phi_o": zero})
+                             {"lambda": lam, "lambda_dot": lam_dot, "phi_o": phi_o})
