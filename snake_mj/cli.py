@@ -91,6 +91,12 @@ def build_parser() -> argparse.ArgumentParser:
     rg.add_argument("--update", action="store_true",
                     help="rewrite the baseline (with measured tolerances) and print the diff")
     rg.add_argument("--all", action="store_true", help="list every metric, not only failures")
+    rg.add_argument("--lenient", action="store_true",
+                    help="let improvements of error metrics pass (local use; CI fails on them)")
+    rg.add_argument("--check-tolerances", action="store_true",
+                    help="re-measure the tolerances (two extra runs per case) and fail when a "
+                    "committed one differs from its re-measured value by more than "
+                    "snake_mj.regress.DRIFT_FACTOR")
 
     tr = sub.add_parser("transfer", help="run a scenario on both plants and compare")
     tr.add_argument("config", type=Path)
@@ -281,6 +287,16 @@ def cmd_regress(args) -> int:
         directory = experiments_dir() / "regression"
     baseline_path = args.baseline or directory / "baseline.json"
     cases = regress.load_cases(directory, args.only)
+    if args.update and (args.check_tolerances or args.lenient):
+        raise cfg.ConfigError("--update: cannot be combined with --check-tolerances or --lenient")
+    if args.check_tolerances:
+        rows = regress.check_tolerances(cases, regress.load_baseline(baseline_path))
+        print(regress.tolerance_table(rows))
+        if any(r.failed for r in rows):
+            print("snake-mj: regression: committed tolerances drifted from their measurement; "
+                  "re-measure them with --update", file=sys.stderr)
+            return EXIT_FAILED
+        return EXIT_OK
     if args.update:
         old = regress.load_baseline(baseline_path) if baseline_path.exists() else None
         new = regress.make_baseline(cases)
@@ -293,12 +309,10 @@ def cmd_regress(args) -> int:
         print(f"wrote {baseline_path}")
         return EXIT_OK
     baseline = regress.load_baseline(baseline_path)
-    rows = regress.check(cases, baseline)
+    rows = regress.check(cases, baseline, lenient=args.lenient)
     print(regress.table(rows, all_rows=args.all))
-    failed = [r for r in rows if r.failed]
-    if failed:
-        names = ", ".join(sorted({f"{r.case}:{r.metric}" for r in failed}))
-        print(f"snake-mj: regression: {names}", file=sys.stderr)
+    if any(r.failed for r in rows):
+        print("snake-mj: regression:\n" + regress.failure_message(rows), file=sys.stderr)
         return EXIT_FAILED
     return EXIT_OK
 

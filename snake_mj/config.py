@@ -98,7 +98,7 @@ class GuidanceConfig:
     states; ``"model"`` differentiates (14) analytically through the simplified model's
     d p̄_y/dt and d² p̄_y/dt² evaluated on the reduced state. "filter" is the default because it
     transfers: on a rotational snake the estimated v_θ and v_n sway with the gait, and "model"
-    turns that sway into a gait-frequency φ_o of nearly the gait's amplitude (README)."""
+    leaves a heading bias there (README "Transfer" says why)."""
     derivative_filter_omega: float = 2.0
     """Natural frequency of the θ_ref reference model when ``reference_derivatives="filter"`` [rad/s]."""
     vt_min: float = 0.05
@@ -172,6 +172,9 @@ class SimulationConfig:
     hold) on both plants. The simplified plant is integrated with ``integrator`` at this step."""
     integrator: str = "rk4"
     """Integrator of the simplified plant over one control period: ``"rk4"`` or ``"euler"``."""
+    substeps: int = 1
+    """RK4 steps per control period on the simplified plant [-] (the MuJoCo plant's step is
+    ``mujoco.timestep``)."""
     seed: int = 0
     """Seed recorded with the run (the simulation itself is deterministic)."""
 
@@ -293,6 +296,7 @@ _RANGES: dict[str, tuple[float, float, bool, bool]] = {
     "simulation.duration": (0.0, 1e6, False, True),
     "simulation.dt": (0.0, 1.0, False, True),
     "simulation.seed": (0, 2**32 - 1, True, True),
+    "simulation.substeps": (1, 1000, True, True),
     "mujoco.timestep": (0.0, 0.1, False, True),
     "mujoco.link_radius": _POSITIVE,
     "mujoco.joint_map_length": _NONNEG,

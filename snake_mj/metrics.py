@@ -18,7 +18,7 @@ from .record import RunRecord
 FINAL_KEYS = ("px", "py", "theta", "vt", "vt_ref", "lambda_dot", "phi_o", "cross_track",
               "pt_err", "sync_err")
 RMS_KEYS = ("joint_err", "heading_err", "cross_track", "vt_err", "sync_err")
-MEAN_KEYS = ("vt", "cross_track", "sync_err")
+MEAN_KEYS = ("vt", "cross_track", "sync_err", "lambda_dot", "phi_o", "pt_err")
 WINDOW_S = 10.0
 """Length of the final window of the rms_last_10s / mean_last_10s statistics [s]."""
 JOINT_SETTLE_S = 5.0

@@ -6,22 +6,33 @@ A regression *case* is an ordinary scenario TOML with one extra table::
     plant = "mujoco"          # or "simplified"
 
 The baseline file (JSON) holds, for every case, every metric of the metrics.json contract
-(flattened as in :func:`snake_mj.transfer.flatten`) with a tolerance, and the package versions
-it was made with. :func:`check` runs the cases and compares.
+(flattened as in :func:`snake_mj.transfer.flatten`) with its tolerance, how that tolerance was
+measured, whether the metric is gated, and the package versions it was made with.
+:func:`check` runs the cases and compares; :func:`check_tolerances` re-measures the
+tolerances and compares them with the committed ones.
 
-Tolerances are measured, not chosen (see README "Regression baselines"): when a baseline is
+Tolerances are measured, not chosen (README "Regression baselines"): when a baseline is
 written, each case also runs
 
-* with the control period and the physics step halved: ``abs_tol`` is twice the change this
-  makes (what a step-size or integrator change on another platform may move);
+* with the integration step halved (MuJoCo's physics step, or two RK4 steps per control period
+  on the simplified plant; the control period, part of the controller, unchanged):
+  ``abs_tol`` is twice the change this makes (what a change of step size or integrator
+  details may move), at least 1e-9;
 * with the initial tangential velocity perturbed by one part in 10¹⁰: ``rel_tol`` is twice the
   relative change this makes (how far round-off differences between platforms, BLAS or compilers
   can be amplified by the closed loop), at least 1e-6.
 
-A metric passes when ``|now - baseline| <= abs_tol + rel_tol·|baseline|``; for error metrics
-(``rms_last_10s``, ``max_abs``, errors' final and mean values, compared in magnitude) only a
-worsening fails, an improvement is reported as such. Everything else (positions, speeds, λ̇)
-fails on a change in either direction.
+A metric moves when ``|now - baseline| > abs_tol + rel_tol·|baseline|``. The gate is a
+ratchet: a move in either direction fails. An error metric (``rms_last_10s``, ``max_abs``,
+errors' final and mean values, compared in magnitude) that grew is REGRESSED; one that shrank is
+IMPROVED, which also fails until ``--update`` accepts it (an error metric that drops for no
+reason is a broken metric as often as a better controller); any other metric that moved is
+CHANGED. ``lenient=True`` (``--lenient``) lets improvements pass, for local use.
+
+A metric whose tolerance exceeds half its magnitude (and the round-off floor) constrains
+nothing: typically the final sample of a signal that swings with the gait. Such metrics are
+recorded but not gated (``"gated": false`` with the reason); the windowed statistics
+(``mean_last_10s``, ``rms_last_10s``) are what holds those signals.
 """
 
 from __future__ import annotations
@@ -44,6 +55,20 @@ ERROR_KEYS = ("cross_track", "pt_err", "sync_err", "joint_err", "heading_err", "
 REL_FLOOR = 1e-6
 ABS_FLOOR = 1e-9
 PERTURBATION = 1e-10
+TOL_FACTOR = 2.0
+"""Tolerance = TOL_FACTOR x the measured change (both tolerances)."""
+GATE_FRACTION = 0.5
+"""A metric whose tolerance exceeds GATE_FRACTION x |value| (and REL_FLOOR) is not gated."""
+DRIFT_FACTOR = 1.25
+"""check_tolerances fails when a committed tolerance differs from the re-measured one by more
+than this factor either way (wider: the gate lets regressions through; narrower: it flakes)."""
+TOLERANCE_RULE = {
+    "abs_tol": f"{TOL_FACTOR:g} x |metric(integration step halved: mujoco.timestep / 2, or "
+               f"simulation.substeps x 2 on the simplified plant) - metric|, at least {ABS_FLOOR:g}",
+    "rel_tol": f"{TOL_FACTOR:g} x |metric(vt0 perturbed by {PERTURBATION:g}) - metric| / |metric|, "
+               f"at least {REL_FLOOR:g}",
+    "gated": f"not when abs_tol + rel_tol |value| > {GATE_FRACTION:g} |value| and > {REL_FLOOR:g}",
+}
 
 
 @dataclass(frozen=True)
@@ -110,8 +135,8 @@ def run_metrics(case: Case, scenario: cfg.Scenario | None = None) -> dict[str, f
 
 def _variants(case: Case) -> tuple[cfg.Scenario, cfg.Scenario]:
     sc = case.scenario
-    fine = sc.replace(**{"simulation.dt": sc.simulation.dt / 2,
-                         "mujoco.timestep": sc.mujoco.timestep / 2})
+    fine = sc.replace(**({"mujoco.timestep": sc.mujoco.timestep / 2} if case.plant == "mujoco"
+                         else {"simulation.substeps": 2 * sc.simulation.substeps}))
     robots = [cfg.to_dict(rb) for rb in sc.formation.robots]
     for rb in robots:
         rb["vt0"] = rb["vt0"] * (1.0 + PERTURBATION) + PERTURBATION
@@ -119,27 +144,45 @@ def _variants(case: Case) -> tuple[cfg.Scenario, cfg.Scenario]:
     return fine, perturbed
 
 
+def measure_case(case: Case) -> dict[str, dict[str, Any]]:
+    """Run a case three times (nominal, half step, perturbed): every metric with its measured
+    tolerances and gate (see the module docstring)."""
+    nominal = run_metrics(case)
+    fine_sc, pert_sc = _variants(case)
+    fine, pert = run_metrics(case, fine_sc), run_metrics(case, pert_sc)
+    metrics = {}
+    for key, value in nominal.items():
+        if value is None:
+            metrics[key] = {"value": None, "abs_tol": 0.0, "rel_tol": 0.0, "gated": True,
+                            "measured": {}}
+            continue
+        d_step = abs(fine[key] - value) if fine.get(key) is not None else 0.0
+        d_pert = abs(pert[key] - value) / abs(value) if (pert.get(key) is not None and value) else 0.0
+        ref = {"value": value, "abs_tol": max(TOL_FACTOR * d_step, ABS_FLOOR),
+               "rel_tol": max(TOL_FACTOR * d_pert, REL_FLOOR),
+               "measured": {"half_step_change": d_step, "perturbed_rel_change": d_pert}}
+        tol = _tolerance(ref)
+        ref["gated"] = not (tol > GATE_FRACTION * abs(value) and tol > REL_FLOOR)
+        if not ref["gated"]:
+            ref["why_not_gated"] = (f"tolerance {tol:.3g} > {GATE_FRACTION:g} x |{value:.3g}|: "
+                                    "this sample moves with the gait phase")
+        metrics[key] = ref
+    return metrics
+
+
 def make_baseline(cases: list[Case], progress=print) -> dict[str, Any]:
-    """Run each case three times (nominal, fine step, perturbed) and derive tolerances."""
-    out: dict[str, Any] = {"versions": versions(), "cases": {}}
+    """The baseline of ``cases``: :func:`measure_case` for each, with the tolerance rule and
+    the versions it was made with."""
+    out: dict[str, Any] = {"versions": versions(), "tolerance_rule": TOLERANCE_RULE, "cases": {}}
     for case in cases:
         progress(f"baseline {case.name} ({case.plant}): nominal, half step, perturbed")
-        nominal = run_metrics(case)
-        fine_sc, pert_sc = _variants(case)
-        fine, pert = run_metrics(case, fine_sc), run_metrics(case, pert_sc)
-        metrics = {}
-        for key, value in nominal.items():
-            if value is None:
-                metrics[key] = {"value": None, "abs_tol": 0.0, "rel_tol": 0.0}
-                continue
-            d_step = abs((fine.get(key) or 0.0) - value) if fine.get(key) is not None else 0.0
-            d_pert = abs((pert.get(key) or 0.0) - value) if pert.get(key) is not None else 0.0
-            rel = 2.0 * d_pert / abs(value) if value != 0 else 0.0
-            metrics[key] = {"value": value, "abs_tol": max(2.0 * d_step, ABS_FLOOR),
-                            "rel_tol": max(rel, REL_FLOOR)}
         out["cases"][case.name] = {"plant": case.plant, "scenario": str(case.path.name),
-                                   "metrics": metrics}
+                                   "metrics": measure_case(case)}
     return out
+
+
+def _tolerance(ref: dict[str, Any]) -> float:
+    return ref["abs_tol"] + ref["rel_tol"] * (abs(ref["value"]) if ref["value"] is not None else 0.0)
 
 
 def versions() -> dict[str, str]:
@@ -166,11 +209,13 @@ class Row:
     baseline: float | None
     now: float | None
     tolerance: float
-    verdict: str  # "ok", "improved", "REGRESSED", "CHANGED", "NEW", "MISSING"
+    verdict: str
+    """"ok", "not gated", "REGRESSED", "IMPROVED", "CHANGED", "NEW", "MISSING", or
+    "improved" (an improvement let through by the lenient mode)."""
 
     @property
     def failed(self) -> bool:
-        return self.verdict in ("REGRESSED", "CHANGED", "MISSING")
+        return self.verdict in ("REGRESSED", "IMPROVED", "CHANGED", "MISSING")
 
     @property
     def change(self) -> float | None:
@@ -179,28 +224,38 @@ class Row:
         return self.now - self.baseline
 
 
-def compare_case(name: str, baseline: dict[str, Any], now: dict[str, float | None]) -> list[Row]:
+def compare_case(name: str, baseline: dict[str, Any], now: dict[str, float | None], *,
+                 lenient: bool = False) -> list[Row]:
+    """One Row per baseline metric of case ``name`` (see the module docstring for verdicts)."""
     rows = []
     for key, ref in baseline["metrics"].items():
         b = ref["value"]
         n = now.get(key)
-        tol = ref["abs_tol"] + ref["rel_tol"] * (abs(b) if b is not None else 0.0)
+        tol = _tolerance(ref)
         if b is None and n is None:
             verdict = "ok"
         elif n is None or (isinstance(n, float) and not math.isfinite(n)):
             verdict = "MISSING"
         elif b is None:
             verdict = "NEW"
+        elif not ref.get("gated", True):
+            verdict = "not gated"
         elif key.rsplit(".", 1)[-1] in ERROR_KEYS:
             diff = abs(n) - abs(b)
-            verdict = "REGRESSED" if diff > tol else ("improved" if diff < -tol else "ok")
+            if diff > tol:
+                verdict = "REGRESSED"
+            elif diff < -tol or abs(n - b) > tol:  # smaller, or the sign flipped
+                verdict = "improved" if lenient and diff < -tol else (
+                    "IMPROVED" if diff < -tol else "CHANGED")
+            else:
+                verdict = "ok"
         else:
             verdict = "CHANGED" if abs(n - b) > tol else "ok"
         rows.append(Row(name, key, b, n, tol, verdict))
     return rows
 
 
-def check(cases: list[Case], baseline: dict[str, Any]) -> list[Row]:
+def check(cases: list[Case], baseline: dict[str, Any], *, lenient: bool = False) -> list[Row]:
     """Run the cases and compare them with the baseline; a case absent from it fails."""
     rows: list[Row] = []
     for case in cases:
@@ -208,8 +263,58 @@ def check(cases: list[Case], baseline: dict[str, Any]) -> list[Row]:
         if ref is None:
             rows.append(Row(case.name, "(case)", None, None, 0.0, "MISSING"))
             continue
-        rows.extend(compare_case(case.name, ref, run_metrics(case)))
+        rows.extend(compare_case(case.name, ref, run_metrics(case), lenient=lenient))
     return rows
+
+
+def failure_message(rows: list[Row]) -> str:
+    """One line per failed metric: case:metric and what to do."""
+    hint = {"REGRESSED": "worse than the baseline",
+            "IMPROVED": "better than the baseline: if that is intended, run --update to accept",
+            "CHANGED": "moved beyond tolerance", "MISSING": "no longer produced"}
+    return "\n".join(f"{r.case}:{r.metric} {r.verdict.lower()} ({hint[r.verdict]})"
+                     for r in rows if r.failed)
+
+
+@dataclass(frozen=True)
+class ToleranceRow:
+    case: str
+    metric: str
+    kind: str              # "abs_tol" or "rel_tol"
+    committed: float
+    measured: float
+
+    @property
+    def ratio(self) -> float:
+        return self.committed / self.measured if self.measured > 0 else math.inf
+
+    @property
+    def failed(self) -> bool:
+        return not (1.0 / DRIFT_FACTOR <= self.ratio <= DRIFT_FACTOR)
+
+
+def check_tolerances(cases: list[Case], baseline: dict[str, Any]) -> list[ToleranceRow]:
+    """Re-measure the tolerances of ``cases`` and compare each with the committed one."""
+    rows = []
+    for case in cases:
+        committed = baseline["cases"].get(case.name, {"metrics": {}})["metrics"]
+        for key, ref in measure_case(case).items():
+            old = committed.get(key)
+            if ref["value"] is None or old is None or old["value"] is None:
+                continue
+            for kind in ("abs_tol", "rel_tol"):
+                rows.append(ToleranceRow(case.name, key, kind, old[kind], ref[kind]))
+    return rows
+
+
+def tolerance_table(rows: list[ToleranceRow]) -> str:
+    failed = [r for r in rows if r.failed]
+    lines = [f"{'scenario':24s} {'metric':42s} {'kind':8s} {'committed':>11s} {'measured':>11s} ratio"]
+    lines += [f"{r.case:24s} {r.metric:42s} {r.kind:8s} {r.committed:11.4g} {r.measured:11.4g} "
+              f"{r.ratio:.3g}" for r in failed]
+    lines.append(f"{len(rows)} tolerances in {len({r.case for r in rows})} scenarios re-measured: "
+                 f"{len(failed)} differ from the committed ones by more than {DRIFT_FACTOR:g}x")
+    return "\n".join(lines)
 
 
 def table(rows: list[Row], *, all_rows: bool = False) -> str:
@@ -220,7 +325,7 @@ def table(rows: list[Row], *, all_rows: bool = False) -> str:
     def f(v):
         return "—" if v is None else f"{v:+.6g}"
 
-    shown = [r for r in rows if all_rows or r.verdict != "ok"]
+    shown = [r for r in rows if all_rows or r.verdict not in ("ok", "not gated")]
     head = ("scenario", "metric", "baseline", "now", "change", "tolerance", "verdict")
     body = [(r.case, r.metric, f(r.baseline), f(r.now), f(r.change), f"{r.tolerance:.3g}", r.verdict)
             for r in shown]
@@ -230,7 +335,8 @@ def table(rows: list[Row], *, all_rows: bool = False) -> str:
     n_fail = sum(r.failed for r in rows)
     n_cases = len({r.case for r in rows})
     lines.append(f"{len(rows)} metrics in {n_cases} scenarios: {n_fail} failed, "
-                 f"{sum(r.verdict == 'improved' for r in rows)} improved")
+                 f"{sum(r.verdict.lower() == 'improved' for r in rows)} improved, "
+                 f"{sum(r.verdict == 'not gated' for r in rows)} not gated")
     return "\n".join(lines)
 
 
@@ -256,9 +362,13 @@ def diff_baselines(old: dict[str, Any] | None, new: dict[str, Any]) -> str:
             p = prev.get(key)
             if p is None:
                 lines.append(f"+ {name} {key} = {ref['value']}")
-            elif p["value"] != ref["value"] or p["abs_tol"] != ref["abs_tol"]:
+            elif (p["value"] != ref["value"] or p["abs_tol"] != ref["abs_tol"]
+                  or p["rel_tol"] != ref["rel_tol"] or p.get("gated", True) != ref["gated"]):
+                gate = "" if p.get("gated", True) == ref["gated"] else (
+                    ", now gated" if ref["gated"] else ", no longer gated")
                 lines.append(f"~ {name} {key}: {p['value']} -> {ref['value']} "
-                             f"(abs_tol {p['abs_tol']:.3g} -> {ref['abs_tol']:.3g})")
+                             f"(abs_tol {p['abs_tol']:.3g} -> {ref['abs_tol']:.3g}, "
+                             f"rel_tol {p['rel_tol']:.3g} -> {ref['rel_tol']:.3g}{gate})")
     for name in (old or {}).get("cases", {}):
         if name not in new["cases"]:
             lines.append(f"- {name}")

@@ -28,9 +28,59 @@ def test_every_case_has_a_baseline_made_with_recorded_versions(baseline):
     names = {c.name for c in regress.load_cases(CASES)}
     assert names == set(baseline["cases"])
     assert {"python", "numpy", "mujoco", "snake_mj"} <= set(baseline["versions"])
-    for case in baseline["cases"].values():
-        for ref in case["metrics"].values():
-            assert ref["abs_tol"] >= 0 and ref["rel_tol"] >= regress.REL_FLOOR or ref["value"] is None
+    assert baseline["tolerance_rule"] == regress.TOLERANCE_RULE
+
+
+def test_every_tolerance_is_what_its_recorded_measurement_gives(baseline):
+    """A tolerance edited by hand (widened, narrowed) no longer matches the measurement it
+    records; --check-tolerances (below) re-measures the measurements themselves."""
+    gated = 0
+    for name, case in baseline["cases"].items():
+        for key, ref in case["metrics"].items():
+            if ref["value"] is None:
+                continue
+            m = ref["measured"]
+            assert ref["abs_tol"] == max(regress.TOL_FACTOR * m["half_step_change"], regress.ABS_FLOOR), (name, key)
+            assert ref["rel_tol"] == max(regress.TOL_FACTOR * m["perturbed_rel_change"], regress.REL_FLOOR), (name, key)
+            tol = ref["abs_tol"] + ref["rel_tol"] * abs(ref["value"])
+            loose = tol > regress.GATE_FRACTION * abs(ref["value"]) and tol > regress.REL_FLOOR
+            assert ref["gated"] == (not loose), (name, key)
+            assert ref["gated"] or "why_not_gated" in ref
+            gated += ref["gated"]
+    assert gated >= 250
+
+
+def _inflated(tmp_path, factor, cases=None):
+    import json
+    data = json.loads(BASELINE.read_text())
+    for name, case in data["cases"].items():
+        if cases is None or name in cases:
+            for ref in case["metrics"].values():
+                ref["abs_tol"] *= factor
+                ref["rel_tol"] *= factor
+    path = tmp_path / "baseline.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
+def test_check_tolerances_passes_on_the_committed_baseline_and_fails_on_inflated_ones(tmp_path, capsys):
+    argv = ["regress", "--scenarios", str(CASES), "--only", "simplified_single", "--check-tolerances"]
+    assert cli.main(argv + ["--baseline", str(BASELINE)]) == 0, capsys.readouterr().out
+    capsys.readouterr()
+    assert cli.main(argv + ["--baseline", str(_inflated(tmp_path, 2.0))]) == 1
+    out = capsys.readouterr()
+    assert "robot1.rms_last_10s.heading_err" in out.out and "re-measure" in out.err
+
+
+@pytest.mark.slow
+def test_every_committed_tolerance_is_re_measured(capsys):
+    """Each case's tolerances re-measured: a baseline inflated by hand (values and recorded
+    measurements alike) fails here."""
+    code = cli.main(["regress", "--scenarios", str(CASES), "--baseline", str(BASELINE),
+                     "--check-tolerances"])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert f"{sum(1 for _ in CASES.glob('*.toml'))} scenarios re-measured" in out
 
 
 @pytest.mark.slow
@@ -81,6 +131,40 @@ def test_detuned_joint_map_is_caught(baseline):
     assert failed, "a 30 % detuned joint map went unnoticed"
 
 
+def test_an_improvement_fails_the_gate_until_accepted(baseline, monkeypatch, capsys):
+    """The ratchet: a metric definition that lowers every error (as a broken one might) is not
+    waved through as an improvement; --lenient lets it pass for local use."""
+    from snake_mj import metrics as metrics_mod
+
+    real = metrics_mod.compute_metrics
+
+    def lowered(record):
+        m = real(record)
+        for r in m["robots"]:
+            r["rms_last_10s"] = {k: 0.75 * v for k, v in r["rms_last_10s"].items()}
+        return m
+
+    monkeypatch.setattr(regress, "compute_metrics", lowered)
+    argv = ["regress", "--scenarios", str(CASES), "--baseline", str(BASELINE), "--only", "simplified_single"]
+    assert cli.main(argv) == 1
+    out = capsys.readouterr()
+    assert "IMPROVED" in out.out
+    assert "simplified_single:robot1.rms_last_10s.heading_err improved" in out.err
+    assert "--update" in out.err
+    assert cli.main(argv + ["--lenient"]) == 0
+    rows = regress.check([_case("simplified_single")], baseline, lenient=True)
+    assert {r.verdict for r in rows if r.metric.startswith("robot1.rms_last_10s.")} >= {"improved"}
+
+
+def test_ungated_metrics_are_listed_as_such(baseline):
+    rows = regress.compare_case("mujoco_viscous_triangle", baseline["cases"]["mujoco_viscous_triangle"],
+                                {k: (v["value"] or 0.0) * 3.0 for k, v in
+                                 baseline["cases"]["mujoco_viscous_triangle"]["metrics"].items()})
+    verdicts = {r.metric: r.verdict for r in rows}
+    assert verdicts["robot1.final.lambda_dot"] == "not gated"
+    assert verdicts["robot1.mean_last_10s.lambda_dot"] == "CHANGED"
+
+
 def test_cli_names_the_regressed_metric_and_exits_1(tmp_path, capsys, baseline):
     # a baseline whose heading error for the single robot is far better than reality
     import json
@@ -94,7 +178,7 @@ def test_cli_names_the_regressed_metric_and_exits_1(tmp_path, capsys, baseline):
                      "--only", "simplified_single"])
     captured = capsys.readouterr()
     assert code == 1
-    assert "simplified_single:robot1.rms_last_10s.heading_err" in captured.err
+    assert "simplified_single:robot1.rms_last_10s.heading_err regressed" in captured.err
     assert "REGRESSED" in captured.out
 
 

@@ -5,7 +5,8 @@ reference φ_ref(τ) (see :class:`~snake_mj.state.JointCommand`). The joint erro
 φ̃ = φ - φ_ref(τ) then satisfies the linear equation (13) exactly, so the joint states are
 advanced in closed form (the 2x2 matrix exponential of (13)). The remaining states
 (θ, v_θ, p_x, p_y, v_t, v_n, p_t), which see the joints only through ēᵀφ and φᵀA D̄ v_φ, are
-integrated with RK4 (or Euler) using the joint states at the stage times.
+integrated with RK4 (or Euler) using the joint states at the stage times, in
+``simulation.substeps`` RK4 steps per control period (1 by default).
 
 ``simulation.integrator = "euler"`` integrates the whole packed state of
 :func:`snake_mj.model.pack` with one explicit Euler step of :meth:`SimplifiedModel.derivatives`
@@ -27,12 +28,13 @@ from .base import PlantDiverged
 
 
 @lru_cache(maxsize=64)
-def _period_tables(k_p: float, k_d: float, dt: float):
-    """Stage times τ = (dt/2, dt) as (2, 1, 1) arrays: τ, τ²/2, τ³/6 and the entries of
-    exp(A τ) for (13) written as d/dt (φ̃, φ̃̇) = A (φ̃, φ̃̇), A = [[0, 1], [-k_p, -k_d]]."""
-    taus = np.array([0.5 * dt, dt])
+def _period_tables(k_p: float, k_d: float, dt: float, substeps: int = 1):
+    """RK4 stage times τ = h/2, h, 3h/2, ..., dt (h = dt / substeps) as (2 substeps, 1, 1)
+    arrays: τ, τ²/2, τ³/6 and the entries of exp(A τ) for (13) written as
+    d/dt (φ̃, φ̃̇) = A (φ̃, φ̃̇), A = [[0, 1], [-k_p, -k_d]]."""
+    taus = np.arange(1, 2 * substeps + 1) * (0.5 * dt / substeps)
     props = np.stack([expm(np.array([[0.0, 1.0], [-k_p, -k_d]]) * tau) for tau in taus])
-    col = lambda v: np.asarray(v, dtype=float).reshape(2, 1, 1)  # noqa: E731
+    col = lambda v: np.asarray(v, dtype=float).reshape(-1, 1, 1)  # noqa: E731
     return (col(taus), col(taus**2 / 2), col(taus**3 / 6),
             col(props[:, 0, 0]), col(props[:, 0, 1]), col(props[:, 1, 0]), col(props[:, 1, 1]))
 
@@ -47,6 +49,7 @@ class SimplifiedPlant:
         self.model = SimplifiedModel.from_config(scenario.robot)
         self._k = scenario.robot.n_links - 1
         self._rk4 = scenario.simulation.integrator == "rk4"
+        self._substeps = scenario.simulation.substeps
         self.time = 0.0
         self.x = self._initial()
 
@@ -71,9 +74,11 @@ class SimplifiedPlant:
                             vt=x[:, 2 * k + 4], vn=x[:, 2 * k + 5], pt=x[:, 2 * k + 6])
 
     def _joints_ahead(self, command: JointCommand, phi0: np.ndarray, v_phi0: np.ndarray, dt: float):
-        """Joint states (φ, v_φ), each (2, R, N-1), at τ = dt/2 and dt into the period: the
-        command's reference φ_ref(τ) plus the error of (13) propagated from (phi0, v_phi0)."""
-        t1, t2, t3, p00, p01, p10, p11 = _period_tables(command.k_p, command.k_d, dt)
+        """Joint states (φ, v_φ), each (2 substeps, R, N-1), at the RK4 stage times of
+        :func:`_period_tables`: the command's reference φ_ref(τ) plus the error of (13)
+        propagated from (phi0, v_phi0)."""
+        t1, t2, t3, p00, p01, p10, p11 = _period_tables(command.k_p, command.k_d, dt,
+                                                        self._substeps)
         r, rd, a, j = command.phi_ref, command.phi_dot_ref, command.phi_ddot_ref, command.phi_dddot_ref
         e0, ed0 = phi0 - r, v_phi0 - rd
         phi = r + t1 * rd + t2 * a + t3 * j + p00 * e0 + p01 * ed0
@@ -119,10 +124,13 @@ class SimplifiedPlant:
         else:
             phi0, v_phi0 = x[:, :k], x[:, k:2 * k]
             phi, v_phi = self._joints_ahead(command, phi0, v_phi0, dt)
-            sigma = [phi0.sum(-1), *phi.sum(-1)]
-            kappa = [self.model.coupling(phi0, v_phi0), *self.model.coupling(phi, v_phi)]
-            y = self._body_rk4(x[:, 2 * k:], np.array(sigma).tolist(), np.array(kappa).tolist(), dt)
-            x = np.concatenate([phi[1], v_phi[1], y], axis=-1)
+            sigma = np.array([phi0.sum(-1), *phi.sum(-1)]).tolist()
+            kappa = np.array([self.model.coupling(phi0, v_phi0),
+                              *self.model.coupling(phi, v_phi)]).tolist()
+            y, n = x[:, 2 * k:], self._substeps
+            for i in range(0, 2 * n, 2):
+                y = self._body_rk4(y, sigma[i:i + 3], kappa[i:i + 3], dt / n)
+            x = np.concatenate([phi[-1], v_phi[-1], y], axis=-1)
         self.time += dt
         if not np.isfinite(x).all():
             raise PlantDiverged(self.time, "simplified state", "non-finite value after the step")

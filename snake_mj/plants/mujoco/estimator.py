@@ -20,10 +20,9 @@ rates from ``cvel``:
 - p_t: running integral of v_t (trapezoidal over the control period), 0 at reset [m].
 
 On a rotational snake these are not the simplified model's smooth states: with the paper's
-gait the mean link angle sways at the gait frequency (about ±0.14 rad at λ̇ = 9 rad/s, with
-v_θ about ±1.3 rad/s and v_n about ±0.03 m/s), where the simplified model (ēᵀφ ≡ 0 for
-(N-1)δ = 360°) has none. The estimator reports them as they are; see the transfer notes in
-tests/test_mujoco_closed_loop.py.
+gait the mean link angle, v_θ and v_n sway at the gait frequency, where the simplified model
+(ēᵀφ ≡ 0 for (N-1)δ = 360°) has none. The estimator reports them as they are; README
+"Transfer" gives the sway amplitudes and what they do to the controller.
 """
 
 from __future__ import annotations
