@@ -257,10 +257,24 @@ def test_no_gl_backend_is_a_clear_error(short_run, monkeypatch, tmp_path):
 
 @pytest.mark.slow
 def test_full_triangle_video(formation_run, tmp_path, gl_ready):
-    """The 60 s triangle at the defaults (640x480, 30 fps): 1801 frames."""
+    """The 60 s triangle at the defaults (640x480, 30 fps): 1801 frames that show it."""
     out = video.write_video(formation_run, tmp_path / "triangle.mp4")
     meta, frames = _decode(out)
     assert frames.shape == (1801, 480, 640, 3)
+    assert meta["fps"] == pytest.approx(30.0)
+    # the last frame shows every robot (against the same scene without robots), robot 2
+    # ahead (+x to the right) and robot 1 (path y = 1) above robot 3 (y = -1)
+    empty = _frames(formation_run, fps=1, width=640, height=480, show_robots=False)[-1]
+    rows, cols = {}, {}
+    for j in range(3):
+        r, c = np.nonzero(_robot_pixels(frames[-1], empty, video.ROBOT_COLORS[j]))
+        assert len(r) >= 30, f"robot {j + 1} shows {len(r)} pixels in the last frame"
+        rows[j], cols[j] = r.mean(), c.max()
+    assert cols[1] > cols[0] and cols[1] > cols[2]
+    assert rows[0] < rows[2]
+    # the video moves throughout: every second of it differs from the one before
+    seconds = frames[::30].astype(int)
+    assert np.all(np.abs(np.diff(seconds, axis=0)).mean(axis=(1, 2, 3)) > 0.05)
 
 
 # --------------------------------------------------------------------------------------------
