@@ -164,8 +164,10 @@ def measure_case(case: Case) -> dict[str, dict[str, Any]]:
         tol = _tolerance(ref)
         ref["gated"] = not (tol > GATE_FRACTION * abs(value) and tol > REL_FLOOR)
         if not ref["gated"]:
-            ref["why_not_gated"] = (f"tolerance {tol:.3g} > {GATE_FRACTION:g} x |{value:.3g}|: "
-                                    "this sample moves with the gait phase")
+            cause = (f"halving the integration step moves it by {d_step:.3g}"
+                     if TOL_FACTOR * d_step >= TOL_FACTOR * d_pert * abs(value)
+                     else f"a {PERTURBATION:g} perturbation of vt0 moves it by {d_pert:.3g} relative")
+            ref["why_not_gated"] = f"tolerance {tol:.3g} > {GATE_FRACTION:g} x |{value:.3g}|: {cause}"
         metrics[key] = ref
     return metrics
 

@@ -1,0 +1,264 @@
+"""Mutation audit: does the test suite and the regression gate catch realistic one-line bugs?
+
+Each mutation below is a small, plausible mistake in the control laws, the plants, the
+metrics, the configuration wiring or the committed baseline. For each, the audit copies the
+tracked tree to a temporary directory, applies the mutation there (the working tree is never
+touched), and runs, with that copy first on ``sys.path``:
+
+1. the fast suite (``pytest -m "not slow" -x``),
+2. ``snake-mj regress`` (every case against the copy's baseline),
+3. the slow suite (``pytest -m slow -x``), only when neither of the above caught it
+   (``--full`` runs it always).
+
+It prints one row per mutation: what caught it (the first failing test, the first regressed
+metric) and a verdict; a mutation that nothing catches is MISSED and the exit code is 1.
+Not part of CI (it runs the suite once per mutation: about 20 minutes on a 2-core machine).
+
+    python experiments/mutation_audit.py [--only NAME,...] [--full] [--markdown FILE]
+
+The latest table is in docs/mutation_audit.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@dataclass(frozen=True)
+class Mutation:
+    name: str
+    area: str
+    what: str
+    path: str
+    old: str = ""
+    new: str = ""
+    transform: Callable[[str], str] | None = None
+
+    def apply(self, text: str) -> str:
+        if self.transform is not None:
+            out = self.transform(text)
+        else:
+            if text.count(self.old) != 1:
+                raise RuntimeError(f"{self.name}: {self.old!r} occurs {text.count(self.old)} "
+                                   f"times in {self.path} (expected once): update the audit")
+            out = text.replace(self.old, self.new)
+        if out == text:
+            raise RuntimeError(f"{self.name}: the mutation changes nothing")
+        return out
+
+
+def _scale_tolerances(factor: float) -> Callable[[str], str]:
+    def transform(text: str) -> str:
+        data = json.loads(text)
+        for case in data["cases"].values():
+            for ref in case["metrics"].values():
+                ref["abs_tol"] *= factor
+                ref["rel_tol"] *= factor
+        return json.dumps(data, indent=2) + "\n"
+    return transform
+
+
+def _stale_value(text: str) -> str:
+    """The baseline of one metric off by 1 % (as a stale or hand-edited baseline would be)."""
+    data = json.loads(text)
+    ref = data["cases"]["mujoco_viscous_single"]["metrics"]["robot1.mean_last_10s.vt"]
+    ref["value"] *= 1.01
+    return json.dumps(data, indent=2) + "\n"
+
+
+def _widen_one(text: str) -> str:
+    """One tolerance widened by hand, its recorded measurement left alone."""
+    data = json.loads(text)
+    ref = data["cases"]["simplified_triangle"]["metrics"]["robot1.rms_last_10s.cross_track"]
+    ref["abs_tol"] *= 5
+    return json.dumps(data, indent=2) + "\n"
+
+
+PAPER, GUID, GAIT, SPEED = ("snake_mj/control/paper.py", "snake_mj/control/guidance.py",
+                            "snake_mj/control/gait.py", "snake_mj/control/speed.py")
+MUTATIONS = [
+    # -- control laws ---------------------------------------------------------------------------
+    Mutation("k_theta_sign", "control", "heading feedback of (17) with the wrong sign", GUID,
+             "- k_theta * theta_err) / (lambda2 * v)", "+ k_theta * theta_err) / (lambda2 * v)"),
+    Mutation("theta_filter_omega_ignored", "control", "θ_ref filter frequency hard-coded at its default",
+             PAPER, "SecondOrderReference(scenario.guidance.derivative_filter_omega, 1.0,",
+             "SecondOrderReference(2.0, 1.0,"),
+    Mutation("delta2_tau_ignored", "control", "δ2 dirty-derivative τ hard-coded at its default", PAPER,
+             "DirtyDerivative(flt.delta2_tau, self.dt, n_robots)", "DirtyDerivative(0.1, self.dt, n_robots)"),
+    Mutation("los_on_py", "control", "LOS error from p_y instead of p̄_y", PAPER,
+             "e = state.py + eps * s - self.y_path", "e = state.py - self.y_path"),
+    Mutation("no_feedforward", "control", "joint law (12) without its φ̈_ref feedforward", GAIT,
+             "return phi_ddot_ref - k_d * (v_phi - phi_dot_ref)", "return 0.0 * phi_ddot_ref - k_d * (v_phi - phi_dot_ref)"),
+    Mutation("no_jerk", "control", "the reference's Taylor extension without the jerk term",
+             "snake_mj/state.py", "h2, h3 = 0.5 * tau * tau, tau * tau * tau / 6.0",
+             "h2, h3 = 0.5 * tau * tau, 0.0"),
+    Mutation("k_z2_sign", "control", "backstepping (35) with +k_z2 z2", SPEED,
+             "return -z1 * delta1 + delta2_dot - k_z2 * z2, z2", "return -z1 * delta1 + delta2_dot + k_z2 * z2, z2"),
+    Mutation("formation_offsets_ignored", "control", "(51) without the desired offsets d_ji",
+             "snake_mj/control/formation.py", "return self.laplacian @ (px - self.offsets)",
+             "return self.laplacian @ px"),
+    Mutation("vt_ref_dot_dropped", "control", "v̇_t,ref of (51) dropped", "snake_mj/control/formation.py",
+             "return self.v_d - self.g(s), -self.g_prime(s) * s_dot, s",
+             "return self.v_d - self.g(s), 0.0 * s_dot, s"),
+    # -- plants ---------------------------------------------------------------------------------
+    Mutation("simplified_coupling_sign", "plants", "simplified (8): the φᵀAD̄v_φ term with + sign",
+             "snake_mj/plants/simplified.py", "b * vn * sg - ctm * vt - cc * kp", "b * vn * sg - ctm * vt + cc * kp"),
+    Mutation("simplified_lambda1_halved", "plants", "simplified (7): half the rotational damping",
+             "snake_mj/plants/simplified.py", "l2 * vt * sg - l1 * vth", "l2 * vt * sg - 0.5 * l1 * vth"),
+    Mutation("viscous_cn_ct_swapped", "plants", "MuJoCo viscous law with c_t and c_n swapped",
+             "snake_mj/plants/mujoco/friction.py", "self.c_t, self.c_n = float(c_t), float(c_n)",
+             "self.c_t, self.c_n = float(c_n), float(c_t)"),
+    Mutation("pt_rectangle_rule", "plants", "estimator p_t by the rectangle rule",
+             "snake_mj/plants/mujoco/estimator.py", "self.pt + 0.5 * (time - self._t) * (self._vt + vt)",
+             "self.pt + (time - self._t) * self._vt"),
+    Mutation("vn_sign", "plants", "estimator v_n with the wrong sign", "snake_mj/plants/mujoco/estimator.py",
+             "vn = c * vy - s * vx", "vn = s * vx - c * vy"),
+    Mutation("joint_map_scale", "plants", "estimator joint map off by 10 %",
+             "snake_mj/plants/mujoco/estimator.py", "s_ = self.joint_map.length / self.joint_map.sign",
+             "s_ = 1.1 * self.joint_map.length / self.joint_map.sign"),
+    Mutation("substeps_ignored", "plants", "simulation.substeps read but not used",
+             "snake_mj/plants/simplified.py", "self._substeps = scenario.simulation.substeps",
+             "self._substeps = 1"),
+    # -- metrics --------------------------------------------------------------------------------
+    Mutation("cross_track_from_py", "metrics", "cross-track from p_y instead of p̄_y", "snake_mj/record.py",
+             '"cross_track": pby - y_path', '"cross_track": signals["py"] - y_path'),
+    Mutation("window_halved", "metrics", "the 'last 10 s' window halved", "snake_mj/metrics.py",
+             "WINDOW_S = 10.0", "WINDOW_S = 5.0"),
+    Mutation("rms_as_mean_abs", "metrics", "rms computed as a mean absolute value", "snake_mj/metrics.py",
+             "_f(np.sqrt(np.mean(sig(k)[window] ** 2)))", "_f(np.mean(np.abs(sig(k)[window])))"),
+    Mutation("sync_offsets_sign", "metrics", "recorded sync_err with the offsets' sign flipped",
+             "snake_mj/record.py", '"sync_err": signals["px"] @ law.laplacian.T - law.laplacian @ law.offsets',
+             '"sync_err": signals["px"] @ law.laplacian.T + law.laplacian @ law.offsets'),
+    # -- the baseline ---------------------------------------------------------------------------
+    Mutation("tolerances_x2", "baseline", "every tolerance in baseline.json doubled",
+             "experiments/regression/baseline.json", transform=_scale_tolerances(2.0)),
+    Mutation("tolerances_x10", "baseline", "every tolerance in baseline.json multiplied by 10",
+             "experiments/regression/baseline.json", transform=_scale_tolerances(10.0)),
+    Mutation("one_tolerance_widened", "baseline", "one tolerance widened 5x by hand",
+             "experiments/regression/baseline.json", transform=_widen_one),
+    Mutation("stale_value", "baseline", "one baseline value 1 % off", "experiments/regression/baseline.json",
+             transform=_stale_value),
+]
+
+
+def tracked_copy(dest: Path) -> None:
+    files = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True,
+                           text=True).stdout.split("\0")
+    for rel in filter(None, files):
+        src = ROOT / rel
+        if src.is_file():
+            (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dest / rel)
+
+
+def _env(tree: Path) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(tree), MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    env.pop("PYTEST_ADDOPTS", None)
+    return env
+
+
+def run_pytest(tree: Path, marker: str) -> tuple[bool, str, float]:
+    """(caught, first failing test, seconds)."""
+    t0 = time.perf_counter()
+    p = subprocess.run([sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider",
+                        "-m", marker, "tests"], cwd=tree, env=_env(tree), capture_output=True, text=True)
+    m = re.search(r"^(?:FAILED|ERROR) (\S+)", p.stdout, re.M)
+    first = m.group(1) if m else ("(exit %d)" % p.returncode if p.returncode not in (0, 5) else "")
+    return p.returncode not in (0, 5), first, time.perf_counter() - t0
+
+
+def run_regress(tree: Path) -> tuple[bool, str, float]:
+    t0 = time.perf_counter()
+    p = subprocess.run([sys.executable, "-m", "snake_mj.cli", "regress"], cwd=tree, env=_env(tree),
+                       capture_output=True, text=True)
+    _, sep, tail = p.stderr.partition("snake-mj: regression:")
+    lines = [ln.split(" (")[0] for ln in tail.splitlines() if ln.strip()] if sep else []
+    first = f"{lines[0]} (+{len(lines) - 1} more)" if lines else ("(exit %d)" % p.returncode
+                                                                  if p.returncode else "")
+    return p.returncode != 0, first, time.perf_counter() - t0
+
+
+def audit(mutation: Mutation, full: bool) -> dict:
+    with tempfile.TemporaryDirectory(prefix="snake_mj_mutant_") as tmp:
+        tree = Path(tmp)
+        tracked_copy(tree)
+        target = tree / mutation.path
+        target.write_text(mutation.apply(target.read_text(encoding="utf-8")), encoding="utf-8")
+        row = {"name": mutation.name, "area": mutation.area, "what": mutation.what}
+        row["fast"] = run_pytest(tree, "not slow")
+        row["regress"] = run_regress(tree)
+        if full or not (row["fast"][0] or row["regress"][0]):
+            row["slow"] = run_pytest(tree, "slow")
+        else:
+            row["slow"] = None
+    row["caught"] = any(r and r[0] for r in (row["fast"], row["regress"], row["slow"]))
+    return row
+
+
+def _cell(r) -> str:
+    if r is None:
+        return "(not run)"
+    caught, first, _ = r
+    return first if caught else "passed"
+
+
+def markdown(rows: list[dict]) -> str:
+    lines = ["| mutation | area | what | fast suite | `snake-mj regress` | slow suite | verdict |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        cells = [f"`{r['name']}`", r["area"], r["what"], _cell(r["fast"]), _cell(r["regress"]),
+                 _cell(r["slow"]), "caught" if r["caught"] else "**MISSED**"]
+        lines.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+    n = sum(r["caught"] for r in rows)
+    lines += ["", f"{n} of {len(rows)} mutations caught."]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--only", help="comma-separated mutation names")
+    ap.add_argument("--full", action="store_true", help="run the slow suite on every mutation")
+    ap.add_argument("--markdown", type=Path, help="also write the table to this file")
+    args = ap.parse_args(argv)
+    chosen = MUTATIONS
+    if args.only:
+        names = set(args.only.split(","))
+        unknown = names - {m.name for m in MUTATIONS}
+        if unknown:
+            print(f"--only: unknown mutation(s) {', '.join(sorted(unknown))}", file=sys.stderr)
+            return 2
+        chosen = [m for m in MUTATIONS if m.name in names]
+    rows = []
+    for m in chosen:
+        t0 = time.perf_counter()
+        row = audit(m, args.full)
+        rows.append(row)
+        print(f"{m.name:28s} {'caught' if row['caught'] else 'MISSED':7s} fast: {_cell(row['fast'])}; "
+              f"regress: {_cell(row['regress'])}; slow: {_cell(row['slow'])} "
+              f"({time.perf_counter() - t0:.0f} s)", flush=True)
+    table = markdown(rows)
+    print(table)
+    if args.markdown:
+        tmp = args.markdown.with_name(args.markdown.name + ".part")
+        tmp.write_text("# Mutation audit\n\nLatest table of `python experiments/mutation_audit.py"
+                       f"{' --full' if args.full else ''}` (see its docstring).\n\n" + table,
+                       encoding="utf-8")
+        tmp.replace(args.markdown)
+    return 0 if all(r["caught"] for r in rows) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
