@@ -138,7 +138,7 @@ MUTATIONS = [
     Mutation("window_halved", "metrics", "the 'last 10 s' window halved", "snake_mj/metrics.py",
              "WINDOW_S = 10.0", "WINDOW_S = 5.0"),
     Mutation("rms_as_mean_abs", "metrics", "rms computed as a mean absolute value", "snake_mj/metrics.py",
-             "_f(np.sqrt(np.mean(sig(k)[window] ** 2)))", "_f(np.mean(np.abs(sig(k)[window])))"),
+             "lambda x: np.sqrt(np.mean(x ** 2))", "lambda x: np.mean(np.abs(x))"),
     Mutation("sync_offsets_sign", "metrics", "recorded sync_err with the offsets' sign flipped",
              "snake_mj/record.py", '"sync_err": signals["px"] @ law.laplacian.T - law.laplacian @ law.offsets',
              '"sync_err": signals["px"] @ law.laplacian.T + law.laplacian @ law.offsets'),

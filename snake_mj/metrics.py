@@ -30,11 +30,16 @@ def _f(x) -> float | None:
     return x if math.isfinite(x) else None
 
 
+def _stat(fn, x: np.ndarray) -> float | None:
+    """fn(x) as a metric value; None for no samples (a run that failed at its first step)."""
+    return _f(fn(x)) if x.size else None
+
+
 def compute_metrics(record: RunRecord) -> dict[str, Any]:
     """The metrics of one run (see the module docstring)."""
     t = record.t
     sc = record.scenario
-    window = t >= t[-1] - WINDOW_S - 1e-9
+    window = t >= (t[-1] if len(t) else 0.0) - WINDOW_S - 1e-9
     settled = t >= JOINT_SETTLE_S - 1e-9
     robots = []
     for j, rb in enumerate(sc.formation.robots):
@@ -44,18 +49,18 @@ def compute_metrics(record: RunRecord) -> dict[str, Any]:
         robots.append({
             "id": rb.id,
             "y_path": rb.y_path,
-            "final": {k: _f(sig(k)[-1]) for k in FINAL_KEYS},
-            "rms_last_10s": {k: _f(np.sqrt(np.mean(sig(k)[window] ** 2))) for k in RMS_KEYS},
-            "mean_last_10s": {k: _f(np.mean(sig(k)[window])) for k in MEAN_KEYS},
+            "final": {k: _stat(lambda x: x[-1], sig(k)) for k in FINAL_KEYS},
+            "rms_last_10s": {k: _stat(lambda x: np.sqrt(np.mean(x ** 2)), sig(k)[window])
+                             for k in RMS_KEYS},
+            "mean_last_10s": {k: _stat(np.mean, sig(k)[window]) for k in MEAN_KEYS},
             "max_abs": {
-                "phi_o": _f(np.max(np.abs(sig("phi_o")))),
-                "joint_err_after_5s": _f(np.max(np.abs(sig("joint_err")[settled])))
-                if settled.any() else None,
+                "phi_o": _stat(lambda x: np.max(np.abs(x)), sig("phi_o")),
+                "joint_err_after_5s": _stat(lambda x: np.max(np.abs(x)), sig("joint_err")[settled]),
             },
         })
     sync_final = [abs(r["final"]["sync_err"]) for r in robots if r["final"]["sync_err"] is not None]
     wall = float(record.meta.get("wall_s", float("nan")))
-    duration = float(t[-1]) if len(t) else 0.0
+    duration = round(float(t[-1]), 9) if len(t) else 0.0
     return {
         "scenario": sc.name,
         "plant": record.plant,

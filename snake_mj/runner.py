@@ -3,13 +3,20 @@
 This module owns the time loop and nothing else. It is the same for every plant and every
 controller: each control period ``dt`` it reads the plant's reduced state, steps the
 controller, records both and advances the plant by ``dt`` with the command held.
+
+Failures: anything that goes wrong inside the loop (a divergence, an exception from the
+controller, the plant or an observer, an interrupt) ends the run as a failed run whose record
+holds every sample until then (:class:`RunFailed`); bad input found on the first step (a
+controller that breaks its contract) is a :class:`~snake_mj.config.ConfigError`.
 """
 
 from __future__ import annotations
 
 import importlib
 import math
+import sys
 import time as _time
+import traceback
 from collections.abc import Callable, Iterable
 from dataclasses import fields
 from typing import NamedTuple
@@ -18,11 +25,10 @@ import numpy as np
 
 from .config import ConfigError, Scenario
 from .control.base import ControlOutput, Controller
-from .control.paper import PaperController
 from .plants import Plant, make_plant
 from .plants.base import PlantDiverged
 from .record import RunRecord, derive
-from .state import ReducedState
+from .state import JointCommand, ReducedState
 
 
 class RunFailed(RuntimeError):
@@ -33,26 +39,41 @@ class RunFailed(RuntimeError):
         self.record = record
 
 
-def load_controller_class(path: str) -> type:
-    """Import a controller class from ``"package.module:Class"``."""
+class Interrupted(KeyboardInterrupt):
+    """The run was asked to stop: Ctrl-C, or a termination signal turned into this by the CLI
+    (``str()`` names it)."""
+
+
+def load_controller_class(path: str, search: Iterable[str] = ()) -> type:
+    """Import a controller class from ``"package.module:Class"``, looking in the directories
+    ``search`` (e.g. the scenario file's folder and the working directory) before sys.path."""
     mod_name, sep, cls_name = path.partition(":")
     if not sep or not mod_name or not cls_name:
         raise ConfigError(f"controller = {path!r}: expected 'package.module:Class'")
+    extra = [str(d) for d in search if str(d) not in sys.path]
+    sys.path[:0] = extra
     try:
         module = importlib.import_module(mod_name)
     except ImportError as exc:
-        raise ConfigError(f"controller = {path!r}: cannot import {mod_name!r} ({exc})") from None
+        raise ConfigError(f"controller = {path!r}: cannot import {mod_name!r} ({exc}; looked in "
+                          f"{', '.join(map(str, search)) or 'sys.path'} and sys.path)") from None
+    except Exception as exc:  # noqa: BLE001 - a module that fails to import is bad input
+        raise ConfigError(f"controller = {path!r}: importing {mod_name!r} failed "
+                          f"({type(exc).__name__}: {exc})") from None
+    finally:
+        for d in extra:
+            if d in sys.path:
+                sys.path.remove(d)
     try:
         return getattr(module, cls_name)
     except AttributeError:
         raise ConfigError(f"controller = {path!r}: {mod_name!r} has no attribute {cls_name!r}") from None
 
 
-def make_controller(scenario: Scenario) -> Controller:
-    """The scenario's controller (``scenario.controller``): the paper's by default."""
-    if scenario.controller == "snake_mj.control.paper:PaperController":
-        return PaperController(scenario)
-    cls = load_controller_class(scenario.controller)
+def make_controller(scenario: Scenario, search: Iterable[str] = ()) -> Controller:
+    """The scenario's controller (``scenario.controller``), imported as
+    :func:`load_controller_class` does."""
+    cls = load_controller_class(scenario.controller, search)
     try:
         controller = cls(scenario)
     except Exception as exc:  # a user's class failing to build is bad input, not a crash
@@ -69,6 +90,9 @@ class _Recorder:
 
     Appending references is the cheapest per-step record (the loop's hot path); it relies on
     plants and controllers returning fresh arrays each step, never mutating returned ones.
+    ``k`` counts complete samples: it grows after the last append, and :meth:`arrays` keeps
+    the first ``k`` rows of every list, so an interrupt anywhere inside :meth:`add` leaves a
+    consistent record.
     """
 
     def __init__(self):
@@ -99,9 +123,41 @@ class _Recorder:
     def arrays(self) -> dict[str, np.ndarray]:
         out = {}
         for name, rows in self.rows.items():
-            a = np.array(rows)
+            a = np.array(rows[:self.k])
             out[name] = a.astype(float) if a.dtype.kind in "iuf" else a
         return out
+
+
+def check_output(out, state: ReducedState, n_joints: int, controller: str) -> None:
+    """The controller contract (snake_mj.control.base), checked on the first step: a
+    ControlOutput whose command arrays are (R, N-1) and finite, gains finite numbers, and
+    signals (R,) or (R, N-1). Raises ConfigError naming the controller, the field and the shape."""
+    R = state.n_robots
+    where = f"controller = {controller!r}: step()"
+    if not isinstance(out, ControlOutput):
+        raise ConfigError(f"{where} returned {type(out).__name__}, expected a "
+                          "snake_mj.control.base.ControlOutput")
+    cmd = out.command
+    if not isinstance(cmd, JointCommand):
+        raise ConfigError(f"{where}: command is {type(cmd).__name__}, expected a JointCommand")
+    for name in ("phi_ref", "phi_dot_ref", "phi_ddot_ref", "phi_dddot_ref"):
+        a = np.asarray(getattr(cmd, name))
+        if a.shape != (R, n_joints):
+            raise ConfigError(f"{where}: command.{name} has shape {a.shape}, expected "
+                              f"(R, N-1) = ({R}, {n_joints})")
+        if not np.all(np.isfinite(a)):
+            raise ConfigError(f"{where}: command.{name} is not finite at t = 0")
+    for name in ("k_p", "k_d"):
+        v = getattr(cmd, name)
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not math.isfinite(v):
+            raise ConfigError(f"{where}: command.{name} = {v!r}, expected a finite number")
+    if not isinstance(out.signals, dict):
+        raise ConfigError(f"{where}: signals is {type(out.signals).__name__}, expected a dict")
+    for name, v in out.signals.items():
+        a = np.asarray(v)
+        if a.shape not in ((R,), (R, n_joints)) or a.dtype.kind not in "biuf":
+            raise ConfigError(f"{where}: signal {name!r} has shape {a.shape} and dtype {a.dtype}, "
+                              f"expected numbers of shape (R,) = ({R},) or (R, N-1) = ({R}, {n_joints})")
 
 
 class Sample(NamedTuple):
@@ -140,8 +196,12 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
         does.
 
     Raises:
-      RunFailed: the plant diverged, the controller produced non-finite values, or the run was
-        interrupted (KeyboardInterrupt); ``.record`` holds every sample until then.
+      RunFailed: the plant diverged, the controller produced non-finite values, the
+        controller, the plant or an observer raised, or the run was interrupted
+        (KeyboardInterrupt, :class:`Interrupted`); ``.record`` holds every sample until then,
+        its ``meta["failure"]`` says what and when, ``meta["traceback"]`` has the traceback of
+        an exception.
+      ConfigError: the controller's first output breaks its contract (:func:`check_output`).
     """
     if isinstance(plant, str):
         plant = make_plant(scenario, plant)
@@ -151,17 +211,21 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
     n_steps = int(round(duration / dt))
     observers = tuple(observers)
     rec = _Recorder()
-    state = plant.reset()
-    controller.reset(state)
     # plants with real links (MuJoCo) report their poses, (R, N, 3) = (x, y, angle)
     link_poses = getattr(plant, "link_poses", None)
-    failure = None
+    name = f"{type(controller).__module__}:{type(controller).__qualname__}"
+    failure = trace = None
     wall0 = _time.perf_counter()
     next_report = 1.0
+    t = 0.0
     try:
+        state = plant.reset()
+        controller.reset(state)
         for k in range(n_steps + 1):
             t = k * dt
             out = controller.step(t, state)
+            if k == 0:
+                check_output(out, state, scenario.robot.n_links - 1, name)
             u_bar = out.command.accel(0.0, state.phi, state.v_phi)
             if not math.isfinite(float(u_bar.sum())):
                 bad = state.is_finite()
@@ -182,8 +246,13 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
                 next_report += 1.0
     except PlantDiverged as exc:
         failure = str(exc)
-    except KeyboardInterrupt:
-        failure = f"interrupted at t = {rec.k * dt:.3f} s"
+    except KeyboardInterrupt as exc:
+        failure = f"interrupted{f' ({exc})' if str(exc) else ''} at t = {rec.k * dt:.3f} s"
+    except ConfigError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - a failed run, with what ran
+        failure = f"{type(exc).__name__} at t = {t:.3f} s: {exc}"
+        trace = traceback.format_exc()
     finally:
         plant.close()
     wall = _time.perf_counter() - wall0
@@ -191,8 +260,9 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
     t = np.arange(rec.k) * dt
     if rec.k:
         signals.update(derive(scenario, signals))
-    meta = {"wall_s": wall, "completed": failure is None, "failure": failure,
-            "controller": f"{type(controller).__module__}:{type(controller).__qualname__}"}
+    meta = {"wall_s": wall, "completed": failure is None, "failure": failure, "controller": name}
+    if trace is not None:
+        meta["traceback"] = trace
     record = RunRecord(scenario, plant.name, t, signals, meta)
     if failure is not None:
         raise RunFailed(failure, record)

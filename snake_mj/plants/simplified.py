@@ -128,8 +128,11 @@ class SimplifiedPlant:
             kappa = np.array([self.model.coupling(phi0, v_phi0),
                               *self.model.coupling(phi, v_phi)]).tolist()
             y, n = x[:, 2 * k:], self._substeps
-            for i in range(0, 2 * n, 2):
-                y = self._body_rk4(y, sigma[i:i + 3], kappa[i:i + 3], dt / n)
+            try:
+                for i in range(0, 2 * n, 2):
+                    y = self._body_rk4(y, sigma[i:i + 3], kappa[i:i + 3], dt / n)
+            except (ValueError, OverflowError) as exc:  # math.sin of inf, float overflow
+                raise PlantDiverged(self.time + dt, "simplified state", f"overflow ({exc})") from None
             x = np.concatenate([phi[-1], v_phi[-1], y], axis=-1)
         self.time += dt
         if not np.isfinite(x).all():

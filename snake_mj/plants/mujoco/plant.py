@@ -77,7 +77,11 @@ class MujocoPlant:
         self.joint_map = JointMap.from_scenario(scenario)
         self.geometry = SnakeGeometry.from_scenario(scenario)
         self.spec = scene_spec(scenario)
-        self.model = self.spec.compile()
+        try:
+            self.model = self.spec.compile()
+        except ValueError as exc:  # values each valid alone that MuJoCo cannot build
+            raise ConfigError(f"mujoco: the scenario's model does not compile ({' '.join(str(exc).split())}); "
+                              "check robot.link_mass, robot.link_length and mujoco.link_radius") from None
         self.data = mujoco.MjData(self.model)
         robots = scenario.formation.robots
         self.layout = Layout.of(self.model, [rb.id for rb in robots], scenario.robot.n_links)
