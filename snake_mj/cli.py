@@ -1,17 +1,21 @@
 """The ``snake-mj`` command line.
 
 Exit codes: 0 done, 2 bad input (config values, files, arguments; nothing is written),
-1 the run failed (divergence or interruption; what ran is written).
+1 the run failed (divergence, an exception inside the run, an interruption by Ctrl-C, SIGTERM
+or SIGHUP; what ran is written), or an output could not be written.
 
 Each subcommand validates everything before it creates a file, then runs, then writes through
-:mod:`snake_mj.outputs`.
+:class:`snake_mj.outputs.OutputDir` (staging, manifest, nothing of the user's overwritten).
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import re
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from . import config as cfg
@@ -24,17 +28,25 @@ class _Parser(argparse.ArgumentParser):
     """argparse that raises instead of exiting, so every bad input takes one path."""
 
     def error(self, message: str):  # noqa: D401 - argparse API
-        raise cfg.ConfigError(f"{self.prog}: {message}")
+        sub = self.prog.partition(" ")[2]
+        raise cfg.ConfigError(f"{sub}: {message}" if sub else message)
 
 
-def _positive(name: str):
+MAX_FPS = 240.0
+"""Upper bound of --fps [1/s]."""
+MAX_FRAMES = 200_000
+"""Upper bound of a video's frames (duration x fps + 1): about 1.9 h of simulated time at 30 fps."""
+
+
+def _positive(name: str, high: float = math.inf):
     def conv(text: str) -> float:
         try:
             v = float(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} = {text!r}: expected a number") from None
-        if not (math.isfinite(v) and v > 0):
-            raise argparse.ArgumentTypeError(f"{name} = {text!r}: allowed range is (0, inf)")
+        if not (math.isfinite(v) and 0 < v <= high):
+            raise argparse.ArgumentTypeError(
+                f"{name} = {text!r}: allowed range is (0, {'inf)' if high == math.inf else f'{high:g}]'}")
         return v
     return conv
 
@@ -54,6 +66,10 @@ def _finite(name: str):
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="snake-mj", description="Formation control of snake robots, validated on "
                 "the paper's simplified model and on MuJoCo full dynamics.")
+    p.add_argument("--version", action="version", version=f"snake-mj {_version()}")
+    p.add_argument("--debug", action="store_true",
+                   help="print the traceback of an exception inside a run (it always goes to "
+                   "error.log in the output directory)")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     run = sub.add_parser("run", help="run a scenario in closed loop")
@@ -83,6 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     gait.add_argument("--kd", type=_positive("--kd"), help="servo gain [N m s/rad] (MuJoCo)")
     gait.add_argument("--out", type=Path)
     gait.add_argument("--quiet", action="store_true")
+    _add_force(gait)
     rg = sub.add_parser("regress", help="run the regression scenarios against the baseline")
     rg.add_argument("--scenarios", type=Path, help="directory of regression scenario TOMLs "
                     "(default experiments/regression)")
@@ -103,6 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--duration", type=_positive("--duration"))
     tr.add_argument("--out", type=Path, help="output directory (default out/<scenario>-transfer)")
     tr.add_argument("--quiet", action="store_true")
+    _add_force(tr)
 
     fg = sub.add_parser("figures", help="the paper's Figs 3-11 (simplified plant)")
     fg.add_argument("--out", type=Path, default=Path("out") / "figures",
@@ -124,9 +142,30 @@ def _add_output_flags(p: argparse.ArgumentParser) -> None:
                        help=f"write {what} (default: yes)")
     p.add_argument("--camera", choices=("track", "top"), default="track",
                    help="video camera: 'track' follows the formation, 'top' is fixed")
-    p.add_argument("--fps", type=_positive("--fps"), default=30.0, help="video frame rate [1/s]")
+    p.add_argument("--fps", type=_positive("--fps", MAX_FPS), default=30.0,
+                   help=f"video frame rate [1/s], at most {MAX_FPS:g}")
     p.add_argument("--size", default="640x480", help="video resolution WIDTHxHEIGHT [px]")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no summary table")
+    _add_force(p)
+
+
+def _add_force(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--force", action="store_true",
+                   help="replace files in --out that an earlier snake_mj run did not write "
+                   "(by default such a name clash is refused)")
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version("snake_mj")
+    except PackageNotFoundError:  # pragma: no cover - run from a source tree
+        return "unknown"
+
+
+def safe_name(name: str) -> str:
+    """A scenario name as a single, harmless path component (for default output folders)."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("._") or "scenario"
 
 
 def _video_size(text: str) -> tuple[int, int]:
@@ -144,12 +183,28 @@ def _scenario(args) -> cfg.Scenario:
 
 
 def _out_dir(args, sc: cfg.Scenario, suffix: str = "") -> Path:
-    return args.out if args.out is not None else Path("out") / f"{sc.name}-{args.plant}{suffix}"
+    return args.out if args.out is not None else Path("out") / f"{safe_name(sc.name)}-{args.plant}{suffix}"
+
+
+def _search(args) -> list[Path]:
+    """Where a scenario's controller module is looked for first: the scenario file's folder,
+    then the working directory."""
+    config = getattr(args, "config", None)
+    dirs = ([config.resolve().parent] if config is not None else []) + [Path.cwd()]
+    return list(dict.fromkeys(dirs))
+
+
+def _report_failure(args, record, out_dir: Path) -> None:
+    where = f"; traceback in {out_dir / 'error.log'}" if record.meta.get("traceback") else ""
+    print(f"snake-mj: run failed: {record.meta['failure']}{where}; writing what ran",
+          file=sys.stderr)
+    if args.debug and record.meta.get("traceback"):
+        print(record.meta["traceback"], file=sys.stderr, end="")
 
 
 def cmd_run(args) -> int:
     sc = _scenario(args)
-    return _run_with_outputs(args, sc, args.plant, _out_dir(args, sc))
+    return _run_with_outputs(args, sc, args.plant, _out_dir(args, sc), _search(args))
 
 
 def cmd_demo(args) -> int:
@@ -158,50 +213,59 @@ def cmd_demo(args) -> int:
     sc = cfg.load(path)
     if args.duration is not None:
         sc = sc.replace(**{"simulation.duration": args.duration})
-    return _run_with_outputs(args, sc, "mujoco", args.out)
+    return _run_with_outputs(args, sc, "mujoco", args.out, [path.parent, Path.cwd()])
 
 
-def _run_with_outputs(args, sc: cfg.Scenario, plant: str, out_dir: Path) -> int:
+def _run_with_outputs(args, sc: cfg.Scenario, plant: str, out_dir: Path, search) -> int:
     """Run ``sc`` on ``plant`` and write every requested output into ``out_dir``."""
     from .metrics import summary_table
-    from .outputs import OutputOptions, prepare_dir, write_outputs
+    from .outputs import OutputDir, OutputOptions, planned_files, write_outputs
     from .progress import progress_bar
     from .runner import RunFailed, make_controller, simulate
 
     opts = OutputOptions(rrd=args.rrd, video=args.video, figures=args.figures, camera=args.camera,
                          fps=args.fps, size=_video_size(args.size))
-    controller = make_controller(sc)  # a user's controller that fails to load is bad input
+    if opts.video:
+        frames = int(sc.simulation.duration * opts.fps) + 1
+        if frames > MAX_FRAMES:
+            raise cfg.ConfigError(f"--fps {opts.fps:g}: the video would have {frames} frames over "
+                                  f"{sc.simulation.duration:g} s (at most {MAX_FRAMES}); lower --fps "
+                                  "or pass --no-video")
+    controller = make_controller(sc, search)  # a user's controller that fails to load is bad input
+    out = OutputDir(out_dir, planned=planned_files(opts), force=args.force)
     video = None
-    if opts.video:  # drawn while the run goes, by a worker process; closed by write_outputs
-        from .sinks.video import VideoStream
-        try:  # the run never waits for it when files follow: its backlog is drawn meanwhile
-            video = VideoStream(sc, Path(out_dir) / "video.mp4", fps=opts.fps,
-                                width=opts.size[0], height=opts.size[1], camera=opts.camera,
-                                max_lag=None if opts.rrd or opts.figures else 1.0)
-        except ValueError as exc:
-            raise cfg.ConfigError(f"video: {exc}") from None
-    out = prepare_dir(out_dir)
     code = EXIT_OK
-    try:
-        if video is not None:
-            video.start()
-        with progress_bar(sc.simulation.duration, enabled=not args.quiet) as progress:
-            try:
-                record = simulate(sc, plant=plant, controller=controller, progress=progress,
-                                  observers=[video] if video is not None else ())
-            except RunFailed as exc:
-                record, code = exc.record, EXIT_FAILED
-        if code != EXIT_OK:
-            print(f"snake-mj: run failed: {record.meta['failure']}; writing what ran",
-                  file=sys.stderr)
-        metrics, written = write_outputs(record, out, opts, video=video)
-    finally:
-        if video is not None:
-            video.abort()  # nothing once closed; on any error: no worker, no partial file
+    with out as stage:
+        try:
+            if opts.video:  # drawn while the run goes, by a worker process
+                from .sinks.video import VideoStream
+                try:  # the run never waits for it when files follow: its backlog is drawn meanwhile
+                    video = VideoStream(sc, stage / "video.mp4", fps=opts.fps,
+                                        width=opts.size[0], height=opts.size[1], camera=opts.camera,
+                                        max_lag=None if opts.rrd or opts.figures else 1.0)
+                except ValueError as exc:
+                    raise cfg.ConfigError(f"video: {exc}") from None
+                video.start()
+            with progress_bar(sc.simulation.duration, enabled=not args.quiet) as progress:
+                try:
+                    record = simulate(sc, plant=plant, controller=controller, progress=progress,
+                                      observers=[video] if video is not None else ())
+                except RunFailed as exc:
+                    record, code = exc.record, EXIT_FAILED
+            if code != EXIT_OK:
+                _report_failure(args, record, out.path)
+            metrics, written, errors = write_outputs(record, stage, opts, video=video)
+            for e in errors:
+                print(f"snake-mj: could not write {e}", file=sys.stderr)
+            code = EXIT_FAILED if errors else code
+            paths = out.commit(written, completed=bool(metrics["completed"]))
+        finally:
+            if video is not None:
+                video.abort()  # nothing once closed; on any error: no worker, no partial file
     if not args.quiet:
         print(summary_table(metrics))
-        print(f"wrote {out}/:")
-        for path in written:
+        print(f"wrote {out.path}/:")
+        for path in paths:
             print(f"  {path}")
     return code
 
@@ -209,7 +273,7 @@ def _run_with_outputs(args, sc: cfg.Scenario, plant: str, out_dir: Path) -> int:
 def cmd_gait(args) -> int:
     from .control.paper import OpenLoopGait
     from .metrics import gait_metrics, write_json
-    from .outputs import prepare_dir, write_text
+    from .outputs import OutputDir, write_error_log, write_text
     from .runner import RunFailed, simulate
 
     sc = _scenario(args)
@@ -227,53 +291,69 @@ def cmd_gait(args) -> int:
         raise cfg.ConfigError("--kp/--kd: servo gains apply to --plant mujoco only")
     changes["gait.amplitude"] = float(amplitude_m)
     sc = sc.replace(**changes)
-    out = prepare_dir(_out_dir(args, sc, "-gait"))
-    try:
-        record = simulate(sc, plant=args.plant, controller=OpenLoopGait(sc, omega=args.omega))
-        code = EXIT_OK
-    except RunFailed as exc:
-        record, code = exc.record, EXIT_FAILED
-        print(f"snake-mj: {exc}", file=sys.stderr)
-    data = gait_metrics(record, amplitude=args.amplitude, phase_deg=args.phase, omega=args.omega)
-    data["completed"] = code == EXIT_OK
-    write_json(data, out / "gait.json")
-    write_text(out / "scenario.toml", cfg.dumps_toml(sc))
+    out = OutputDir(_out_dir(args, sc, "-gait"), planned=["gait.json", "scenario.toml"],
+                    force=args.force)
+    with out as stage:
+        try:
+            record = simulate(sc, plant=args.plant, controller=OpenLoopGait(sc, omega=args.omega))
+            code = EXIT_OK
+        except RunFailed as exc:
+            record, code = exc.record, EXIT_FAILED
+            _report_failure(args, record, out.path)
+        data = gait_metrics(record, amplitude=args.amplitude, phase_deg=args.phase, omega=args.omega)
+        data["completed"] = code == EXIT_OK
+        write_json(data, stage / "gait.json")
+        write_text(stage / "scenario.toml", cfg.dumps_toml(sc))
+        out.commit(["gait.json", "scenario.toml", *write_error_log(record, stage)],
+                   completed=data["completed"])
     if not args.quiet:
-        print(f"mean_forward_speed = {data['mean_forward_speed']:.4f} m/s, "
-              f"heading_drift = {data['heading_drift']:+.4f} rad")
-        print(f"wrote {out}/gait.json")
+        speed = data["mean_forward_speed"]
+        drift = data["heading_drift"]
+        print(f"mean_forward_speed = {'nan' if speed is None else f'{speed:.4f}'} m/s, "
+              f"heading_drift = {'nan' if drift is None else f'{drift:+.4f}'} rad")
+        print(f"wrote {out.path}/gait.json")
     return code
 
 
 def cmd_transfer(args) -> int:
     from .metrics import compute_metrics, summary_table, write_json
-    from .outputs import prepare_dir, write_text
+    from .outputs import ERROR_LOG, OutputDir, write_text
     from .runner import RunFailed, make_controller, simulate
     from . import transfer
 
     sc = _scenario(args)
-    controllers = {plant: make_controller(sc) for plant in ("simplified", "mujoco")}
-    out = prepare_dir(args.out if args.out is not None else Path("out") / f"{sc.name}-transfer")
-    records, code = {}, EXIT_OK
-    for plant in ("simplified", "mujoco"):
-        try:
-            records[plant] = simulate(sc, plant=plant, controller=controllers[plant])
-        except RunFailed as exc:
-            records[plant], code = exc.record, EXIT_FAILED
-            print(f"snake-mj: {plant}: {exc}", file=sys.stderr)
-        records[plant].save(out / f"timeseries_{plant}.npz")
-    metrics = {plant: compute_metrics(rec) for plant, rec in records.items()}
-    result = transfer.compare(metrics["simplified"], metrics["mujoco"])
-    settings = transfer.mujoco_settings(records["mujoco"])
-    result["mujoco_settings"] = settings
-    write_json(result, out / "transfer.json")
-    write_text(out / "transfer.md", transfer.markdown(result, settings))
-    write_text(out / "scenario.toml", cfg.dumps_toml(sc))
-    plots = transfer.plot_overlays(records["simplified"], records["mujoco"], out / "figures")
+    controllers = {plant: make_controller(sc, _search(args)) for plant in ("simplified", "mujoco")}
+    files = ["timeseries_simplified.npz", "timeseries_mujoco.npz", "transfer.json", "transfer.md",
+             "scenario.toml", *(f"figures/{n}" for n in transfer.OVERLAY_FILES)]
+    out = OutputDir(args.out if args.out is not None else
+                    Path("out") / f"{safe_name(sc.name)}-transfer", planned=files, force=args.force)
+    records, code, traces = {}, EXIT_OK, []
+    with out as stage:
+        for plant in ("simplified", "mujoco"):
+            try:
+                records[plant] = simulate(sc, plant=plant, controller=controllers[plant])
+            except RunFailed as exc:
+                records[plant], code = exc.record, EXIT_FAILED
+                print(f"snake-mj: {plant}: ", end="", file=sys.stderr)
+                _report_failure(args, exc.record, out.path)
+                if exc.record.meta.get("traceback"):
+                    traces.append(f"{plant}: {exc.record.meta['failure']}\n\n{exc.record.meta['traceback']}")
+            records[plant].save(stage / f"timeseries_{plant}.npz")
+        metrics = {plant: compute_metrics(rec) for plant, rec in records.items()}
+        result = transfer.compare(metrics["simplified"], metrics["mujoco"])
+        settings = transfer.mujoco_settings(records["mujoco"])
+        result["mujoco_settings"] = settings
+        write_json(result, stage / "transfer.json")
+        write_text(stage / "transfer.md", transfer.markdown(result, settings))
+        write_text(stage / "scenario.toml", cfg.dumps_toml(sc))
+        plots = transfer.plot_overlays(records["simplified"], records["mujoco"], stage / "figures")
+        if traces:
+            write_text(stage / ERROR_LOG, "\n\n".join(traces))
+        out.commit(files + ([ERROR_LOG] if traces else []), completed=code == EXIT_OK)
     if not args.quiet:
         for plant in ("simplified", "mujoco"):
             print(summary_table(metrics[plant]))
-        print(f"wrote {out}/ (transfer.json, transfer.md, timeseries_*.npz, {len(plots)} plots in figures/)")
+        print(f"wrote {out.path}/ (transfer.json, transfer.md, timeseries_*.npz, {len(plots)} plots in figures/)")
     return code
 
 
@@ -339,13 +419,39 @@ COMMANDS = {"regress": cmd_regress, "run": cmd_run, "demo": cmd_demo, "gait": cm
             "figures": cmd_figures}
 
 
+_SIGNALS = ("SIGTERM", "SIGHUP")
+"""Termination signals handled like Ctrl-C: the run stops and what ran is written."""
+
+
+def _on_signal(signum, frame):
+    from .runner import Interrupted
+    for name in _SIGNALS:  # once: the clean-up that follows is not interrupted again
+        signal.signal(getattr(signal, name), signal.SIG_IGN)
+    raise Interrupted(signal.Signals(signum).name)
+
+
 def main(argv: list[str] | None = None) -> int:
+    handlers = {}
+    if threading.current_thread() is threading.main_thread():
+        for name in _SIGNALS:
+            handlers[name] = signal.signal(getattr(signal, name), _on_signal)
     try:
         args = build_parser().parse_args(argv)
         return COMMANDS[args.command](args)
     except cfg.ConfigError as exc:
         print(f"snake-mj: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except KeyboardInterrupt as exc:  # outside the run's loop: while writing, nothing replaced
+        print(f"snake-mj: interrupted{f' ({exc})' if str(exc) else ''} before the outputs "
+              "were complete; the output directory was left as it was", file=sys.stderr)
+        return EXIT_FAILED
+    except OSError as exc:  # the disk filled, a file vanished: the output directory is as it was
+        print(f"snake-mj: error: {exc.filename or ''}: {exc.strerror or exc}; the output "
+              "directory was left as it was", file=sys.stderr)
+        return EXIT_FAILED
+    finally:
+        for name, old in handlers.items():
+            signal.signal(getattr(signal, name), old)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
 import types
 import typing
@@ -177,6 +178,9 @@ class SimulationConfig:
     ``mujoco.timestep``)."""
     seed: int = 0
     """Seed recorded with the run (the simulation itself is deterministic)."""
+    record_every: int = 1
+    """Record every k-th control step, and the last one [-]: long runs fit in memory (the
+    controller still runs every step; metrics and sinks read the recorded samples)."""
 
 
 @dataclass(frozen=True)
@@ -297,6 +301,7 @@ _RANGES: dict[str, tuple[float, float, bool, bool]] = {
     "simulation.dt": (0.0, 1.0, False, True),
     "simulation.seed": (0, 2**32 - 1, True, True),
     "simulation.substeps": (1, 1000, True, True),
+    "simulation.record_every": (1, 10**6, True, True),
     "mujoco.timestep": (0.0, 0.1, False, True),
     "mujoco.link_radius": _POSITIVE,
     "mujoco.joint_map_length": _NONNEG,
@@ -325,9 +330,11 @@ def _describe(rng: tuple[float, float, bool, bool]) -> str:
     return f"{left}{lo:g}, {hi:g}{right}"
 
 
-def _check_range(name: str, value: float) -> None:
-    rng = _RANGES.get(name)
-    if rng is None:
+def _check_range(key: str, value: float, name: str | None = None) -> None:
+    """Check ``value`` against the range of table key ``key``; messages say ``name``."""
+    name = name or key
+    rng = _RANGES.get(key)
+    if rng is None or rng[:2] == (-math.inf, math.inf):
         if not math.isfinite(value):
             raise ConfigError(f"{name} = {value!r}: must be a finite number")
         return
@@ -396,6 +403,10 @@ def _validate(sc: Scenario) -> None:
             f"mujoco.link_radius = {mj.link_radius!r}: allowed range is (0, {r.link_length / 2:g}) "
             "(capsules must be shorter than a link)"
         )
+    periods = sim.duration / sim.dt
+    if abs(periods - round(periods)) > 1e-6 * max(1.0, periods):
+        raise ConfigError(f"simulation.duration = {sim.duration!r}: must be a whole number of "
+                          f"control periods (simulation.dt = {sim.dt!r})")
 
 
 def _connected(gamma: tuple[tuple[float, ...], ...]) -> bool:
@@ -457,7 +468,7 @@ def _convert(tp: Any, value: Any, name: str) -> Any:
             raise ConfigError(f"{name} = {value!r}: expected a list")
         out = []
         for i, v in enumerate(value):
-            out.append(_convert(item, v, name))
+            out.append(_convert(item, v, f"{name}[{i}]"))
         return tuple(out)
     if tp is bool:
         if not isinstance(value, bool):
@@ -466,13 +477,13 @@ def _convert(tp: Any, value: Any, name: str) -> Any:
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{name} = {value!r}: expected an integer")
-        _check_range(_range_key(name), value)
+        _check_range(_range_key(name), value, name)
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{name} = {value!r}: expected a number")
         value = float(value)
-        _check_range(_range_key(name), value)
+        _check_range(_range_key(name), value, name)
         return value
     if tp is str:
         if not isinstance(value, str):
@@ -485,8 +496,8 @@ def _convert(tp: Any, value: Any, name: str) -> Any:
 
 
 def _range_key(name: str) -> str:
-    # formation.robots.x0 has no index in the range table
-    return name
+    """The range table's key of a field: formation.robots[1].x0 -> formation.robots.x0."""
+    return re.sub(r"\[\d+\]", "", name)
 
 
 def from_dict(data: dict[str, Any]) -> Scenario:
@@ -506,12 +517,12 @@ def _check_all(obj: Any, prefix: str = "") -> None:
         if dataclasses.is_dataclass(value):
             _check_all(value, name)
         elif isinstance(value, tuple) and value and dataclasses.is_dataclass(value[0]):
-            for v in value:
-                _check_all(v, name)
+            for i, v in enumerate(value):
+                _check_all(v, f"{name}[{i}]")
         elif isinstance(value, bool):
             continue
         elif isinstance(value, (int, float)):
-            _check_range(name, value)
+            _check_range(_range_key(name), value, name)
         elif isinstance(value, str) and name in _CHOICES and value not in _CHOICES[name]:
             raise ConfigError(f"{name} = {value!r}: allowed values are {', '.join(map(repr, _CHOICES[name]))}")
 

@@ -97,11 +97,13 @@ class _Recorder:
 
     def __init__(self):
         self.rows: dict[str, list] = {}
+        self.times: list[float] = []
         self.k = 0
 
-    def add(self, state: ReducedState, out: ControlOutput, u_bar: np.ndarray,
+    def add(self, t: float, state: ReducedState, out: ControlOutput, u_bar: np.ndarray,
             extra: dict[str, np.ndarray]) -> None:
         rows = self.rows
+        self.times.append(t)
         if not rows:
             names = [f.name for f in fields(state)]
             names += ["u_bar", "phi_ref", "phi_dot_ref", "phi_ddot_ref", *out.signals, *extra]
@@ -160,15 +162,49 @@ def check_output(out, state: ReducedState, n_joints: int, controller: str) -> No
                               f"expected numbers of shape (R,) = ({R},) or (R, N-1) = ({R}, {n_joints})")
 
 
+def record_bytes(scenario: Scenario, n_samples: int, *, links: bool) -> int:
+    """Estimated peak memory of a run's record [bytes]: about 45 small arrays per sample while
+    the run goes, then the stacked arrays (measured on the triangle: 14-15 kB per sample).
+    ``links``: the plant records link poses (MuJoCo)."""
+    R, N = scenario.n_robots, scenario.robot.n_links
+    floats = R * (10 * (N - 1) + 40 + (3 * N if links else 0))
+    return n_samples * (45 * 250 + 2 * 8 * floats)
+
+
+def available_memory() -> int | None:
+    """MemAvailable of /proc/meminfo [bytes] (None where there is none)."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def check_record_size(scenario: Scenario, n_steps: int, *, links: bool) -> None:
+    """Refuse (ConfigError) a run whose record would take more than half the available memory."""
+    every = scenario.simulation.record_every
+    n_samples = n_steps // every + 2
+    need, have = record_bytes(scenario, n_samples, links=links), available_memory()
+    if have is not None and need > 0.5 * have:
+        fit = max(1, math.ceil(every * need / (0.25 * have)))
+        raise ConfigError(
+            f"simulation.duration = {scenario.simulation.duration:g} s: the record would take about "
+            f"{need / 2**30:.1f} GiB ({n_samples} samples), more than half the memory available "
+            f"({have / 2**30:.1f} GiB); record fewer samples, e.g. simulation.record_every = {fit}")
+
+
 class Sample(NamedTuple):
     """One recorded control step, as :func:`simulate` hands it to its observers.
 
     Observers read it and must not change it: the arrays are the ones the record keeps."""
 
     k: int
-    """Step index (the record's row)."""
+    """The record's row (the control step's index when every step is recorded)."""
     t: float
-    """Time [s], ``k * dt``."""
+    """Time [s] of the control step."""
     state: ReducedState
     output: ControlOutput
     u_bar: np.ndarray
@@ -203,12 +239,15 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
         an exception.
       ConfigError: the controller's first output breaks its contract (:func:`check_output`).
     """
-    if isinstance(plant, str):
-        plant = make_plant(scenario, plant)
-    controller = controller if controller is not None else make_controller(scenario)
     dt = scenario.simulation.dt
     duration = scenario.simulation.duration if duration is None else duration
     n_steps = int(round(duration / dt))
+    check_record_size(scenario, n_steps, links=plant == "mujoco" if isinstance(plant, str)
+                      else hasattr(plant, "link_poses"))
+    if isinstance(plant, str):
+        plant = make_plant(scenario, plant)
+    controller = controller if controller is not None else make_controller(scenario)
+    every = scenario.simulation.record_every
     observers = tuple(observers)
     rec = _Recorder()
     # plants with real links (MuJoCo) report their poses, (R, N, 3) = (x, y, angle)
@@ -231,12 +270,14 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
                 bad = state.is_finite()
                 signal = f"reduced state {bad}" if bad else "controller joint command"
                 raise PlantDiverged(t, signal, "non-finite value")
-            extra = {"link_pose": link_poses()} if link_poses else {}
-            rec.add(state, out, u_bar, extra)
-            if observers:
-                sample = Sample(k, t, state, out, u_bar, extra)
-                for observe in observers:
-                    observe(sample)
+            if k % every == 0 or k == n_steps:
+                extra = {"link_pose": link_poses()} if link_poses else {}
+                row = rec.k
+                rec.add(t, state, out, u_bar, extra)
+                if observers:
+                    sample = Sample(row, t, state, out, u_bar, extra)
+                    for observe in observers:
+                        observe(sample)
             if k == n_steps:
                 break
             plant.step(out.command, dt)
@@ -247,7 +288,7 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
     except PlantDiverged as exc:
         failure = str(exc)
     except KeyboardInterrupt as exc:
-        failure = f"interrupted{f' ({exc})' if str(exc) else ''} at t = {rec.k * dt:.3f} s"
+        failure = f"interrupted{f' ({exc})' if str(exc) else ''} at t = {t:.3f} s"
     except ConfigError:
         raise
     except Exception as exc:  # noqa: BLE001 - a failed run, with what ran
@@ -257,7 +298,7 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
         plant.close()
     wall = _time.perf_counter() - wall0
     signals = rec.arrays()
-    t = np.arange(rec.k) * dt
+    t = np.array(rec.times[:rec.k], dtype=float)
     if rec.k:
         signals.update(derive(scenario, signals))
     meta = {"wall_s": wall, "completed": failure is None, "failure": failure, "controller": name}

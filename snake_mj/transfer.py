@@ -75,6 +75,10 @@ _OVERLAYS = (
 )
 
 
+OVERLAY_FILES = ("transfer_paths.png", *(f"transfer_{name}.png" for name, *_ in _OVERLAYS))
+"""What :func:`plot_overlays` writes."""
+
+
 def plot_overlays(simplified: RunRecord, mujoco: RunRecord, out_dir: Path) -> list[Path]:
     """Overlay plots, simplified (solid) against MuJoCo (dashed), one line per robot."""
     import matplotlib

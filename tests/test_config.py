@@ -101,16 +101,17 @@ def test_c_n_must_exceed_c_t(tmp_path):
 
 
 @pytest.mark.parametrize("text, field", [
-    ("[[formation.robots]]\nid = 1\nx0 = nan\n", "formation.robots.x0"),
-    ("[[formation.robots]]\nid = 1\ny_path = nan\n", "formation.robots.y_path"),
-    ("[[formation.robots]]\nid = 1\nvt0 = nan\n", "formation.robots.vt0"),
-    ("[[formation.robots]]\nid = 1\nvt0 = inf\n", "formation.robots.vt0"),
-    ("[[formation.robots]]\nid = 1\ny0 = -inf\n", "formation.robots.y0"),
+    ("[[formation.robots]]\nid = 1\nx0 = nan\n", "formation.robots[0].x0"),
+    ("[[formation.robots]]\nid = 1\ny_path = nan\n", "formation.robots[0].y_path"),
+    ("[[formation.robots]]\nid = 1\nvt0 = nan\n", "formation.robots[0].vt0"),
+    ("[[formation.robots]]\nid = 1\nvt0 = inf\n", "formation.robots[0].vt0"),
+    ("[[formation.robots]]\nid = 1\ny0 = -inf\n", "formation.robots[0].y0"),
 ])
 def test_non_finite_robot_values_are_rejected(tmp_path, text, field):
     msg = _error(tmp_path, text)
     assert msg.startswith(f"{field} = ")
     assert re.search(r"= -?(nan|inf)", msg)
+    assert "(-inf, inf)" not in msg
 
 
 @pytest.mark.parametrize("text, key", [
@@ -118,7 +119,7 @@ def test_non_finite_robot_values_are_rejected(tmp_path, text, field):
     ("[robots]\nn_links = 10\n", "robots"),
     ("[robot]\nbar = 1\n", "robot.bar"),
     ("[gains]\nkp = 20.0\n", "gains.kp"),
-    ("[[formation.robots]]\nid = 1\nz0 = 1.0\n", "formation.robots.z0"),
+    ("[[formation.robots]]\nid = 1\nz0 = 1.0\n", "formation.robots[0].z0"),
 ])
 def test_unknown_keys_are_rejected(tmp_path, text, key):
     msg = _error(tmp_path, text)

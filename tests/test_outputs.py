@@ -55,16 +55,18 @@ def test_failed_run_keeps_what_ran(tmp_path, monkeypatch, capsys, kind):
     assert not list(out.glob("*.part*"))
 
 
-def test_output_dir_holds_one_run(tmp_path):
+def test_a_later_run_replaces_the_earlier_runs_files_and_nothing_else(tmp_path):
     out = tmp_path / "run"
     args = ["run", CONFIG, "--duration", "1", "--out", str(out), "--quiet", "--no-video"]
     assert cli.main(args) == 0
     assert (out / "run.rrd").exists() and list((out / "figures").glob("*.png"))
-    (out / "video.mp4").write_bytes(b"stale")        # as if an earlier run had made one
+    (out / "notes.txt").write_text("mine")            # a user's own file beside the run
     assert cli.main(args[:-1] + ["--no-video", "--no-rrd", "--no-figures"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["figures", "metrics.json", "scenario.toml",
-                                                      "timeseries.npz"]
-    assert not list((out / "figures").glob("*.png"))
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "metrics.json", "notes.txt",
+                                                      "scenario.toml", "timeseries.npz"]
+    assert (out / "notes.txt").read_text() == "mine"
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["files"] == ["scenario.toml", "timeseries.npz", "metrics.json"]
 
 
 def test_no_progress_bar_when_not_a_terminal(tmp_path, capsys):

@@ -1195,7 +1195,9 @@ class _Encoder:
 
         self.log = tempfile.TemporaryFile()
         self.proc = subprocess.Popen(self.cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
-                                     stderr=self.log, close_fds=True)
+                                     stderr=self.log, close_fds=True,
+                                     preexec_fn=_ffmpeg_child if threading.current_thread()
+                                     is threading.main_thread() else None)
         try:  # fewer, larger pipe transfers (a frame is ~1 MB): less switching
             import fcntl
             fcntl.fcntl(self.proc.stdin.fileno(), _F_SETPIPE_SZ, 1 << 20)
@@ -1359,6 +1361,25 @@ def write_video(record: RunRecord, path: str | Path, *, fps: float = 30, width: 
 
 _HEADER = struct.Struct("<Q")
 _WORKER_CODE = "from snake_mj.sinks.video import _worker_main; _worker_main()"
+_PARENT_ENV = "SNAKE_MJ_VIDEO_PARENT"
+"""The worker's environment names its parent's PID: it stops when that process is gone."""
+
+
+def _die_with_parent(sig: int) -> None:
+    """Ask Linux to send ``sig`` to this process when its parent dies (prctl PR_SET_PDEATHSIG;
+    elsewhere nothing: the worker still stops at the end of its input)."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(sig), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):
+        pass
+
+
+def _ffmpeg_child() -> None:
+    """preexec_fn of the encoder: ffmpeg is killed with the process that started it."""
+    _die_with_parent(signal.SIGKILL)
 
 
 def _frame_msg(obj) -> bytes:
@@ -1508,6 +1529,7 @@ class VideoStream:
                                 else "egl")
         root = str(Path(__file__).resolve().parents[2])  # the directory holding snake_mj
         env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+        env[_PARENT_ENV] = str(os.getpid())
         import tempfile
 
         self._log = tempfile.TemporaryFile()  # the worker's stderr: the tail goes in errors
@@ -1748,6 +1770,10 @@ def _worker_main() -> None:
     reply_fd = os.dup(1)
     os.dup2(2, 1)
     signal.signal(signal.SIGTERM, _on_sigterm)
+    _die_with_parent(signal.SIGTERM)            # the parent killed: clean up like terminate()
+    parent = os.environ.get(_PARENT_ENV)
+    if parent and os.getppid() != int(parent):  # it died before the line above
+        return
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides
     os.environ.setdefault("LP_NUM_THREADS", "0")
     reader = _Reader(0)
