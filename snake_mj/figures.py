@@ -129,10 +129,26 @@ def _robots(record: RunRecord, robots: Sequence[int] | None) -> list[int]:
     return out
 
 
+MAX_LEGEND = 8
+"""Legend entries shown at most; beyond it the legend names the first ones and says how many
+more there are (50 robots would cover the plot)."""
+
+
 def _legend(ax, **kw) -> None:
-    handles, _ = ax.get_legend_handles_labels()
+    handles, labels = ax.get_legend_handles_labels()
     if handles:
-        ax.legend(**{"loc": "best", "framealpha": 0.9, **kw})
+        _capped(ax, handles, labels, kw)
+
+
+def _capped(ax, handles, labels, kw) -> None:
+    if len(handles) > MAX_LEGEND:
+        from matplotlib.lines import Line2D
+        more = len(handles) - (MAX_LEGEND - 1)
+        handles = [*handles[:MAX_LEGEND - 1], Line2D([], [], color="none")]
+        labels = [*labels[:MAX_LEGEND - 1], f"... and {more} more"]
+    if "ncol" in kw:
+        kw = {**kw, "ncol": min(kw["ncol"], len(handles), 6)}
+    ax.legend(handles, labels, **{"loc": "best", "framealpha": 0.9, **kw})
 
 
 def _key(ax, record: RunRecord, js: Sequence[int], styles: Sequence[tuple[str, str]],
@@ -142,7 +158,12 @@ def _key(ax, record: RunRecord, js: Sequence[int], styles: Sequence[tuple[str, s
     from matplotlib.lines import Line2D
     handles = [Line2D([], [], color=_robot_color(j), lw=2.0, label=_robot_label(record, j))
                for j in js]
-    handles += [Line2D([], [], color="k", ls=ls, lw=1.1, label=lab) for lab, ls in styles]
+    styled = [Line2D([], [], color="k", ls=ls, lw=1.1, label=lab) for lab, ls in styles]
+    if len(handles) + len(styled) > MAX_LEGEND:   # keep the line styles, cap the robots
+        keep = max(1, MAX_LEGEND - len(styled) - 1)
+        more = len(handles) - keep
+        handles = [*handles[:keep], Line2D([], [], color="none", label=f"... and {more} more robots")]
+    handles += styled
     ax.legend(handles=handles, **{"loc": "best", "framealpha": 0.9, **kw})
 
 
@@ -170,8 +191,13 @@ def _final_note(ax, record: RunRecord, js: Sequence[int], values: np.ndarray, un
     if len(record.t) == 0:
         return
     lines = [f"{prefix}at {_t(record.t[-1], record.t[-1])}:"]
-    lines += [f"{_robot_label(record, j)}: {_fmt(float(values[-1, j]), unit, decimals)}"
-              for j in js]
+    if len(js) <= MAX_LEGEND:
+        lines += [f"{_robot_label(record, j)}: {_fmt(float(values[-1, j]), unit, decimals)}"
+                  for j in js]
+    else:  # many robots: their range, not a list that covers the plot
+        last = values[-1, list(js)]
+        lines.append(f"{len(js)} robots: {_fmt(float(np.nanmin(last)), unit, decimals)} to "
+                     f"{_fmt(float(np.nanmax(last)), unit, decimals)}")
     _note(ax, "\n".join(lines), loc)
 
 

@@ -224,8 +224,8 @@ def write_outputs(record: RunRecord, stage: Path, opts: OutputOptions, *,
 
     A run that did not complete (divergence, exception, Ctrl-C) still gets its metrics,
     arrays, recording and figures; its video is skipped (no half-run video under the final
-    name). A sink that fails does not stop the others: its error is returned, and recorded in
-    metrics.json (``output_errors``), which is written last.
+    name). A sink that fails, or is interrupted, does not stop the others: its error is
+    returned, and recorded in metrics.json (``output_errors``), which is written last.
 
     ``video``: a :class:`~snake_mj.sinks.video.VideoStream` that watched the run (rendering
     during it); it is closed after the other sinks, so that its last frames are drawn while
@@ -239,13 +239,22 @@ def write_outputs(record: RunRecord, stage: Path, opts: OutputOptions, *,
     record.save(stage / "timeseries.npz")
     written = ["scenario.toml", "timeseries.npz", *write_error_log(record, stage)]
     errors: list[str] = []
+    stopped = []
 
     def sink(name, fn):
+        if stopped:  # asked to stop: no more slow sinks (the cheap files are already there)
+            errors.append(f"{name}: skipped after the interruption")
+            if video is not None:
+                video.abort()
+            return
         try:
             for p in fn():
                 written.append(Path(p).relative_to(stage).as_posix())
         except Exception as exc:  # noqa: BLE001 - one failed sink does not cost the others
             errors.append(f"{name}: {type(exc).__name__}: {exc}")
+        except KeyboardInterrupt as exc:  # Ctrl-C or a signal while it wrote: the rest is kept
+            errors.append(f"{name}: interrupted{f' ({exc})' if str(exc) else ''}")
+            stopped.append(name)
 
     if opts.rrd:
         from .sinks.rerun_sink import write_rrd

@@ -162,3 +162,21 @@ def test_paper_figures_full_60s(tmp_path):
     assert np.allclose(form["vt_ref"][-1], form.scenario.formation.v_d, atol=1e-3)
     assert np.abs(form["cross_track"][-1]).max() < 0.02
     assert np.abs(form["sync_err"][-1]).max() < 5e-3
+
+
+def test_many_robots_keep_legends_and_notes_inside_the_figure(tmp_path):
+    """50 robots: capped legends and a range instead of 50 final values (no layout collapse)."""
+    import warnings
+
+    from snake_mj import config
+    from snake_mj.figures import MAX_LEGEND, plot_run
+    from snake_mj.runner import simulate
+
+    robots = [{"id": i + 1, "y_path": 0.5 * i, "y0": 0.5 * i} for i in range(50)]
+    rec = simulate(config.Scenario().replace(**{"formation.robots": robots,
+                                               "simulation.duration": 1.0}))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")      # "constrained_layout not applied" would raise
+        paths = plot_run(rec, tmp_path)
+    assert len(paths) == 9 and all(p.stat().st_size > 0 for p in paths)
+    assert MAX_LEGEND < 50

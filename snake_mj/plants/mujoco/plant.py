@@ -42,7 +42,7 @@ import math
 import mujoco
 import numpy as np
 
-from ...config import Scenario
+from ...config import ConfigError, Scenario
 from ...state import JointCommand, ReducedState
 from ..base import PlantDiverged
 from .actuation import ComputedTorque, JointLaw, JointLawSetPoint, Servo

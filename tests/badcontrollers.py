@@ -1,0 +1,84 @@
+"""Controllers that misbehave on purpose, for tests/test_safe_output.py: each wraps the paper's
+and breaks one rule at one time (RAISE_AT [s], or its first step)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from snake_mj.control.paper import PaperController
+
+RAISE_AT = 0.5
+
+
+class _Wrap:
+    def __init__(self, scenario):
+        self.inner = PaperController(scenario)
+
+    def reset(self, state):
+        self.inner.reset(state)
+
+    def step(self, t, state):
+        return self.inner.step(t, state)
+
+
+class RaisesLater(_Wrap):
+    def step(self, t, state):
+        if t >= RAISE_AT:
+            raise RuntimeError("the user's controller broke")
+        return super().step(t, state)
+
+
+class ReturnsNone(_Wrap):
+    def step(self, t, state):
+        return None
+
+
+class OneRobotCommand(_Wrap):
+    """A command for robot 1 only (of 3)."""
+
+    def step(self, t, state):
+        out = super().step(t, state)
+        cmd = out.command
+        return replace(out, command=replace(cmd, **{f: getattr(cmd, f)[:1] for f in (
+            "phi_ref", "phi_dot_ref", "phi_ddot_ref", "phi_dddot_ref")}))
+
+
+class BadSignalShape(_Wrap):
+    def step(self, t, state):
+        out = super().step(t, state)
+        return replace(out, signals={**out.signals, "mine": np.zeros(7)})
+
+
+class NanAtStart(_Wrap):
+    def step(self, t, state):
+        out = super().step(t, state)
+        return replace(out, command=replace(out.command, phi_ref=out.command.phi_ref * np.nan))
+
+
+class NanLater(_Wrap):
+    def step(self, t, state):
+        out = super().step(t, state)
+        if t >= RAISE_AT:
+            return replace(out, command=replace(out.command, phi_ref=out.command.phi_ref * np.nan))
+        return out
+
+
+class _InterruptingSignals(dict):
+    """A signals dict whose iteration is interrupted half-way, as a Ctrl-C inside the
+    recorder's appends would be."""
+
+    def items(self):
+        for i, item in enumerate(super().items()):
+            if i == 3:
+                raise KeyboardInterrupt
+            yield item
+
+
+class InterruptInsideRecorder(_Wrap):
+    def step(self, t, state):
+        out = super().step(t, state)
+        if t >= RAISE_AT:
+            return replace(out, signals=_InterruptingSignals(out.signals))
+        return out
