@@ -132,6 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "(default the package's experiments/)")
     fg.add_argument("--duration", type=_positive("--duration"),
                     help="simulated time [s] of the runs (default the scenarios')")
+    _add_force(fg)
     return p
 
 
@@ -398,20 +399,28 @@ def cmd_regress(args) -> int:
 
 
 def cmd_figures(args) -> int:
-    from .figures import FiguresIncomplete, paper_figures
+    from .figures import FiguresIncomplete, paper_figure_files, paper_figures
+    from .outputs import OutputDir
 
     if args.replot and args.duration is not None:
         raise cfg.ConfigError("--duration: --replot re-plots the saved records and simulates nothing")
-    try:
-        paths = paper_figures(args.out, resimulate=not args.replot,
-                              simulate_missing=not args.replot,
-                              experiments_dir=args.experiments, duration=args.duration)
-        code = EXIT_OK
-    except FiguresIncomplete as exc:
-        paths, code = exc.paths, EXIT_FAILED
-        print(f"snake-mj: {exc}", file=sys.stderr)
+    files = paper_figure_files()
+    out = OutputDir(args.out, planned=[f for f in files if not (args.replot and f.startswith("data/"))],
+                    force=args.force)
+    with out as stage:
+        try:
+            paper_figures(args.out, resimulate=not args.replot, simulate_missing=not args.replot,
+                          experiments_dir=args.experiments, duration=args.duration, stage=stage)
+            code = EXIT_OK
+        except FiguresIncomplete as exc:
+            code = EXIT_FAILED
+            print(f"snake-mj: {exc}", file=sys.stderr)
+        written = [f for f in files if (stage / f).is_file()]
+        paths = out.commit(written, keep=[f for f in files if f not in written],
+                           completed=code == EXIT_OK)
     for path in paths:
-        print(path)
+        if path.suffix == ".png":
+            print(path)
     return code
 
 
@@ -442,7 +451,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"snake-mj: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt as exc:  # outside the run's loop: while writing, nothing replaced
-        print(f"snake-mj: interrupted{f' ({exc})' if str(exc) else ''} before the outputs "
+        print(f"snake-mj: interrupted ({str(exc) or 'SIGINT'}) before the outputs "
               "were complete; the output directory was left as it was", file=sys.stderr)
         return EXIT_FAILED
     except OSError as exc:  # the disk filled, a file vanished: the output directory is as it was

@@ -699,10 +699,15 @@ def _load_record(path: Path) -> RunRecord:
         raise cfg.ConfigError(f"{path}: not a snake_mj record ({exc})") from None
 
 
+def paper_figure_files() -> list[str]:
+    """What :func:`paper_figures` writes, relative to its directory."""
+    return [f"data/{name}.npz" for name in PAPER_RUNS] + [pf.filename for pf in PAPER_FIGURES]
+
+
 def paper_figures(out_dir: str | Path = Path("out") / "figures", *,
                   simulate_missing: bool = True, resimulate: bool = True,
                   experiments_dir: str | Path | None = None,
-                  duration: float | None = None) -> list[Path]:
+                  duration: float | None = None, stage: str | Path | None = None) -> list[Path]:
     """Figs 3-11 of the paper's section 8, from the simplified plant.
 
     Each run's record is saved to ``<out_dir>/data/<name>.npz`` and the figures are drawn from
@@ -718,6 +723,9 @@ def paper_figures(out_dir: str | Path = Path("out") / "figures", *,
         (default: the package's ``experiments/``).
       duration: overrides the scenarios' duration [s] of the runs that are simulated (for quick
         checks; saved records are re-plotted as they are).
+      stage: where the files are written (default ``out_dir``; the CLI writes into a staging
+        directory and moves the files into ``out_dir`` at the end, snake_mj.outputs.OutputDir).
+        Saved records are read from ``out_dir``.
 
     Returns the figure paths in order. Raises :class:`FiguresIncomplete` (after writing
     everything) when a run failed.
@@ -731,6 +739,7 @@ def paper_figures(out_dir: str | Path = Path("out") / "figures", *,
     if out_dir.exists() and not out_dir.is_dir():
         raise cfg.ConfigError(f"--out {out_dir}: exists and is not a directory")
     data_dir = out_dir / "data"
+    stage = Path(stage) if stage is not None else out_dir
     # validate everything before the first file is written
     todo: dict[str, cfg.Scenario] = {}
     records: dict[str, RunRecord] = {}
@@ -749,16 +758,17 @@ def paper_figures(out_dir: str | Path = Path("out") / "figures", *,
         if duration is not None:
             sc = sc.replace(**{"simulation.duration": duration})
         todo[name] = sc
-    data_dir.mkdir(parents=True, exist_ok=True)
+    (stage / "data").mkdir(parents=True, exist_ok=True)
     failures: dict[str, str] = {}
     for name, sc in todo.items():
         try:
             record = simulate(sc, plant="simplified")
         except RunFailed as exc:
             record, failures[name] = exc.record, str(exc)
-        record.save(data_dir / f"{name}.npz")
+        record.save(stage / "data" / f"{name}.npz")
     for name in PAPER_RUNS:  # plot from the saved files, as a re-plot would
-        records[name] = _load_record(data_dir / f"{name}.npz")
+        if name in todo:
+            records[name] = _load_record(stage / "data" / f"{name}.npz")
         if not records[name].meta.get("completed", True):
             failures.setdefault(name, str(records[name].meta.get("failure")))
     paths = []
@@ -768,7 +778,7 @@ def paper_figures(out_dir: str | Path = Path("out") / "figures", *,
             caption = pf.caption.format(v_d=rec.scenario.formation.v_d,
                                         y1=rec.scenario.formation.robots[0].y_path)
             fig = pf.fn(rec, None, title=f"Fig. {pf.number}: {caption}")
-            paths.append(save_figure(fig, out_dir / pf.filename))
+            paths.append(save_figure(fig, stage / pf.filename))
     if failures:
         msg = "; ".join(f"{k}: {v}" for k, v in failures.items())
         raise FiguresIncomplete(f"run failed ({msg}); figures show what ran", paths, failures)

@@ -128,30 +128,32 @@ class OutputDir:
             shutil.rmtree(self._stage, ignore_errors=True)
             self._stage = None
 
-    def commit(self, files: Iterable[str], **info) -> list[Path]:
+    def commit(self, files: Iterable[str], *, keep: Iterable[str] = (), **info) -> list[Path]:
         """Move the staged ``files`` (relative paths) into place, remove the earlier run's
-        files that this run did not write, write the manifest; return the final paths.
+        files that this run neither wrote nor ``keep``s (files of the earlier run it re-used,
+        named in the new manifest too), write the manifest; return the final paths.
         Termination signals wait until it is done."""
         files = [str(f) for f in files]
+        keep = [str(f) for f in keep if str(f) in (self.previous or ()) and str(f) not in files]
         self.check(files)
         stage = self._stage
         old = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
         try:
             self.path.mkdir(parents=True, exist_ok=True)
             for name in self.previous or ():
-                if name not in files and name != MANIFEST:
+                if name not in files and name not in keep and name != MANIFEST:
                     (self.path / name).unlink(missing_ok=True)
                     _remove_empty_parents(self.path / name, self.path)
             for name in files:
                 (self.path / name).parent.mkdir(parents=True, exist_ok=True)
                 os.replace(stage / name, self.path / name)
-            manifest = {"snake_mj_manifest": 1, "files": files, "written": time.strftime(
+            manifest = {"snake_mj_manifest": 1, "files": files + keep, "written": time.strftime(
                 "%Y-%m-%dT%H:%M:%S%z"), "command": sys.argv[1:], **info}
             write_json(manifest, stage / MANIFEST)
             os.replace(stage / MANIFEST, self.path / MANIFEST)
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, old)
-        return [self.path / f for f in files]
+        return [self.path / f for f in files + keep]
 
 
 def _remove_empty_parents(path: Path, top: Path) -> None:
@@ -253,7 +255,7 @@ def write_outputs(record: RunRecord, stage: Path, opts: OutputOptions, *,
         except Exception as exc:  # noqa: BLE001 - one failed sink does not cost the others
             errors.append(f"{name}: {type(exc).__name__}: {exc}")
         except KeyboardInterrupt as exc:  # Ctrl-C or a signal while it wrote: the rest is kept
-            errors.append(f"{name}: interrupted{f' ({exc})' if str(exc) else ''}")
+            errors.append(f"{name}: interrupted ({str(exc) or 'SIGINT'})")
             stopped.append(name)
 
     if opts.rrd:

@@ -288,7 +288,7 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
     except PlantDiverged as exc:
         failure = str(exc)
     except KeyboardInterrupt as exc:
-        failure = f"interrupted{f' ({exc})' if str(exc) else ''} at t = {t:.3f} s"
+        failure = f"interrupted ({str(exc) or 'SIGINT'}) at t = {t:.3f} s"
     except ConfigError:
         raise
     except Exception as exc:  # noqa: BLE001 - a failed run, with what ran
