@@ -12,7 +12,7 @@ touched), and runs, with that copy first on ``sys.path``:
 
 It prints one row per mutation: what caught it (the first failing test, the first regressed
 metric) and a verdict; a mutation that nothing catches is MISSED and the exit code is 1.
-Not part of CI (it runs the suite once per mutation: about 20 minutes on a 2-core machine).
+Not part of CI (it runs the suite once per mutation; README Development says how long).
 
     python experiments/mutation_audit.py [--only NAME,...] [--full] [--markdown FILE]
 
