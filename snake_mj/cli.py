@@ -439,7 +439,10 @@ def _on_signal(signum, frame):
     raise Interrupted(signal.Signals(signum).name)
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, *, restore_signals: bool = True) -> int:
+    """Run one ``snake-mj`` command; return its exit code. SIGTERM and SIGHUP are handled like
+    Ctrl-C while it runs (the handlers before it are put back unless ``restore_signals`` is
+    False)."""
     handlers = {}
     if threading.current_thread() is threading.main_thread():
         for name in _SIGNALS:
@@ -460,8 +463,17 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_FAILED
     finally:
         for name, old in handlers.items():
-            signal.signal(getattr(signal, name), old)
+            signal.signal(getattr(signal, name), old if restore_signals else signal.SIG_IGN)
+
+
+def console_main() -> int:
+    """The ``snake-mj`` executable: :func:`main`, then termination signals ignored while the
+    interpreter exits (the outputs are in place by then; a signal in those last moments would
+    otherwise end the process with -SIGTERM instead of main's exit code)."""
+    code = main(restore_signals=False)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return code
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    sys.exit(console_main())
