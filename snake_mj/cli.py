@@ -454,8 +454,9 @@ def main(argv: list[str] | None = None, *, restore_signals: bool = True) -> int:
         print(f"snake-mj: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt as exc:  # outside the run's loop: while writing, nothing replaced
-        print(f"snake-mj: interrupted ({str(exc) or 'SIGINT'}) before the outputs "
-              "were complete; the output directory was left as it was", file=sys.stderr)
+        print(f"snake-mj: interrupted ({str(exc) or 'SIGINT'}); the output directory holds "
+              "the earlier run, or this run's complete files if they were already in place",
+              file=sys.stderr)
         return EXIT_FAILED
     except OSError as exc:  # the disk filled, a file vanished: the output directory is as it was
         print(f"snake-mj: error: {exc.filename or ''}: {exc.strerror or exc}; the output "

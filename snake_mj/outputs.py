@@ -132,12 +132,13 @@ class OutputDir:
         """Move the staged ``files`` (relative paths) into place, remove the earlier run's
         files that this run neither wrote nor ``keep``s (files of the earlier run it re-used,
         named in the new manifest too), write the manifest; return the final paths.
-        Termination signals wait until it is done."""
+        A termination signal that arrives meanwhile (or arrived just before, its handler not
+        yet run) is absorbed: the renames complete and the command ends as it would have."""
         files = [str(f) for f in files]
         keep = [str(f) for f in keep if str(f) in (self.previous or ()) and str(f) not in files]
         self.check(files)
         stage = self._stage
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
+        held = _hold_signals()
         try:
             self.path.mkdir(parents=True, exist_ok=True)
             for name in self.previous or ():
@@ -152,8 +153,19 @@ class OutputDir:
             write_json(manifest, stage / MANIFEST)
             os.replace(stage / MANIFEST, self.path / MANIFEST)
         finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+            for sig, handler in held.items():
+                signal.signal(sig, handler)
         return [self.path / f for f in files + keep]
+
+
+def _hold_signals() -> dict:
+    """Replace the handlers of SIGINT, SIGTERM and SIGHUP by ones that do nothing; return the
+    old ones. Python runs a handler between bytecodes, looking it up then, so this also
+    absorbs a signal that came in just before (blocking it at the OS level would not)."""
+    import threading
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {sig: signal.signal(sig, lambda signum, frame: None) for sig in _HELD}
 
 
 def _remove_empty_parents(path: Path, top: Path) -> None:

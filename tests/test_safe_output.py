@@ -406,3 +406,28 @@ def test_an_in_process_interrupt_stops_the_video_worker(tmp_path, monkeypatch):
     assert not _children()
     assert not (out / "video.mp4").exists() and not list(tmp_path.rglob("*.part*"))
     assert np.isfinite(RunRecord.load(out / "timeseries.npz")["vt"]).all()
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT"])
+def test_a_signal_during_the_final_renames_is_absorbed(earlier, monkeypatch, sig):
+    """The race CI once hit: a signal whose handler runs between the renames of commit()."""
+    import snake_mj.outputs as outputs
+    out, before = earlier
+    real, real_commit, sent, committing = os.replace, outputs.OutputDir.commit, [], []
+
+    def replace(src, dst):
+        if committing and not sent:
+            sent.append(True)
+            os.kill(os.getpid(), getattr(signal, sig))
+        return real(src, dst)
+
+    def commit(self, *a, **kw):
+        committing.append(True)
+        return real_commit(self, *a, **kw)
+
+    monkeypatch.setattr(outputs.os, "replace", replace)
+    monkeypatch.setattr(outputs.OutputDir, "commit", commit)
+    code = cli.main(["run", str(TRIANGLE), "--duration", "1", "--out", str(out), *FAST])
+    assert sent and code == 0
+    manifest = _check_invariants(out, before, replaced=True)
+    assert manifest["files"] == ["scenario.toml", "timeseries.npz", "metrics.json"]
