@@ -27,6 +27,7 @@ import os
 import shutil
 import signal
 import sys
+import threading
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -93,20 +94,18 @@ class OutputDir:
         ours = set(self.previous or ())
         for name in [*names, ERROR_LOG]:
             target = self.path / name
-            if name in ours or self.force:
-                continue
-            if target.is_dir() and not name.endswith("/"):
-                raise cfg.ConfigError(f"--out {self.path}: {name} is a directory, where this run "
-                                      "writes a file; move it or choose another --out")
-            if target.exists():
-                raise cfg.ConfigError(f"--out {self.path}: {name} exists and is not a file of an "
-                                      "earlier snake_mj run (not in its manifest); move it, choose "
-                                      "another --out, or pass --force to replace it")
-            for parent in Path(name).parents:
+            for parent in Path(name).parents:   # no --force for these: a rename cannot fix them
                 if str(parent) != "." and (self.path / parent).exists() and \
                         not (self.path / parent).is_dir():
                     raise cfg.ConfigError(f"--out {self.path}: {parent} is a file, where this run "
                                           "writes a directory; move it or choose another --out")
+            if target.is_dir():
+                raise cfg.ConfigError(f"--out {self.path}: {name} is a directory, where this run "
+                                      "writes a file; move it or choose another --out")
+            if target.exists() and name not in ours and not self.force:
+                raise cfg.ConfigError(f"--out {self.path}: {name} exists and is not a file of an "
+                                      "earlier snake_mj run (not in its manifest); move it, choose "
+                                      "another --out, or pass --force to replace it")
 
     # -- staging ----------------------------------------------------------------------------
 
@@ -162,7 +161,6 @@ def _hold_signals() -> dict:
     """Replace the handlers of SIGINT, SIGTERM and SIGHUP by ones that do nothing; return the
     old ones. Python runs a handler between bytecodes, looking it up then, so this also
     absorbs a signal that came in just before (blocking it at the OS level would not)."""
-    import threading
     if threading.current_thread() is not threading.main_thread():
         return {}
     return {sig: signal.signal(sig, lambda signum, frame: None) for sig in _HELD}

@@ -431,3 +431,13 @@ def test_a_signal_during_the_final_renames_is_absorbed(earlier, monkeypatch, sig
     assert sent and code == 0
     manifest = _check_invariants(out, before, replaced=True)
     assert manifest["files"] == ["scenario.toml", "timeseries.npz", "metrics.json"]
+
+
+def test_force_replaces_files_but_never_turns_a_file_into_a_folder(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "figures").write_text("mine")
+    code = cli.main(["run", str(SINGLE), "--duration", "1", "--out", str(out), "--no-video",
+                     "--no-rrd", "--quiet", "--force"])
+    assert code == 2 and "figures is a file" in capsys.readouterr().err
+    assert _tree(out) == {"figures": b"mine"}
