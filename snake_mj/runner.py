@@ -77,7 +77,8 @@ def make_controller(scenario: Scenario, search: Iterable[str] = ()) -> Controlle
     try:
         controller = cls(scenario)
     except Exception as exc:  # a user's class failing to build is bad input, not a crash
-        raise ConfigError(f"controller = {scenario.controller!r}: construction failed ({exc})") from exc
+        raise ConfigError(f"controller = {scenario.controller!r}: construction failed "
+                          f"({type(exc).__name__}: {exc})") from exc
     missing = [m for m in ("reset", "step") if not callable(getattr(controller, m, None))]
     if missing:
         raise ConfigError(f"controller = {scenario.controller!r}: lacks {', '.join(missing)}() "
@@ -122,12 +123,21 @@ class _Recorder:
             rows[name].append(v)
         self.k += 1
 
-    def arrays(self) -> dict[str, np.ndarray]:
-        out = {}
+    def arrays(self) -> tuple[dict[str, np.ndarray], list[str]]:
+        """(name -> stacked array, names of signals whose shape changed during the run: those
+        cannot be stacked and are left out)."""
+        out, ragged = {}, []
         for name, rows in self.rows.items():
-            a = np.array(rows[:self.k])
+            try:
+                a = np.array(rows[:self.k])
+            except ValueError:
+                ragged.append(name)
+                continue
+            if a.dtype == object:
+                ragged.append(name)
+                continue
             out[name] = a.astype(float) if a.dtype.kind in "iuf" else a
-        return out
+        return out, ragged
 
 
 def check_output(out, state: ReducedState, n_joints: int, controller: str) -> None:
@@ -297,7 +307,10 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
     finally:
         plant.close()
     wall = _time.perf_counter() - wall0
-    signals = rec.arrays()
+    signals, ragged = rec.arrays()
+    if ragged and failure is None:
+        failure = (f"controller signals {', '.join(ragged)} changed shape during the run "
+                   "(left out of the record)")
     t = np.array(rec.times[:rec.k], dtype=float)
     if rec.k:
         signals.update(derive(scenario, signals))

@@ -82,3 +82,14 @@ class InterruptInsideRecorder(_Wrap):
         if t >= RAISE_AT:
             return replace(out, signals=_InterruptingSignals(out.signals))
         return out
+
+
+class SignalShapeChanges(_Wrap):
+    """phi_o reported per robot, then per joint from RAISE_AT on."""
+
+    def step(self, t, state):
+        out = super().step(t, state)
+        if t >= RAISE_AT:
+            phi_o = np.repeat(out.signals["phi_o"][:, None], state.phi.shape[1], axis=1)
+            return replace(out, signals={**out.signals, "phi_o": phi_o})
+        return out

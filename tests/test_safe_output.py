@@ -441,3 +441,16 @@ def test_force_replaces_files_but_never_turns_a_file_into_a_folder(tmp_path, cap
                      "--no-rrd", "--quiet", "--force"])
     assert code == 2 and "figures is a file" in capsys.readouterr().err
     assert _tree(out) == {"figures": b"mine"}
+
+
+def test_a_signal_that_changes_shape_is_left_out_and_fails_the_run(earlier, tmp_path,
+                                                                   controllers_on_path):
+    out, before = earlier
+    code = cli.main(["run", str(_with_controller(tmp_path, "SignalShapeChanges")), "--duration", "1",
+                     "--out", str(out), "--no-video", "--quiet"])
+    assert code == 1
+    _check_invariants(out, before, replaced=True)
+    m = _metrics(out)
+    assert m["completed"] is False and "phi_o changed shape" in m["failure"]
+    rec = RunRecord.load(out / "timeseries.npz")
+    assert "phi_o" not in rec.signals and len(rec.t) == 101
