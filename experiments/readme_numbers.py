@@ -33,7 +33,7 @@ import numpy as np
 
 from snake_mj import config as cfg
 from snake_mj.control.paper import OpenLoopGait, PaperController
-from snake_mj.metrics import WINDOW_S, compute_metrics
+from snake_mj.metrics import compute_metrics, last_window
 from snake_mj.model import SimplifiedModel
 from snake_mj.record import RunRecord
 from snake_mj.runner import RunFailed, simulate
@@ -144,7 +144,7 @@ def turning(plant: str, omega: float) -> float:
 
 
 def window(rec: RunRecord) -> np.ndarray:
-    return rec.t >= rec.t[-1] - WINDOW_S - 1e-9
+    return last_window(rec.t)
 
 
 def last_mean(rec: RunRecord, name: str) -> np.ndarray:

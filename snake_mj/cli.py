@@ -195,9 +195,9 @@ def _search(args) -> list[Path]:
     return list(dict.fromkeys(dirs))
 
 
-def _report_failure(args, record, out_dir: Path) -> None:
+def _report_failure(args, record, out_dir: Path, what: str = "run") -> None:
     where = f"; traceback in {out_dir / 'error.log'}" if record.meta.get("traceback") else ""
-    print(f"snake-mj: run failed: {record.meta['failure']}{where}; writing what ran",
+    print(f"snake-mj: {what} failed: {record.meta['failure']}{where}; writing what ran",
           file=sys.stderr)
     if args.debug and record.meta.get("traceback"):
         print(record.meta["traceback"], file=sys.stderr, end="")
@@ -335,8 +335,7 @@ def cmd_transfer(args) -> int:
                 records[plant] = simulate(sc, plant=plant, controller=controllers[plant])
             except RunFailed as exc:
                 records[plant], code = exc.record, EXIT_FAILED
-                print(f"snake-mj: {plant}: ", end="", file=sys.stderr)
-                _report_failure(args, exc.record, out.path)
+                _report_failure(args, exc.record, out.path, what=f"{plant} run")
                 if exc.record.meta.get("traceback"):
                     traces.append(f"{plant}: {exc.record.meta['failure']}\n\n{exc.record.meta['traceback']}")
             records[plant].save(stage / f"timeseries_{plant}.npz")

@@ -35,11 +35,16 @@ def _stat(fn, x: np.ndarray) -> float | None:
     return _f(fn(x)) if x.size else None
 
 
+def last_window(t: np.ndarray) -> np.ndarray:
+    """(T,) mask of the samples in the final WINDOW_S of the time axis ``t`` [s]."""
+    return t >= (t[-1] if len(t) else 0.0) - WINDOW_S - 1e-9
+
+
 def compute_metrics(record: RunRecord) -> dict[str, Any]:
     """The metrics of one run (see the module docstring)."""
     t = record.t
     sc = record.scenario
-    window = t >= (t[-1] if len(t) else 0.0) - WINDOW_S - 1e-9
+    window = last_window(t)
     settled = t >= JOINT_SETTLE_S - 1e-9
     robots = []
     for j, rb in enumerate(sc.formation.robots):
