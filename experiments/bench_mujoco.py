@@ -28,10 +28,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from snake_mj.config import load  # noqa: E402
+from snake_mj.core.config import load  # noqa: E402
 from snake_mj.control.paper import PaperController  # noqa: E402
 from snake_mj.plants.mujoco import MujocoPlant  # noqa: E402
-from snake_mj.runner import simulate  # noqa: E402
+from snake_mj.simulation.runner import simulate  # noqa: E402
 
 
 def _parse_set(items: list[str]) -> dict:

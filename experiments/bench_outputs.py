@@ -33,8 +33,8 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from snake_mj import config  # noqa: E402
-from snake_mj.runner import simulate  # noqa: E402
+from snake_mj.core import config  # noqa: E402
+from snake_mj.simulation.runner import simulate  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 
@@ -75,8 +75,8 @@ def main() -> None:
     print(f"load average before: {_load()} ({os.cpu_count()} CPUs)")
 
     t0 = time.perf_counter()
-    from snake_mj.sinks.rerun_sink import write_rrd
-    from snake_mj.sinks.video import VideoStream, write_video
+    from snake_mj.presentation.rrd import write_rrd
+    from snake_mj.presentation.video import VideoStream, write_video
     t_import = time.perf_counter() - t0
     simulate(sc, plant=args.plant, duration=1.0)  # warm-up: model build, caches
     video_kw = dict(fps=30, width=640, height=480, camera=args.camera)

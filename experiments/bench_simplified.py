@@ -13,8 +13,8 @@ import statistics
 import time
 from pathlib import Path
 
-from snake_mj import config
-from snake_mj.runner import simulate
+from snake_mj.core import config
+from snake_mj.simulation.runner import simulate
 
 HERE = Path(__file__).resolve().parent
 

@@ -31,12 +31,12 @@ from pathlib import Path
 
 import numpy as np
 
-from snake_mj import config as cfg
+from snake_mj.core import config as cfg
 from snake_mj.control.paper import OpenLoopGait, PaperController
-from snake_mj.metrics import compute_metrics, last_window
-from snake_mj.model import SimplifiedModel
-from snake_mj.record import RunRecord
-from snake_mj.runner import RunFailed, simulate
+from snake_mj.analysis.metrics import compute_metrics, last_window
+from snake_mj.core.simplified_model import SimplifiedModel
+from snake_mj.simulation.record import RunRecord
+from snake_mj.simulation.runner import RunFailed, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"

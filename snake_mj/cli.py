@@ -5,7 +5,7 @@ Exit codes: 0 done, 2 bad input (config values, files, arguments; nothing is wri
 or SIGHUP; what ran is written), or an output could not be written.
 
 Each subcommand validates everything before it creates a file, then runs, then writes through
-:class:`snake_mj.outputs.OutputDir` (staging, manifest, nothing of the user's overwritten).
+:class:`snake_mj.core.output_dir.OutputDir` (staging, manifest, nothing of the user's overwritten).
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ import sys
 import threading
 from pathlib import Path
 
-from . import config as cfg
-from .plants import PLANTS
+from snake_mj.core import config as cfg
+from snake_mj.plants import PLANTS
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -113,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
     rg.add_argument("--check-tolerances", action="store_true",
                     help="re-measure the tolerances (two extra runs per case) and fail when a "
                     "committed one differs from its re-measured value by more than "
-                    "snake_mj.regress.DRIFT_FACTOR")
+                    "snake_mj.analysis.regress.DRIFT_FACTOR")
 
     tr = sub.add_parser("transfer", help="run a scenario on both plants and compare")
     tr.add_argument("config", type=Path)
@@ -209,7 +209,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    from .paths import experiments_dir
+    from snake_mj.core.paths import experiments_dir
     path = experiments_dir() / "paper_formation.toml"
     sc = cfg.load(path)
     if args.duration is not None:
@@ -219,10 +219,10 @@ def cmd_demo(args) -> int:
 
 def _run_with_outputs(args, sc: cfg.Scenario, plant: str, out_dir: Path, search) -> int:
     """Run ``sc`` on ``plant`` and write every requested output into ``out_dir``."""
-    from .metrics import summary_table
-    from .outputs import OutputDir, OutputOptions, planned_files, write_outputs
-    from .progress import progress_bar
-    from .runner import RunFailed, make_controller, simulate
+    from snake_mj.analysis.metrics import summary_table
+    from snake_mj.core.output_dir import OutputDir, OutputOptions, planned_files, write_outputs
+    from snake_mj.presentation.progress import progress_bar
+    from snake_mj.simulation.runner import RunFailed, make_controller, simulate
 
     opts = OutputOptions(rrd=args.rrd, video=args.video, figures=args.figures, camera=args.camera,
                          fps=args.fps, size=_video_size(args.size))
@@ -239,7 +239,7 @@ def _run_with_outputs(args, sc: cfg.Scenario, plant: str, out_dir: Path, search)
     with out as stage:
         try:
             if opts.video:  # drawn while the run goes, by a worker process
-                from .sinks.video import VideoStream
+                from snake_mj.presentation.video import VideoStream
                 try:  # the run never waits for it when files follow: its backlog is drawn meanwhile
                     video = VideoStream(sc, stage / "video.mp4", fps=opts.fps,
                                         width=opts.size[0], height=opts.size[1], camera=opts.camera,
@@ -272,16 +272,16 @@ def _run_with_outputs(args, sc: cfg.Scenario, plant: str, out_dir: Path, search)
 
 
 def cmd_gait(args) -> int:
-    from .control.paper import OpenLoopGait
-    from .metrics import gait_metrics, write_json
-    from .outputs import OutputDir, write_error_log, write_text
-    from .runner import RunFailed, simulate
+    from snake_mj.control.paper import OpenLoopGait
+    from snake_mj.analysis.metrics import gait_metrics, write_json
+    from snake_mj.core.output_dir import OutputDir, write_error_log, write_text
+    from snake_mj.simulation.runner import RunFailed, simulate
 
     sc = _scenario(args)
     amplitude_m = args.amplitude
     changes = {"gait.phase_shift_deg": args.phase}
     if args.plant == "mujoco":
-        from .plants.mujoco.joint_map import JointMap  # the map turns radians into metres
+        from snake_mj.core.joint_map import JointMap  # the map turns radians into metres
         amplitude_m = JointMap.from_scenario(sc).to_phi(args.amplitude)
         changes["mujoco.actuation"] = "servo" if (args.kp or args.kd) else sc.mujoco.actuation
         if args.kp:
@@ -317,10 +317,10 @@ def cmd_gait(args) -> int:
 
 
 def cmd_transfer(args) -> int:
-    from .metrics import compute_metrics, summary_table, write_json
-    from .outputs import ERROR_LOG, OutputDir, write_text
-    from .runner import RunFailed, make_controller, simulate
-    from . import transfer
+    from snake_mj.analysis.metrics import compute_metrics, summary_table, write_json
+    from snake_mj.core.output_dir import ERROR_LOG, OutputDir, write_text
+    from snake_mj.simulation.runner import RunFailed, make_controller, simulate
+    from snake_mj.analysis import compare as transfer
 
     sc = _scenario(args)
     controllers = {plant: make_controller(sc, _search(args)) for plant in ("simplified", "mujoco")}
@@ -358,12 +358,12 @@ def cmd_transfer(args) -> int:
 
 
 def cmd_regress(args) -> int:
-    from . import regress
-    from .metrics import write_json
+    from snake_mj.analysis import regress
+    from snake_mj.analysis.metrics import write_json
 
     directory = args.scenarios
     if directory is None:
-        from .paths import experiments_dir
+        from snake_mj.core.paths import experiments_dir
         directory = experiments_dir() / "regression"
     baseline_path = args.baseline or directory / "baseline.json"
     cases = regress.load_cases(directory, args.only)
@@ -398,8 +398,8 @@ def cmd_regress(args) -> int:
 
 
 def cmd_figures(args) -> int:
-    from .figures import FiguresIncomplete, paper_figure_files, paper_figures
-    from .outputs import OutputDir
+    from snake_mj.presentation.figures import FiguresIncomplete, paper_figure_files, paper_figures
+    from snake_mj.core.output_dir import OutputDir
 
     if args.replot and args.duration is not None:
         raise cfg.ConfigError("--duration: --replot re-plots the saved records and simulates nothing")
@@ -432,7 +432,7 @@ _SIGNALS = ("SIGTERM", "SIGHUP")
 
 
 def _on_signal(signum, frame):
-    from .runner import Interrupted
+    from snake_mj.simulation.runner import Interrupted
     for name in _SIGNALS:  # once: the clean-up that follows is not interrupted again
         signal.signal(getattr(signal, name), signal.SIG_IGN)
     raise Interrupted(signal.Signals(signum).name)

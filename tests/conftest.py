@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from snake_mj import config
-from snake_mj.runner import simulate
+from snake_mj.core import config
+from snake_mj.simulation.runner import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 EXPERIMENTS = ROOT / "experiments"

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from snake_mj import config as cfg
+from snake_mj.core import config as cfg
 from snake_mj.cli import build_parser, main
 
 METRICS_TOP = {"scenario", "plant", "duration_s", "dt_s", "wall_s", "realtime_factor", "robots",

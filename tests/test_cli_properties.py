@@ -17,7 +17,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from snake_mj import cli
-from snake_mj import config as cfg
+from snake_mj.core import config as cfg
 
 SECTIONS = {f.name: typing.get_type_hints(cfg.Scenario)[f.name] for f in dataclasses.fields(cfg.Scenario)
             if dataclasses.is_dataclass(typing.get_type_hints(cfg.Scenario)[f.name])}

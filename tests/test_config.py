@@ -8,7 +8,7 @@ import re
 
 import pytest
 
-from snake_mj import config as cfg
+from snake_mj.core import config as cfg
 
 
 # --------------------------------------------------------------------------------------------

@@ -16,14 +16,14 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from snake_mj import config
+from snake_mj.core import config
 from snake_mj.control.filters import DirtyDerivative, SecondOrderReference
 from snake_mj.control.gait import gait_phases, gait_reference, gait_vectors, joint_control
 from snake_mj.control.guidance import los_heading, static_compensator
 from snake_mj.control.paper import PaperController
 from snake_mj.control.speed import compensator_input, speed_terms
-from snake_mj.model import SimplifiedModel
-from snake_mj.state import ReducedState
+from snake_mj.core.simplified_model import SimplifiedModel
+from snake_mj.core.interface import ReducedState
 
 from conftest import window, window_max
 

@@ -15,8 +15,8 @@ import typing
 import numpy as np
 import pytest
 
-from snake_mj import config as cfg
-from snake_mj.runner import RunFailed, simulate
+from snake_mj.core import config as cfg
+from snake_mj.simulation.runner import RunFailed, simulate
 
 from conftest import EXPERIMENTS
 

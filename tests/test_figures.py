@@ -7,10 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from snake_mj import config as cfg
-from snake_mj import figures, runner
+from snake_mj.core import config as cfg
+from snake_mj.presentation import figures
+from snake_mj.simulation import runner
 from snake_mj.cli import main
-from snake_mj.record import RunRecord
+from snake_mj.simulation.record import RunRecord
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -168,9 +169,9 @@ def test_many_robots_keep_legends_and_notes_inside_the_figure(tmp_path):
     """50 robots: capped legends and a range instead of 50 final values (no layout collapse)."""
     import warnings
 
-    from snake_mj import config
-    from snake_mj.figures import MAX_LEGEND, plot_run
-    from snake_mj.runner import simulate
+    from snake_mj.core import config
+    from snake_mj.presentation.figures import MAX_LEGEND, plot_run
+    from snake_mj.simulation.runner import simulate
 
     robots = [{"id": i + 1, "y_path": 0.5 * i, "y0": 0.5 * i} for i in range(50)]
     rec = simulate(config.Scenario().replace(**{"formation.robots": robots,

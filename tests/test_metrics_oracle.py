@@ -9,11 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from snake_mj import config as cfg
-from snake_mj.metrics import WINDOW_S, compute_metrics
-from snake_mj.record import RunRecord, derive
-from snake_mj.runner import simulate
-from snake_mj.state import JointCommand
+from snake_mj.core import config as cfg
+from snake_mj.analysis.metrics import WINDOW_S, compute_metrics
+from snake_mj.simulation.record import RunRecord, derive
+from snake_mj.simulation.runner import simulate
+from snake_mj.core.interface import JointCommand
 
 
 def _triangle():

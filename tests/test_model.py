@@ -17,11 +17,11 @@ import math
 import numpy as np
 import pytest
 
-from snake_mj import config
+from snake_mj.core import config
 from snake_mj.control.gait import gait_phases, gait_vectors
 from snake_mj.control.paper import OpenLoopGait
-from snake_mj.model import SimplifiedModel, addition_matrix, difference_matrix, pack
-from snake_mj.runner import simulate
+from snake_mj.core.simplified_model import SimplifiedModel, addition_matrix, difference_matrix, pack
+from snake_mj.simulation.runner import simulate
 
 from conftest import window
 

@@ -8,14 +8,14 @@ import mujoco
 import numpy as np
 import pytest
 
-from snake_mj import config as cfg
+from snake_mj.core import config as cfg
 from snake_mj.control.paper import OpenLoopGait, PaperController
 from snake_mj.plants.base import PlantDiverged
 from snake_mj.plants.mujoco import MujocoPlant
 from snake_mj.plants.mujoco.actuation import JointLaw
-from snake_mj.plants.mujoco.joint_map import JointMap
+from snake_mj.core.joint_map import JointMap
 from snake_mj.plants.mujoco.plant import _stage1
-from snake_mj.state import JointCommand
+from snake_mj.core.interface import JointCommand
 
 
 def _command(rng, R, K, k_p=20.0, k_d=5.0) -> JointCommand:
@@ -105,7 +105,7 @@ def test_joint_tracking_on_both_friction_models():
     error dynamics (13) like the simplified plant's (the same transient from rest, to the
     physics step's Euler error); with Coulomb contacts (PFL on the previous step's contact
     forces) the joint error stays within a few per cent of the amplitude."""
-    from snake_mj.runner import simulate
+    from snake_mj.simulation.runner import simulate
 
     sc = _scenario(1)
     ref = simulate(sc, plant="simplified", controller=OpenLoopGait(sc, omega=8.0), duration=4.0)
@@ -120,7 +120,7 @@ def test_joint_tracking_on_both_friction_models():
 
 
 def test_servo_respects_its_torque_limit_and_tracks():
-    from snake_mj.runner import simulate
+    from snake_mj.simulation.runner import simulate
 
     def run(kp, kd, limit):
         sc = _scenario(1, **{"mujoco.actuation": "servo", "mujoco.servo_kp": kp,

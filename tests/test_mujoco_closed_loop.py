@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from snake_mj.metrics import compute_metrics
-from snake_mj.runner import simulate
+from snake_mj.analysis.metrics import compute_metrics
+from snake_mj.simulation.runner import simulate
 
 TRANSFER = {"guidance.reference_derivatives": "filter"}
 MARGIN = 3.0

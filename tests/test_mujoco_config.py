@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from snake_mj import config as cfg
+from snake_mj.core import config as cfg
 from snake_mj.plants import make_plant
 
 

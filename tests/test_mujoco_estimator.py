@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from snake_mj import config as cfg
-from snake_mj.kinematics import chain_poses
+from snake_mj.core import config as cfg
+from snake_mj.core.kinematics import chain_poses
 from snake_mj.plants.mujoco import MujocoPlant
 
 
@@ -19,7 +19,7 @@ def _plant(friction="viscous", n_robots=1) -> MujocoPlant:
 
 
 def _place(plant: MujocoPlant, r: int, theta: float, px: float, py: float, q, **vel) -> np.ndarray:
-    """Put robot r at the chain pose of (θ, p, q) (snake_mj.kinematics.chain_poses)."""
+    """Put robot r at the chain pose of (θ, p, q) (snake_mj.core.kinematics.chain_poses)."""
     l = plant.scenario.robot.link_length
     poses = chain_poses(np.array(theta), np.array(px), np.array(py), np.asarray(q), l)
     x1, y1, a1 = poses[0]
@@ -108,7 +108,7 @@ def test_pt_integrates_vt():
     plant = MujocoPlant(sc)
     st = plant.reset()
     zero = np.zeros((1, plant.layout.n_joints))
-    from snake_mj.state import JointCommand
+    from snake_mj.core.interface import JointCommand
     cmd = JointCommand(zero, zero, zero, zero, 20.0, 5.0)
     x0 = st.px[0]
     for _ in range(50):

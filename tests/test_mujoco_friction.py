@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from snake_mj import config as cfg
+from snake_mj.core import config as cfg
 from snake_mj.plants.mujoco import MujocoPlant
 from snake_mj.plants.mujoco.friction import link_force
 from snake_mj.plants.mujoco.plant import _stage1

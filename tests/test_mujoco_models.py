@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from snake_mj import config as cfg
+from snake_mj.core import config as cfg
 from snake_mj.plants.mujoco import mjcf
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -18,14 +18,14 @@ import mujoco
 import numpy as np
 import pytest
 
-from snake_mj import config as cfg
+from snake_mj.core import config as cfg
 from snake_mj.control.paper import OpenLoopGait
-from snake_mj.metrics import compute_metrics
+from snake_mj.analysis.metrics import compute_metrics
 from snake_mj.plants.base import PlantDiverged
 from snake_mj.plants.mujoco import MujocoPlant, mjcf
 from snake_mj.plants.mujoco.actuation import servo_torque
-from snake_mj.runner import simulate
-from snake_mj.state import JointCommand
+from snake_mj.simulation.runner import simulate
+from snake_mj.core.interface import JointCommand
 
 SERVO = {"mujoco.actuation": "servo"}
 

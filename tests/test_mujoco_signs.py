@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from snake_mj import config as cfg
+from snake_mj.core import config as cfg
 from snake_mj.control.paper import OpenLoopGait
-from snake_mj.plants.mujoco import joint_map
-from snake_mj.runner import simulate
+from snake_mj.core import joint_map
+from snake_mj.simulation.runner import simulate
 
 DURATION = 6.0
 

@@ -12,7 +12,7 @@ import pytest
 from snake_mj import cli
 from snake_mj.plants.base import PlantDiverged
 from snake_mj.plants.simplified import SimplifiedPlant
-from snake_mj.record import RunRecord
+from snake_mj.simulation.record import RunRecord
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = str(ROOT / "experiments" / "paper_formation.toml")
@@ -47,7 +47,7 @@ def test_failed_run_keeps_what_ran(tmp_path, monkeypatch, capsys, kind):
     rec = RunRecord.load(out / "timeseries.npz")
     assert len(rec.t) == 101 and np.isfinite(rec["vt"]).all()
     # the recording is closed and readable, the video was not written at all
-    from snake_mj.sinks.rerun_sink import read_scalars
+    from snake_mj.presentation.rrd import read_scalars
     assert (out / "run.rrd").stat().st_size > 0
     _, _, values = read_scalars(out / "run.rrd", "robots/1/speed/vt")
     np.testing.assert_allclose(np.ravel(values), rec["vt"][:, 0])

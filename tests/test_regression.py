@@ -8,7 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from snake_mj import cli, regress
+from snake_mj.analysis import regress
+
+from snake_mj import cli
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = ROOT / "experiments" / "regression"
@@ -134,7 +136,7 @@ def test_detuned_joint_map_is_caught(baseline):
 def test_an_improvement_fails_the_gate_until_accepted(baseline, monkeypatch, capsys):
     """The ratchet: a metric definition that lowers every error (as a broken one might) is not
     waved through as an improvement; --lenient lets it pass for local use."""
-    from snake_mj import metrics as metrics_mod
+    from snake_mj.analysis import metrics as metrics_mod
 
     real = metrics_mod.compute_metrics
 

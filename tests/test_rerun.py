@@ -16,12 +16,13 @@ import pytest
 pytest.importorskip("rerun")
 from rerun.chunk import RrdReader  # noqa: E402
 
-from snake_mj import config  # noqa: E402
-from snake_mj.kinematics import link_poses  # noqa: E402
-from snake_mj.record import SIGNALS, RunRecord  # noqa: E402
-from snake_mj.runner import simulate  # noqa: E402
-from snake_mj.sinks import rerun_sink, write_rrd  # noqa: E402
-from snake_mj.sinks.rerun_sink import read_scalars  # noqa: E402
+from snake_mj.core import config  # noqa: E402
+from snake_mj.core.kinematics import link_poses  # noqa: E402
+from snake_mj.simulation.record import SIGNALS, RunRecord  # noqa: E402
+from snake_mj.simulation.runner import simulate  # noqa: E402
+from snake_mj.presentation import rrd as rerun_sink  # noqa: E402
+from snake_mj.presentation.rrd import write_rrd  # noqa: E402
+from snake_mj.presentation.rrd import read_scalars  # noqa: E402
 
 
 def _chunks(path, store=None):

@@ -1,5 +1,5 @@
 """Nothing lost: every way a run can go wrong, from bad output paths to misbehaving
-controllers and termination signals, checked against the output policy of snake_mj.outputs.
+controllers and termination signals, checked against the output policy of snake_mj.core.output_dir.
 
 For each case: the exit code (0, 1 or 2); a user's unrelated files byte-identical afterwards;
 the earlier run's files either intact or replaced by a complete new set that the manifest
@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 
 from snake_mj import cli
-from snake_mj.outputs import MANIFEST
-from snake_mj.record import RunRecord
+from snake_mj.core.output_dir import MANIFEST
+from snake_mj.simulation.record import RunRecord
 
 ROOT = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent
@@ -411,7 +411,7 @@ def test_an_in_process_interrupt_stops_the_video_worker(tmp_path, monkeypatch):
 @pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT"])
 def test_a_signal_during_the_final_renames_is_absorbed(earlier, monkeypatch, sig):
     """The race CI once hit: a signal whose handler runs between the renames of commit()."""
-    import snake_mj.outputs as outputs
+    import snake_mj.core.output_dir as outputs
     out, before = earlier
     real, real_commit, sent, committing = os.replace, outputs.OutputDir.commit, [], []
 

@@ -1,4 +1,4 @@
-"""The MP4 sink (snake_mj.sinks.video): frames rendered from the record, both cameras, safe
+"""The MP4 sink (snake_mj.presentation.video): frames rendered from the record, both cameras, safe
 output, headless backend choice.
 
 Short runs of the paper's triangle on the simplified plant, rendered small (160x120) and
@@ -14,11 +14,11 @@ import time
 import numpy as np
 import pytest
 
-from snake_mj.sinks import video  # before anything else renders: picks the GL backend
+from snake_mj.presentation import video  # before anything else renders: picks the GL backend
 
 import imageio_ffmpeg  # noqa: E402
 
-from snake_mj.runner import simulate  # noqa: E402
+from snake_mj.simulation.runner import simulate  # noqa: E402
 
 W, H, FPS = 160, 120, 10
 
@@ -143,8 +143,8 @@ def test_top_camera_video(short_run, tmp_path):
 
 def test_recorded_link_poses_are_used(short_run):
     """A MuJoCo run records ``link_pose``; the sink draws those, not a reconstruction."""
-    from snake_mj.kinematics import link_poses
-    from snake_mj.record import RunRecord
+    from snake_mj.core.kinematics import link_poses
+    from snake_mj.simulation.record import RunRecord
 
     poses = link_poses(short_run).copy()
     same = RunRecord(short_run.scenario, "mujoco", short_run.t,
@@ -393,7 +393,7 @@ def test_failed_run_stream_leaves_nothing(paper_formation, gl_ready, tmp_path, m
     """A run that fails while the worker is encoding: no file, no process left."""
     from snake_mj.plants.base import PlantDiverged
     from snake_mj.plants.simplified import SimplifiedPlant
-    from snake_mj.runner import RunFailed
+    from snake_mj.simulation.runner import RunFailed
 
     out = tmp_path / "video.mp4"
     part = video.part_path(out)

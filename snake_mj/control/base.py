@@ -1,8 +1,8 @@
 """The controller interface: what any controller (the paper's or a user's) must provide.
 
-A controller is constructed from the :class:`~snake_mj.config.Scenario`, is reset with the
+A controller is constructed from the :class:`~snake_mj.core.config.Scenario`, is reset with the
 initial reduced state and is then stepped every control period. It sees only the
-:class:`~snake_mj.state.ReducedState` of all robots (leading axis ``R``) and knows nothing of
+:class:`~snake_mj.core.interface.ReducedState` of all robots (leading axis ``R``) and knows nothing of
 the plant that produced it. Its output is held over the period (zero-order hold).
 
 Signals: besides the joint command, a controller returns named per-robot arrays that the
@@ -19,8 +19,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from ..config import Scenario
-from ..state import JointCommand, ReducedState
+from snake_mj.core.config import Scenario
+from snake_mj.core.interface import JointCommand, ReducedState
 
 
 @dataclass(frozen=True)

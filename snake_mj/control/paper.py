@@ -1,7 +1,7 @@
 """The paper's controller, assembled: gait (10), joint control (12), LOS (14), static
 compensator (17), reference filter (19), backstepping (21)-(35), formation law (51).
 
-:class:`PaperController` is written once against :class:`~snake_mj.state.ReducedState` and is
+:class:`PaperController` is written once against :class:`~snake_mj.core.interface.ReducedState` and is
 used unchanged on every plant. :class:`OpenLoopGait` is the gait alone (fixed frequency, no
 heading or speed control) for open-loop gait studies.
 
@@ -17,15 +17,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..config import Scenario
-from ..model import SimplifiedModel
-from ..state import JointCommand, ReducedState
-from .base import ControlOutput
-from .filters import DirtyDerivative, SecondOrderReference
-from .formation import FormationLaw
-from .gait import gait_phases, gait_reference, gait_vectors
-from .guidance import los_heading, static_compensator
-from .speed import compensator_input, speed_terms
+from snake_mj.core.config import Scenario
+from snake_mj.core.simplified_model import SimplifiedModel
+from snake_mj.core.interface import JointCommand, ReducedState
+from snake_mj.control.base import ControlOutput
+from snake_mj.control.filters import DirtyDerivative, SecondOrderReference
+from snake_mj.control.formation import FormationLaw
+from snake_mj.control.gait import gait_phases, gait_reference, gait_vectors
+from snake_mj.control.guidance import los_heading, static_compensator
+from snake_mj.control.speed import compensator_input, speed_terms
 
 
 class PaperController:

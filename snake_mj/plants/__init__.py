@@ -5,18 +5,18 @@
 
 from __future__ import annotations
 
-from ..config import Scenario
-from .base import Plant
+from snake_mj.core.config import Scenario
+from snake_mj.plants.base import Plant
 
 PLANTS = ("simplified", "mujoco")
 
 
 def make_plant(scenario: Scenario, name: str) -> Plant:
     if name == "simplified":
-        from .simplified import SimplifiedPlant
+        from snake_mj.plants.simplified import SimplifiedPlant
         return SimplifiedPlant(scenario)
     if name == "mujoco":
-        from .mujoco import MujocoPlant
+        from snake_mj.plants.mujoco import MujocoPlant
         return MujocoPlant(scenario)
     raise ValueError(f"plant = {name!r}: allowed values are {', '.join(map(repr, PLANTS))}")
 

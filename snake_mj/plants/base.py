@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from ..state import JointCommand, ReducedState
+from snake_mj.core.interface import JointCommand, ReducedState
 
 
 class PlantDiverged(RuntimeError):

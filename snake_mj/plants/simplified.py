@@ -1,7 +1,7 @@
 """The simplified plant: the paper's model (1)-(9) advanced over each control period.
 
 Within a period the joints obey (6) under the joint law (12), evaluated on the command's
-reference φ_ref(τ) (see :class:`~snake_mj.state.JointCommand`). The joint error
+reference φ_ref(τ) (see :class:`~snake_mj.core.interface.JointCommand`). The joint error
 φ̃ = φ - φ_ref(τ) then satisfies the linear equation (13) exactly, so the joint states are
 advanced in closed form (the 2x2 matrix exponential of (13)). The remaining states
 (θ, v_θ, p_x, p_y, v_t, v_n, p_t), which see the joints only through ēᵀφ and φᵀA D̄ v_φ, are
@@ -9,7 +9,7 @@ integrated with RK4 (or Euler) using the joint states at the stage times, in
 ``simulation.substeps`` RK4 steps per control period (1 by default).
 
 ``simulation.integrator = "euler"`` integrates the whole packed state of
-:func:`snake_mj.model.pack` with one explicit Euler step of :meth:`SimplifiedModel.derivatives`
+:func:`snake_mj.core.simplified_model.pack` with one explicit Euler step of :meth:`SimplifiedModel.derivatives`
 (for comparison; it is first-order accurate).
 """
 
@@ -21,10 +21,10 @@ from functools import lru_cache
 import numpy as np
 from scipy.linalg import expm
 
-from ..config import Scenario
-from ..model import SimplifiedModel, pack
-from ..state import JointCommand, ReducedState
-from .base import PlantDiverged
+from snake_mj.core.config import Scenario
+from snake_mj.core.simplified_model import SimplifiedModel, pack
+from snake_mj.core.interface import JointCommand, ReducedState
+from snake_mj.plants.base import PlantDiverged
 
 
 @lru_cache(maxsize=64)

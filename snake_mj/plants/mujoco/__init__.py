@@ -17,7 +17,7 @@ __all__ = ["MujocoPlant"]
 def __getattr__(name: str):
     if name == "MujocoPlant":
         try:
-            from .plant import MujocoPlant
+            from snake_mj.plants.mujoco.plant import MujocoPlant
         except AttributeError as exc:  # would read as "no attribute MujocoPlant" otherwise
             raise ImportError(f"cannot import the MuJoCo plant: {exc!r}") from exc
         return MujocoPlant

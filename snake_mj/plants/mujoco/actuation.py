@@ -1,6 +1,6 @@
 """Joint actuation of the MuJoCo plant: computed torque (collocated PFL) or PD position servos.
 
-Both turn the controller's :class:`~snake_mj.state.JointCommand` into hinge torques every
+Both turn the controller's :class:`~snake_mj.core.interface.JointCommand` into hinge torques every
 physics step, at τ = time into the control period, through the joint map q = JointMap(φ).
 Computed torque is a control law evaluated here: the plant applies its torques as generalised
 forces on the hinge dofs through ``qfrc_applied`` (the computed-torque scenes carry no
@@ -96,7 +96,7 @@ with a joint amplitude α / l ≈ 0.32 rad. Computed on the model (straight body
 vectorised operations: the joint map is linear, so JointMap.to_q(command.accel(τ, φ, v_φ))
 = P(τ) - k_d q̇ - k_p q with P a cubic in τ whose coefficients are computed once per control
 period from the command's reference and its derivatives. It equals the literal expression to
-rounding (tested); a command of another type than :class:`~snake_mj.state.JointCommand` is
+rounding (tested); a command of another type than :class:`~snake_mj.core.interface.JointCommand` is
 evaluated literally.
 """
 
@@ -105,9 +105,9 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from ...state import JointCommand
-from .joint_map import JointMap
-from .mjcf import Layout
+from snake_mj.core.interface import JointCommand
+from snake_mj.core.joint_map import JointMap
+from snake_mj.plants.mujoco.mjcf import Layout
 
 try:  # the gufunc behind np.linalg.solve, without its Python-level checks (4x faster here)
     from numpy.linalg import _umath_linalg as _ul

@@ -32,9 +32,9 @@ import math
 import mujoco
 import numpy as np
 
-from ...state import ReducedState
-from .joint_map import JointMap
-from .mjcf import Layout
+from snake_mj.core.interface import ReducedState
+from snake_mj.core.joint_map import JointMap
+from snake_mj.plants.mujoco.mjcf import Layout
 
 
 def wrap(a):

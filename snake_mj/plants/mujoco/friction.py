@@ -28,7 +28,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from .mjcf import Layout
+from snake_mj.plants.mujoco.mjcf import Layout
 
 
 class ViscousFriction:

@@ -64,7 +64,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from ...config import Scenario, load
+from snake_mj.core.config import Scenario, load
 
 ROOTS = ("planar", "free")
 PATH_GROUP = 2

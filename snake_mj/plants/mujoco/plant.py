@@ -42,14 +42,14 @@ import math
 import mujoco
 import numpy as np
 
-from ...config import ConfigError, Scenario
-from ...state import JointCommand, ReducedState
-from ..base import PlantDiverged
-from .actuation import ComputedTorque, JointLaw, JointLawSetPoint, Servo
-from .estimator import Estimator
-from .friction import ViscousFriction
-from .joint_map import JointMap
-from .mjcf import Layout, SnakeGeometry, scene_spec, tail_pose
+from snake_mj.core.config import ConfigError, Scenario
+from snake_mj.core.interface import JointCommand, ReducedState
+from snake_mj.plants.base import PlantDiverged
+from snake_mj.plants.mujoco.actuation import ComputedTorque, JointLaw, JointLawSetPoint, Servo
+from snake_mj.plants.mujoco.estimator import Estimator
+from snake_mj.plants.mujoco.friction import ViscousFriction
+from snake_mj.core.joint_map import JointMap
+from snake_mj.plants.mujoco.mjcf import Layout, SnakeGeometry, scene_spec, tail_pose
 
 _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 _BADCTRL = int(mujoco.mjtWarning.mjWARN_BADCTRL)

@@ -2,7 +2,7 @@
 while the run goes, in a worker process fed with the link poses (:class:`VideoStream`).
 
 Both build the same visual-only MuJoCo scene from the run's scenario with ``MjSpec`` and pose
-it from the link poses (:func:`snake_mj.kinematics.link_poses`: true link poses on MuJoCo
+it from the link poses (:func:`snake_mj.core.kinematics.link_poses`: true link poses on MuJoCo
 runs, links reconstructed from the simplified coordinates otherwise), with the same frames,
 cameras and encoder, so a streamed video and one rendered afterwards from the record are the
 same frames. :func:`write_video` re-renders a saved ``timeseries.npz`` at any size, rate or
@@ -172,7 +172,7 @@ def _choose_gl_backend() -> str:
     if "MUJOCO_GL" in os.environ:
         return f"MUJOCO_GL={os.environ['MUJOCO_GL']!r} was set by the environment"
     if "mujoco" in sys.modules:
-        return ("mujoco was imported before snake_mj.sinks.video with MUJOCO_GL unset, so it "
+        return ("mujoco was imported before snake_mj.presentation.video with MUJOCO_GL unset, so it "
                 "uses its default backend (GLFW, which needs a display)")
     if _egl_device_display_works():
         os.environ["MUJOCO_GL"] = "egl"
@@ -209,8 +209,8 @@ from pathlib import Path  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ..kinematics import chain_poses, link_poses  # noqa: E402
-from ..record import RunRecord  # noqa: E402
+from snake_mj.core.kinematics import chain_poses, link_poses  # noqa: E402
+from snake_mj.simulation.record import RunRecord  # noqa: E402
 
 __all__ = ["CAMERAS", "VideoScene", "VideoStream", "Offscreen", "frame_times", "trail_times",
            "render_frames", "write_video", "ffmpeg_exe", "part_path"]
@@ -1360,7 +1360,7 @@ def write_video(record: RunRecord, path: str | Path, *, fps: float = 30, width: 
 # --------------------------------------------------------------------------------------------
 
 _HEADER = struct.Struct("<Q")
-_WORKER_CODE = "from snake_mj.sinks.video import _worker_main; _worker_main()"
+_WORKER_CODE = "from snake_mj.presentation.video import _worker_main; _worker_main()"
 _PARENT_ENV = "SNAKE_MJ_VIDEO_PARENT"
 """The worker's environment names its parent's PID: it stops when that process is gone."""
 
@@ -1431,7 +1431,7 @@ class VideoStream:
             video.close()  # waits for the last frames; the file is then complete
 
     (leaving the block normally closes it too; leaving it by an exception, e.g. a
-    :class:`~snake_mj.runner.RunFailed`, aborts it). The worker starts on ``start()`` /
+    :class:`~snake_mj.simulation.runner.RunFailed`, aborts it). The worker starts on ``start()`` /
     ``__enter__``; each sample the run records is checked in well under a microsecond, and
     the samples that make frames (and trail points) are sent as small messages without
     blocking; the run waits only when the worker is too far behind (``max_lag``). The
@@ -1496,7 +1496,7 @@ class VideoStream:
         self.waited_s = 0.0
         """Wall time the run spent waiting for the worker [s]."""
         self._link_length = scenario.robot.link_length
-        from ..plants.mujoco.joint_map import JointMap
+        from snake_mj.core.joint_map import JointMap
         self._joint_map = JointMap.from_scenario(scenario)
         self._proc: subprocess.Popen | None = None
         self._state = "new"
@@ -1574,7 +1574,7 @@ class VideoStream:
     # -- the observer ------------------------------------------------------------------------------
 
     def __call__(self, sample) -> None:
-        """Observe one recorded sample (:class:`snake_mj.runner.Sample`)."""
+        """Observe one recorded sample (:class:`snake_mj.simulation.runner.Sample`)."""
         if sample.t < self._next:
             self._prev = sample
             return

@@ -7,7 +7,7 @@ controller, records both and advances the plant by ``dt`` with the command held.
 Failures: anything that goes wrong inside the loop (a divergence, an exception from the
 controller, the plant or an observer, an interrupt) ends the run as a failed run whose record
 holds every sample until then (:class:`RunFailed`); bad input found on the first step (a
-controller that breaks its contract) is a :class:`~snake_mj.config.ConfigError`.
+controller that breaks its contract) is a :class:`~snake_mj.core.config.ConfigError`.
 """
 
 from __future__ import annotations
@@ -23,12 +23,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .config import ConfigError, Scenario
-from .control.base import ControlOutput, Controller
-from .plants import Plant, make_plant
-from .plants.base import PlantDiverged
-from .record import RunRecord, derive
-from .state import JointCommand, ReducedState
+from snake_mj.core.config import ConfigError, Scenario
+from snake_mj.control.base import ControlOutput, Controller
+from snake_mj.plants import Plant, make_plant
+from snake_mj.plants.base import PlantDiverged
+from snake_mj.simulation.record import RunRecord, derive
+from snake_mj.core.interface import JointCommand, ReducedState
 
 
 class RunFailed(RuntimeError):
@@ -237,7 +237,7 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
       progress: called as ``progress(t, wall_s)`` about every simulated second.
       observers: each called as ``observer(sample)`` with every :class:`Sample` as it is
         recorded, in order, from the loop itself (e.g.
-        :class:`snake_mj.sinks.video.VideoStream`); keep them quick. An exception from one
+        :class:`snake_mj.presentation.video.VideoStream`); keep them quick. An exception from one
         propagates (the plant is closed first); a KeyboardInterrupt ends the run as Ctrl-C
         does.
 

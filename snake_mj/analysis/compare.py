@@ -3,7 +3,7 @@
 This module owns the comparison of two runs of the same scenario: ``transfer.json`` (every
 metric of the metrics.json contract for both plants and their difference), ``transfer.md``
 (the same as a markdown table) and the overlay plots (``transfer_*.png``). It reads only the
-two :class:`~snake_mj.record.RunRecord` objects and their metrics.
+two :class:`~snake_mj.simulation.record.RunRecord` objects and their metrics.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from .record import SIGNALS, RunRecord
+from snake_mj.simulation.record import SIGNALS, RunRecord
 
 
 def flatten(metrics: dict[str, Any]) -> dict[str, float | None]:

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .config import ConfigError
+from snake_mj.core.config import ConfigError
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _find(name: str) -> Path:

@@ -33,9 +33,9 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import config as cfg
-from .metrics import compute_metrics, write_json
-from .record import RunRecord
+from snake_mj.core import config as cfg
+from snake_mj.analysis.metrics import compute_metrics, write_json
+from snake_mj.simulation.record import RunRecord
 
 MANIFEST = "manifest.json"
 ERROR_LOG = "error.log"
@@ -213,7 +213,7 @@ def planned_files(opts: "OutputOptions") -> list[str]:
     if opts.rrd:
         names.append("run.rrd")
     if opts.figures:
-        from .figures import RUN_FIGURES
+        from snake_mj.presentation.figures import RUN_FIGURES
         names += [f"figures/{stem}.png" for stem, _ in RUN_FIGURES]
     if opts.video:
         names.append("video.mp4")
@@ -239,7 +239,7 @@ def write_outputs(record: RunRecord, stage: Path, opts: OutputOptions, *,
     name). A sink that fails, or is interrupted, does not stop the others: its error is
     returned, and recorded in metrics.json (``output_errors``), which is written last.
 
-    ``video``: a :class:`~snake_mj.sinks.video.VideoStream` that watched the run (rendering
+    ``video``: a :class:`~snake_mj.presentation.video.VideoStream` that watched the run (rendering
     during it); it is closed after the other sinks, so that its last frames are drawn while
     they write (aborted for a run that did not complete). Without one the video is rendered
     from the record.
@@ -269,10 +269,10 @@ def write_outputs(record: RunRecord, stage: Path, opts: OutputOptions, *,
             stopped.append(name)
 
     if opts.rrd:
-        from .sinks.rerun_sink import write_rrd
+        from snake_mj.presentation.rrd import write_rrd
         sink("run.rrd", lambda: [write_rrd(record, stage / "run.rrd")])
     if opts.figures:
-        from .figures import plot_run
+        from snake_mj.presentation.figures import plot_run
         sink("figures", lambda: plot_run(record, stage / "figures"))
     if opts.video:
         if not complete:
@@ -280,7 +280,7 @@ def write_outputs(record: RunRecord, stage: Path, opts: OutputOptions, *,
         elif video is not None:
             sink("video.mp4", lambda: [video.close()])
         else:
-            from .sinks.video import write_video
+            from snake_mj.presentation.video import write_video
             sink("video.mp4", lambda: [write_video(record, stage / "video.mp4", fps=opts.fps,
                                                    width=opts.size[0], height=opts.size[1],
                                                    camera=opts.camera)])

@@ -16,9 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from . import config as cfg
-from .control.formation import FormationLaw
-from .model import SimplifiedModel
+from snake_mj.core import config as cfg
+from snake_mj.control.formation import FormationLaw
+from snake_mj.core.simplified_model import SimplifiedModel
 
 # name -> (unit, description). State signals come from the plant, the rest from the controller
 # or are derived from both by :func:`derive`.

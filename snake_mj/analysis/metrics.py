@@ -1,4 +1,4 @@
-"""Tracking metrics of a run, computed from its :class:`~snake_mj.record.RunRecord`.
+"""Tracking metrics of a run, computed from its :class:`~snake_mj.simulation.record.RunRecord`.
 
 :func:`compute_metrics` returns the ``metrics.json`` contract (README "Outputs"); other tools
 read it, so its keys only grow. Every value is a plain float (NaN becomes ``null`` in JSON).
@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .record import RunRecord
+from snake_mj.simulation.record import RunRecord
 
 FINAL_KEYS = ("px", "py", "theta", "vt", "vt_ref", "lambda_dot", "phi_o", "cross_track",
               "pt_err", "sync_err")

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .plants.mujoco.joint_map import JointMap
-from .record import RunRecord
+from snake_mj.core.joint_map import JointMap
+from snake_mj.simulation.record import RunRecord
 
 
 def link_angles(theta: np.ndarray, q: np.ndarray) -> np.ndarray:

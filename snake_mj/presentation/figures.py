@@ -1,4 +1,4 @@
-"""Figures of a run, drawn from its :class:`~snake_mj.record.RunRecord` only (never simulates).
+"""Figures of a run, drawn from its :class:`~snake_mj.simulation.record.RunRecord` only (never simulates).
 
 Two entry points:
 
@@ -27,8 +27,8 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from . import config as cfg
-from .record import RunRecord
+from snake_mj.core import config as cfg
+from snake_mj.simulation.record import RunRecord
 
 FIGSIZE = (8.0, 5.0)
 """Default figure size [in]; figures with more panels grow in height."""
@@ -41,8 +41,6 @@ MAX_ROBOT_PANELS = 4
 N_SNAPSHOTS = 5
 """Instants of the formation figure at which the robots' bodies are drawn."""
 
-EXPERIMENTS_DIR = Path(__file__).resolve().parents[1] / "experiments"
-"""Where :func:`paper_figures` finds ``paper_single.toml`` and ``paper_formation.toml``."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -564,7 +562,7 @@ def fig_formation(record: RunRecord, robots: Sequence[int] | None = None,
 def _bodies(record: RunRecord) -> np.ndarray | None:
     """(T, R, N, 3) link poses (recorded or reconstructed), or None if they cannot be had."""
     try:
-        from .kinematics import link_poses
+        from snake_mj.core.kinematics import link_poses
         poses = np.asarray(link_poses(record), dtype=float)
     except Exception:  # a record without phi/theta: draw the CM only
         return None
@@ -716,7 +714,7 @@ def paper_figures(out_dir: str | Path = Path("out") / "figures", *,
     Args:
       out_dir: output directory (created).
       simulate_missing: when a record is to be re-used but its npz is missing, simulate it
-        (True) or raise :class:`~snake_mj.config.ConfigError` before writing anything (False).
+        (True) or raise :class:`~snake_mj.core.config.ConfigError` before writing anything (False).
       resimulate: simulate every run afresh (True, the default) or re-use the saved npz files
         (False: re-plot without simulating; ``snake-mj figures --replot``).
       experiments_dir: where ``paper_single.toml`` and ``paper_formation.toml`` are
@@ -724,16 +722,17 @@ def paper_figures(out_dir: str | Path = Path("out") / "figures", *,
       duration: overrides the scenarios' duration [s] of the runs that are simulated (for quick
         checks; saved records are re-plotted as they are).
       stage: where the files are written (default ``out_dir``; the CLI writes into a staging
-        directory and moves the files into ``out_dir`` at the end, snake_mj.outputs.OutputDir).
+        directory and moves the files into ``out_dir`` at the end, snake_mj.core.output_dir.OutputDir).
         Saved records are read from ``out_dir``.
 
     Returns the figure paths in order. Raises :class:`FiguresIncomplete` (after writing
     everything) when a run failed.
     """
-    from .runner import RunFailed, simulate
+    from snake_mj.simulation.runner import RunFailed, simulate
 
     out_dir = Path(out_dir)
-    exp = Path(experiments_dir) if experiments_dir is not None else EXPERIMENTS_DIR
+    from snake_mj.core.paths import experiments_dir as _experiments
+    exp = Path(experiments_dir) if experiments_dir is not None else _experiments()
     if duration is not None and not (math.isfinite(duration) and duration > 0):
         raise cfg.ConfigError(f"duration = {duration!r}: allowed range is (0, inf)")
     if out_dir.exists() and not out_dir.is_dir():

@@ -12,7 +12,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .control.gait import joint_control
+from snake_mj.control.gait import joint_control
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from collections.abc import Callable, Iterator
 
 @contextlib.contextmanager
 def progress_bar(duration: float, *, enabled: bool = True) -> Iterator[Callable[[float, float], None] | None]:
-    """Yield a ``progress(t, wall_s)`` callback for :func:`snake_mj.runner.simulate`, or None."""
+    """Yield a ``progress(t, wall_s)`` callback for :func:`snake_mj.simulation.runner.simulate`, or None."""
     if not (enabled and sys.stderr.isatty()):
         yield None
         return

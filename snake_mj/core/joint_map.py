@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...config import ConfigError, Scenario
+from snake_mj.core.config import ConfigError, Scenario
 
 SIGN = +1.0
 """q_i = SIGN · φ_i / L, so φ_i ≈ L (θ_{i+1} - θ_i).

@@ -1,7 +1,7 @@
 r"""Rerun recording (``run.rrd``) of one run: every signal, the scene, a layout and provenance.
 
 :func:`write_rrd` writes a headless recording file (no viewer is spawned, nothing goes over
-the network) from a :class:`~snake_mj.record.RunRecord`. Open it with ``rerun run.rrd``; the
+the network) from a :class:`~snake_mj.simulation.record.RunRecord`. Open it with ``rerun run.rrd``; the
 file carries its own default layout (blueprint). Time series are written in bulk, column by
 column, never row by row: all the entities of one kind go in one wide Arrow record batch
 (``RecordingStream.send_record_batch``, each column naming its entity path and rerun component;
@@ -139,9 +139,9 @@ from typing import Any
 
 import numpy as np
 
-from .. import config as cfg
-from ..kinematics import link_poses
-from ..record import SIGNALS, RunRecord
+from snake_mj.core import config as cfg
+from snake_mj.core.kinematics import link_poses
+from snake_mj.simulation.record import SIGNALS, RunRecord
 
 APPLICATION_ID = "snake_mj"
 

@@ -16,7 +16,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .config import RobotConfig
+from snake_mj.core.config import RobotConfig
 
 
 def addition_matrix(n_links: int) -> np.ndarray:

@@ -6,7 +6,7 @@ A regression *case* is an ordinary scenario TOML with one extra table::
     plant = "mujoco"          # or "simplified"
 
 The baseline file (JSON) holds, for every case, every metric of the metrics.json contract
-(flattened as in :func:`snake_mj.transfer.flatten`) with its tolerance, how that tolerance was
+(flattened as in :func:`snake_mj.analysis.compare.flatten`) with its tolerance, how that tolerance was
 measured, whether the metric is gated, and the package versions it was made with.
 :func:`check` runs the cases and compares; :func:`check_tolerances` re-measures the
 tolerances and compares them with the committed ones.
@@ -44,9 +44,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from . import config as cfg
-from .metrics import compute_metrics
-from .transfer import flatten
+from snake_mj.core import config as cfg
+from snake_mj.analysis.metrics import compute_metrics
+from snake_mj.analysis.compare import flatten
 
 ERROR_KEYS = ("cross_track", "pt_err", "sync_err", "joint_err", "heading_err", "vt_err",
               "joint_err_after_5s", "max_abs_sync_err_final")
@@ -120,7 +120,7 @@ def load_cases(directory: str | Path, only: str | None = None) -> list[Case]:
 
 def run_metrics(case: Case, scenario: cfg.Scenario | None = None) -> dict[str, float | None]:
     """Run a case (or a variant of its scenario) and return its flattened metrics."""
-    from .runner import RunFailed, simulate
+    from snake_mj.simulation.runner import RunFailed, simulate
 
     sc = scenario or case.scenario
     try:
