@@ -87,8 +87,10 @@ def _widen_one(text: str) -> str:
     return json.dumps(data, indent=2) + "\n"
 
 
-PAPER, GUID, GAIT, SPEED = ("snake_mj/control/paper.py", "snake_mj/control/guidance.py",
-                            "snake_mj/control/gait.py", "snake_mj/control/speed.py")
+PAPER, GUID, SPEED = \
+    "snake_mj/control/paper.py", "snake_mj/control/guidance.py", "snake_mj/control/speed.py"
+IFACE, DERIVED = "snake_mj/core/interface.py", "snake_mj/simulation/derived.py"
+METRICS = "snake_mj/analysis/metrics.py"
 MUTATIONS = [
     # -- control laws ---------------------------------------------------------------------------
     Mutation("k_theta_sign", "control", "heading feedback of (17) with the wrong sign", GUID,
@@ -100,10 +102,10 @@ MUTATIONS = [
              "DirtyDerivative(flt.delta2_tau, self.dt, n_robots)", "DirtyDerivative(0.1, self.dt, n_robots)"),
     Mutation("los_on_py", "control", "LOS error from p_y instead of p̄_y", PAPER,
              "e = state.py + eps * s - self.y_path", "e = state.py - self.y_path"),
-    Mutation("no_feedforward", "control", "joint law (12) without its φ̈_ref feedforward", GAIT,
+    Mutation("no_feedforward", "control", "joint law (12) without its φ̈_ref feedforward", IFACE,
              "return phi_ddot_ref - k_d * (v_phi - phi_dot_ref)", "return 0.0 * phi_ddot_ref - k_d * (v_phi - phi_dot_ref)"),
     Mutation("no_jerk", "control", "the reference's Taylor extension without the jerk term",
-             "snake_mj/state.py", "h2, h3 = 0.5 * tau * tau, tau * tau * tau / 6.0",
+             IFACE, "h2, h3 = 0.5 * tau * tau, tau * tau * tau / 6.0",
              "h2, h3 = 0.5 * tau * tau, 0.0"),
     Mutation("k_z2_sign", "control", "backstepping (35) with +k_z2 z2", SPEED,
              "return -z1 * delta1 + delta2_dot - k_z2 * z2, z2", "return -z1 * delta1 + delta2_dot + k_z2 * z2, z2"),
@@ -133,14 +135,14 @@ MUTATIONS = [
              "snake_mj/plants/simplified.py", "self._substeps = scenario.simulation.substeps",
              "self._substeps = 1"),
     # -- metrics --------------------------------------------------------------------------------
-    Mutation("cross_track_from_py", "metrics", "cross-track from p_y instead of p̄_y", "snake_mj/record.py",
+    Mutation("cross_track_from_py", "metrics", "cross-track from p_y instead of p̄_y", DERIVED,
              '"cross_track": pby - y_path', '"cross_track": signals["py"] - y_path'),
-    Mutation("window_halved", "metrics", "the 'last 10 s' window halved", "snake_mj/metrics.py",
+    Mutation("window_halved", "metrics", "the 'last 10 s' window halved", METRICS,
              "WINDOW_S = 10.0", "WINDOW_S = 5.0"),
-    Mutation("rms_as_mean_abs", "metrics", "rms computed as a mean absolute value", "snake_mj/metrics.py",
+    Mutation("rms_as_mean_abs", "metrics", "rms computed as a mean absolute value", METRICS,
              "lambda x: np.sqrt(np.mean(x ** 2))", "lambda x: np.mean(np.abs(x))"),
     Mutation("sync_offsets_sign", "metrics", "recorded sync_err with the offsets' sign flipped",
-             "snake_mj/record.py", '"sync_err": signals["px"] @ law.laplacian.T - law.laplacian @ law.offsets',
+             DERIVED, '"sync_err": signals["px"] @ law.laplacian.T - law.laplacian @ law.offsets',
              '"sync_err": signals["px"] @ law.laplacian.T + law.laplacian @ law.offsets'),
     # -- the baseline ---------------------------------------------------------------------------
     Mutation("tolerances_x2", "baseline", "every tolerance in baseline.json doubled",

@@ -18,7 +18,8 @@ from scipy.linalg import expm
 
 from snake_mj.core import config
 from snake_mj.control.filters import DirtyDerivative, SecondOrderReference
-from snake_mj.control.gait import gait_phases, gait_reference, gait_vectors, joint_control
+from snake_mj.control.gait import gait_phases, gait_reference, gait_vectors
+from snake_mj.core.interface import joint_control
 from snake_mj.control.guidance import los_heading, static_compensator
 from snake_mj.control.paper import PaperController
 from snake_mj.control.speed import compensator_input, speed_terms

@@ -11,7 +11,8 @@ import pytest
 
 from snake_mj.core import config as cfg
 from snake_mj.analysis.metrics import WINDOW_S, compute_metrics
-from snake_mj.simulation.record import RunRecord, derive
+from snake_mj.simulation.derived import derive
+from snake_mj.simulation.record import RunRecord
 from snake_mj.simulation.runner import simulate
 from snake_mj.core.interface import JointCommand
 

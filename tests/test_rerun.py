@@ -17,7 +17,7 @@ pytest.importorskip("rerun")
 from rerun.chunk import RrdReader  # noqa: E402
 
 from snake_mj.core import config  # noqa: E402
-from snake_mj.core.kinematics import link_poses  # noqa: E402
+from snake_mj.simulation.derived import link_poses  # noqa: E402
 from snake_mj.simulation.record import SIGNALS, RunRecord  # noqa: E402
 from snake_mj.simulation.runner import simulate  # noqa: E402
 from snake_mj.presentation import rrd as rerun_sink  # noqa: E402

@@ -143,7 +143,7 @@ def test_top_camera_video(short_run, tmp_path):
 
 def test_recorded_link_poses_are_used(short_run):
     """A MuJoCo run records ``link_pose``; the sink draws those, not a reconstruction."""
-    from snake_mj.core.kinematics import link_poses
+    from snake_mj.simulation.derived import link_poses
     from snake_mj.simulation.record import RunRecord
 
     poses = link_poses(short_run).copy()

@@ -1,4 +1,6 @@
-"""Body-shape control: the gait's virtual holonomic constraint (10) and joint control (12).
+"""Body-shape control: the gait's virtual holonomic constraint (10) and its derivatives.
+
+The joint law (12) that tracks it is part of the command (snake_mj.core.interface).
 
 Pure functions of arrays with a leading robot axis ``R``; joints are indexed i = 1..N-1 as
 ``[..., i-1]``. Units: φ and α in metres (simplified coordinates), λ in radians.
@@ -34,11 +36,3 @@ def gait_reference(S, C, lam_dot, lam_ddot, phi_o, phi_o_dot, phi_o_ddot, phi_o_
     phi_ddot_ref = ldd * C - ld * ld * S + phi_o_ddot[:, None]
     phi_dddot_ref = -3.0 * ld * ldd * S - ld * ld * ld * C + phi_o_dddot[:, None]
     return phi_ref, phi_dot_ref, phi_ddot_ref, phi_dddot_ref
-
-
-def joint_control(phi, v_phi, phi_ref, phi_dot_ref, phi_ddot_ref, k_p: float, k_d: float):
-    """ū of (12): φ̈_ref - K_d (v_φ - φ̇_ref) - K_p (φ - φ_ref), (R, N-1) [m/s^2].
-
-    Inserted into (6) it gives the joint error dynamics (13): φ̃̈ + K_d φ̃̇ + K_p φ̃ = 0.
-    """
-    return phi_ddot_ref - k_d * (v_phi - phi_dot_ref) - k_p * (phi - phi_ref)

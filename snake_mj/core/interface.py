@@ -1,4 +1,5 @@
-"""The reduced state: the only thing a controller sees of a plant.
+"""The controller-plant interface: the reduced state a controller sees, the joint command it
+returns, and the joint law (12) every plant evaluates on that command.
 
 Both plants (the simplified model and MuJoCo, through its estimator) produce a
 :class:`ReducedState` every control step, and every controller consumes one. Arrays carry a
@@ -12,7 +13,6 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from snake_mj.control.gait import joint_control
 
 
 @dataclass(frozen=True)
@@ -92,3 +92,11 @@ class JointCommand:
         """ū of (12) at ``tau`` [s] into the period for joint state (phi, v_phi), (R, N-1) [m/s^2]."""
         ref, ref_dot, ref_ddot = self.reference(tau)
         return joint_control(phi, v_phi, ref, ref_dot, ref_ddot, self.k_p, self.k_d)
+
+
+def joint_control(phi, v_phi, phi_ref, phi_dot_ref, phi_ddot_ref, k_p: float, k_d: float):
+    """ū of (12): φ̈_ref - K_d (v_φ - φ̇_ref) - K_p (φ - φ_ref), (R, N-1) [m/s^2].
+
+    Inserted into (6) it gives the joint error dynamics (13): φ̃̈ + K_d φ̃̇ + K_p φ̃ = 0.
+    """
+    return phi_ddot_ref - k_d * (v_phi - phi_dot_ref) - k_p * (phi - phi_ref)

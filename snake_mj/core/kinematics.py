@@ -1,17 +1,11 @@
-"""Link poses in the plane, for the sinks that draw snakes (rerun scene, video).
-
-A MuJoCo run records the true link poses (signal ``link_pose``). A simplified-model run has
-no links; they are placed from the model's coordinates: joint angles q = JointMap(φ), link
-angles θ_i with q_i = θ_{i+1} - θ_i and mean θ_i = θ (the estimator's heading definition),
-links chained end to end, and the chain shifted so that its centre of mass is (p_x, p_y).
-"""
+"""Planar chain geometry: link angles and link centre poses from heading, centre of mass and
+joint angles (q_i = θ_{i+1} - θ_i, mean θ_i = θ: the estimator's heading definition; links
+chained end to end and shifted so that their centre of mass is (p_x, p_y)). Pure numpy."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from snake_mj.core.joint_map import JointMap
-from snake_mj.simulation.record import RunRecord
 
 
 def link_angles(theta: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -31,12 +25,3 @@ def chain_poses(theta, px, py, q, link_length: float) -> np.ndarray:
     cx = cx - cx.mean(-1, keepdims=True) + np.asarray(px)[..., None]
     cy = cy - cy.mean(-1, keepdims=True) + np.asarray(py)[..., None]
     return np.stack([cx, cy, ang], axis=-1)
-
-
-def link_poses(record: RunRecord) -> np.ndarray:
-    """(T, R, N, 3) link poses of a run: recorded (MuJoCo) or reconstructed (simplified)."""
-    if "link_pose" in record.signals:
-        return record.signals["link_pose"]
-    sc = record.scenario
-    q = JointMap.from_scenario(sc).to_q(record["phi"])
-    return chain_poses(record["theta"], record["px"], record["py"], q, sc.robot.link_length)

@@ -562,7 +562,7 @@ def fig_formation(record: RunRecord, robots: Sequence[int] | None = None,
 def _bodies(record: RunRecord) -> np.ndarray | None:
     """(T, R, N, 3) link poses (recorded or reconstructed), or None if they cannot be had."""
     try:
-        from snake_mj.core.kinematics import link_poses
+        from snake_mj.simulation.derived import link_poses
         poses = np.asarray(link_poses(record), dtype=float)
     except Exception:  # a record without phi/theta: draw the CM only
         return None

@@ -140,7 +140,7 @@ from typing import Any
 import numpy as np
 
 from snake_mj.core import config as cfg
-from snake_mj.core.kinematics import link_poses
+from snake_mj.simulation.derived import link_poses
 from snake_mj.simulation.record import SIGNALS, RunRecord
 
 APPLICATION_ID = "snake_mj"

@@ -17,11 +17,9 @@ from typing import Any
 import numpy as np
 
 from snake_mj.core import config as cfg
-from snake_mj.control.formation import FormationLaw
-from snake_mj.core.simplified_model import SimplifiedModel
 
 # name -> (unit, description). State signals come from the plant, the rest from the controller
-# or are derived from both by :func:`derive`.
+# or are derived from both (snake_mj.simulation.derived).
 SIGNALS: dict[str, tuple[str, str]] = {
     "phi": ("m", "joint coordinates φ (simplified units)"),
     "v_phi": ("m/s", "joint velocities v_φ"),
@@ -117,31 +115,3 @@ class RunRecord:
             scenario = cfg.from_dict(json.loads(str(z["_scenario"])))
             signals = {k: z[k] for k in z.files if not k.startswith("_") and k != "t"}
             return cls(scenario, str(z["_plant"]), z["t"], signals, json.loads(str(z["_meta"])))
-
-
-def derive(scenario: cfg.Scenario, signals: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """Signals computed from the state and the controller's references, for any controller.
-
-    The synchronisation error uses the scenario's formation law, so it is the same quantity
-    whichever controller ran.
-    """
-    mdl = SimplifiedModel.from_config(scenario.robot)
-    robots = scenario.formation.robots
-    y_path = np.array([rb.y_path for rb in robots])
-    pbx, pby, vbn = mdl.transformed(signals["theta"], signals["px"], signals["py"],
-                                    signals["vn"], signals["v_theta"])
-    law = FormationLaw(scenario.formation.gamma_matrix(), [rb.offset_x for rb in robots],
-                       scenario.formation.v_d, scenario.formation.a)
-    nan = np.full_like(signals["theta"], np.nan)
-    out = {
-        "pbar_x": pbx, "pbar_y": pby, "vbar_n": vbn, "cross_track": pby - y_path,
-        "heading_err": signals["theta"] - signals.get("theta_ref", nan),
-        "vt_err": signals["vt"] - signals.get("vt_ref", nan),
-        "pt_err": signals["pt"] - signals.get("pt_ref", nan),
-        "sync_err": signals["px"] @ law.laplacian.T - law.laplacian @ law.offsets,
-    }
-    if "phi_ref" in signals:
-        out["joint_err"] = np.abs(signals["phi"] - signals["phi_ref"]).max(-1)
-    else:
-        out["joint_err"] = nan
-    return out

@@ -27,7 +27,8 @@ from snake_mj.core.config import ConfigError, Scenario
 from snake_mj.control.base import ControlOutput, Controller
 from snake_mj.plants import Plant, make_plant
 from snake_mj.plants.base import PlantDiverged
-from snake_mj.simulation.record import RunRecord, derive
+from snake_mj.simulation.derived import derive
+from snake_mj.simulation.record import RunRecord
 from snake_mj.core.interface import JointCommand, ReducedState
 
 

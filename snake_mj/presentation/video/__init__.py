@@ -209,7 +209,8 @@ from pathlib import Path  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from snake_mj.core.kinematics import chain_poses, link_poses  # noqa: E402
+from snake_mj.core.kinematics import chain_poses  # noqa: E402
+from snake_mj.simulation.derived import link_poses  # noqa: E402
 from snake_mj.simulation.record import RunRecord  # noqa: E402
 
 __all__ = ["CAMERAS", "VideoScene", "VideoStream", "Offscreen", "frame_times", "trail_times",
