@@ -11,6 +11,7 @@ Each subcommand validates everything before it creates a file, then runs, then w
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import re
 import signal
@@ -20,6 +21,7 @@ from pathlib import Path
 
 from snake_mj.core import config as cfg
 from snake_mj.plants import PLANTS
+from snake_mj.presentation.figures.style import FIGURE_FORMATS
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -32,10 +34,7 @@ class _Parser(argparse.ArgumentParser):
         raise cfg.ConfigError(f"{sub}: {message}" if sub else message)
 
 
-MAX_FPS = 240.0
-"""Upper bound of --fps [1/s]."""
-MAX_FRAMES = 200_000
-"""Upper bound of a video's frames (duration x fps + 1): about 1.9 h of simulated time at 30 fps."""
+from snake_mj.studies.run import MAX_FPS, SIZE_RANGE  # noqa: E402 - bounds of --fps, --size
 
 
 def _positive(name: str, high: float = math.inf):
@@ -120,6 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--duration", type=_positive("--duration"))
     tr.add_argument("--out", type=Path, help="output directory (default out/<scenario>-transfer)")
     tr.add_argument("--quiet", action="store_true")
+    _add_figure_format(tr)
     _add_force(tr)
 
     fg = sub.add_parser("figures", help="the paper's Figs 3-11 (simplified plant)")
@@ -132,13 +132,14 @@ def build_parser() -> argparse.ArgumentParser:
                     "(default the package's experiments/)")
     fg.add_argument("--duration", type=_positive("--duration"),
                     help="simulated time [s] of the runs (default the scenarios')")
+    _add_figure_format(fg)
     _add_force(fg)
     return p
 
 
 def _add_output_flags(p: argparse.ArgumentParser) -> None:
     for name, what in (("video", "the offscreen MP4 video"), ("rrd", "the rerun recording run.rrd"),
-                       ("figures", "the PNG figures")):
+                       ("figures", "the figures")):
         p.add_argument(f"--{name}", action=argparse.BooleanOptionalAction, default=True,
                        help=f"write {what} (default: yes)")
     p.add_argument("--camera", choices=("track", "top"), default="track",
@@ -146,8 +147,14 @@ def _add_output_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fps", type=_positive("--fps", MAX_FPS), default=30.0,
                    help=f"video frame rate [1/s], at most {MAX_FPS:g}")
     p.add_argument("--size", default="640x480", help="video resolution WIDTHxHEIGHT [px]")
+    _add_figure_format(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar, no summary table")
     _add_force(p)
+
+
+def _add_figure_format(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--figure-format", choices=FIGURE_FORMATS, default="png",
+                   help="file format of the figures (default png)")
 
 
 def _add_force(p: argparse.ArgumentParser) -> None:
@@ -171,8 +178,9 @@ def safe_name(name: str) -> str:
 
 def _video_size(text: str) -> tuple[int, int]:
     w, sep, h = text.lower().partition("x")
-    if not (sep and w.isdigit() and h.isdigit() and 16 <= int(w) <= 4096 and 16 <= int(h) <= 4096):
-        raise cfg.ConfigError(f"--size = {text!r}: expected WIDTHxHEIGHT with each in [16, 4096]")
+    lo, hi = SIZE_RANGE
+    if not (sep and w.isdigit() and h.isdigit() and lo <= int(w) <= hi and lo <= int(h) <= hi):
+        raise cfg.ConfigError(f"--size = {text!r}: expected WIDTHxHEIGHT with each in [{lo}, {hi}]")
     return int(w), int(h)
 
 
@@ -195,12 +203,11 @@ def _search(args) -> list[Path]:
     return list(dict.fromkeys(dirs))
 
 
-def _report_failure(args, record, out_dir: Path, what: str = "run") -> None:
-    where = f"; traceback in {out_dir / 'error.log'}" if record.meta.get("traceback") else ""
-    print(f"snake-mj: {what} failed: {record.meta['failure']}{where}; writing what ran",
-          file=sys.stderr)
-    if args.debug and record.meta.get("traceback"):
-        print(record.meta["traceback"], file=sys.stderr, end="")
+def _debug_trace(args, *records) -> None:
+    """With --debug, the tracebacks of failed runs on stderr (they are in error.log anyway)."""
+    for record in records:
+        if args.debug and record.meta.get("traceback"):
+            print(record.meta["traceback"], file=sys.stderr, end="")
 
 
 def cmd_run(args) -> int:
@@ -218,148 +225,62 @@ def cmd_demo(args) -> int:
 
 
 def _run_with_outputs(args, sc: cfg.Scenario, plant: str, out_dir: Path, search) -> int:
-    """Run ``sc`` on ``plant`` and write every requested output into ``out_dir``."""
+    """:func:`snake_mj.studies.run.run` with the command's flags; print its summary."""
     from snake_mj.analysis.metrics import summary_table
-    from snake_mj.core.output_dir import OutputDir, OutputOptions, planned_files, write_outputs
-    from snake_mj.presentation.progress import progress_bar
-    from snake_mj.simulation.runner import RunFailed, make_controller, simulate
+    from snake_mj.studies.run import OutputOptions, run
 
     opts = OutputOptions(rrd=args.rrd, video=args.video, figures=args.figures, camera=args.camera,
-                         fps=args.fps, size=_video_size(args.size))
-    if opts.video:
-        frames = int(sc.simulation.duration * opts.fps) + 1
-        if frames > MAX_FRAMES:
-            raise cfg.ConfigError(f"--fps {opts.fps:g}: the video would have {frames} frames over "
-                                  f"{sc.simulation.duration:g} s (at most {MAX_FRAMES}); lower --fps "
-                                  "or pass --no-video")
-    controller = make_controller(sc, search)  # a user's controller that fails to load is bad input
-    out = OutputDir(out_dir, planned=planned_files(opts), force=args.force)
-    video = None
-    code = EXIT_OK
-    with out as stage:
-        try:
-            if opts.video:  # drawn while the run goes, by a worker process
-                from snake_mj.presentation.video import VideoStream
-                try:  # the run never waits for it when files follow: its backlog is drawn meanwhile
-                    video = VideoStream(sc, stage / "video.mp4", fps=opts.fps,
-                                        width=opts.size[0], height=opts.size[1], camera=opts.camera,
-                                        max_lag=None if opts.rrd or opts.figures else 1.0)
-                except ValueError as exc:
-                    raise cfg.ConfigError(f"video: {exc}") from None
-                video.start()
-            with progress_bar(sc.simulation.duration, enabled=not args.quiet) as progress:
-                try:
-                    record = simulate(sc, plant=plant, controller=controller, progress=progress,
-                                      observers=[video] if video is not None else ())
-                except RunFailed as exc:
-                    record, code = exc.record, EXIT_FAILED
-            if code != EXIT_OK:
-                _report_failure(args, record, out.path)
-            metrics, written, errors = write_outputs(record, stage, opts, video=video)
-            for e in errors:
-                print(f"snake-mj: could not write {e}", file=sys.stderr)
-            code = EXIT_FAILED if errors else code
-            paths = out.commit(written, completed=bool(metrics["completed"]))
-        finally:
-            if video is not None:
-                video.abort()  # nothing once closed; on any error: no worker, no partial file
+                         fps=args.fps, size=_video_size(args.size),
+                         figure_format=args.figure_format)
+    result = run(sc, out=out_dir, plant=plant, outputs=opts, search=search, force=args.force,
+                 progress=not args.quiet)
+    _debug_trace(args, result.record)
     if not args.quiet:
-        print(summary_table(metrics))
-        print(f"wrote {out.path}/:")
-        for path in paths:
+        print(summary_table(result.metrics))
+        print(f"wrote {result.out}/:")
+        for path in result.files:
             print(f"  {path}")
-    return code
+    return EXIT_OK if result.ok else EXIT_FAILED
 
 
 def cmd_gait(args) -> int:
-    from snake_mj.control.paper import OpenLoopGait
-    from snake_mj.analysis.metrics import gait_metrics, write_json
-    from snake_mj.core.output_dir import OutputDir, write_error_log, write_text
-    from snake_mj.simulation.runner import RunFailed, simulate
+    from snake_mj.studies.gait import gait_scenario, run_gait
 
-    sc = _scenario(args)
-    amplitude_m = args.amplitude
-    changes = {"gait.phase_shift_deg": args.phase}
-    if args.plant == "mujoco":
-        from snake_mj.core.joint_map import JointMap  # the map turns radians into metres
-        amplitude_m = JointMap.from_scenario(sc).to_phi(args.amplitude)
-        changes["mujoco.actuation"] = "servo" if (args.kp or args.kd) else sc.mujoco.actuation
-        if args.kp:
-            changes["mujoco.servo_kp"] = args.kp
-        if args.kd:
-            changes["mujoco.servo_kd"] = args.kd
-    elif args.kp or args.kd:
-        raise cfg.ConfigError("--kp/--kd: servo gains apply to --plant mujoco only")
-    changes["gait.amplitude"] = float(amplitude_m)
-    sc = sc.replace(**changes)
-    out = OutputDir(_out_dir(args, sc, "-gait"), planned=["gait.json", "scenario.toml"],
-                    force=args.force)
-    with out as stage:
-        try:
-            record = simulate(sc, plant=args.plant, controller=OpenLoopGait(sc, omega=args.omega))
-            code = EXIT_OK
-        except RunFailed as exc:
-            record, code = exc.record, EXIT_FAILED
-            _report_failure(args, record, out.path)
-        data = gait_metrics(record, amplitude=args.amplitude, phase_deg=args.phase, omega=args.omega)
-        data["completed"] = code == EXIT_OK
-        write_json(data, stage / "gait.json")
-        write_text(stage / "scenario.toml", cfg.dumps_toml(sc))
-        out.commit(["gait.json", "scenario.toml", *write_error_log(record, stage)],
-                   completed=data["completed"])
+    sc = gait_scenario(_scenario(args), plant=args.plant, amplitude_rad=args.amplitude,
+                       phase_deg=args.phase, servo_kp=args.kp, servo_kd=args.kd)
+    result = run_gait(sc, out=_out_dir(args, sc, "-gait"), plant=args.plant, omega=args.omega,
+                      force=args.force, amplitude=args.amplitude, phase_deg=args.phase)
+    data = result.data
     if not args.quiet:
         speed = data["mean_forward_speed"]
         drift = data["heading_drift"]
         print(f"mean_forward_speed = {'nan' if speed is None else f'{speed:.4f}'} m/s, "
               f"heading_drift = {'nan' if drift is None else f'{drift:+.4f}'} rad")
-        print(f"wrote {out.path}/gait.json")
-    return code
+        print(f"wrote {result.out}/gait.json")
+    return EXIT_OK if data["completed"] else EXIT_FAILED
 
 
 def cmd_transfer(args) -> int:
-    from snake_mj.analysis.metrics import compute_metrics, summary_table, write_json
-    from snake_mj.core.output_dir import ERROR_LOG, OutputDir, write_text
-    from snake_mj.simulation.runner import RunFailed, make_controller, simulate
-    from snake_mj.analysis import compare as transfer
+    from snake_mj.analysis.metrics import summary_table
+    from snake_mj.studies.transfer import PLANTS as BOTH, run_transfer
 
     sc = _scenario(args)
-    controllers = {plant: make_controller(sc, _search(args)) for plant in ("simplified", "mujoco")}
-    files = ["timeseries_simplified.npz", "timeseries_mujoco.npz", "transfer.json", "transfer.md",
-             "scenario.toml", *(f"figures/{n}" for n in transfer.OVERLAY_FILES)]
-    out = OutputDir(args.out if args.out is not None else
-                    Path("out") / f"{safe_name(sc.name)}-transfer", planned=files, force=args.force)
-    records, code, traces = {}, EXIT_OK, []
-    with out as stage:
-        for plant in ("simplified", "mujoco"):
-            try:
-                records[plant] = simulate(sc, plant=plant, controller=controllers[plant])
-            except RunFailed as exc:
-                records[plant], code = exc.record, EXIT_FAILED
-                _report_failure(args, exc.record, out.path, what=f"{plant} run")
-                if exc.record.meta.get("traceback"):
-                    traces.append(f"{plant}: {exc.record.meta['failure']}\n\n{exc.record.meta['traceback']}")
-            records[plant].save(stage / f"timeseries_{plant}.npz")
-        metrics = {plant: compute_metrics(rec) for plant, rec in records.items()}
-        result = transfer.compare(metrics["simplified"], metrics["mujoco"])
-        settings = transfer.mujoco_settings(records["mujoco"])
-        result["mujoco_settings"] = settings
-        write_json(result, stage / "transfer.json")
-        write_text(stage / "transfer.md", transfer.markdown(result, settings))
-        write_text(stage / "scenario.toml", cfg.dumps_toml(sc))
-        plots = transfer.plot_overlays(records["simplified"], records["mujoco"], stage / "figures")
-        if traces:
-            write_text(stage / ERROR_LOG, "\n\n".join(traces))
-        out.commit(files + ([ERROR_LOG] if traces else []), completed=code == EXIT_OK)
+    out = args.out if args.out is not None else Path("out") / f"{safe_name(sc.name)}-transfer"
+    result = run_transfer(sc, out=out, search=_search(args), force=args.force,
+                          figure_format=args.figure_format)
+    _debug_trace(args, *result.records.values())
     if not args.quiet:
-        for plant in ("simplified", "mujoco"):
-            print(summary_table(metrics[plant]))
-        print(f"wrote {out.path}/ (transfer.json, transfer.md, timeseries_*.npz, {len(plots)} plots in figures/)")
-    return code
+        for plant in BOTH:
+            print(summary_table(result.metrics[plant]))
+        n_plots = sum(1 for f in result.files if f.parent.name == "figures")
+        print(f"wrote {result.out}/ (transfer.json, transfer.md, timeseries_*.npz, {n_plots} plots "
+              "in figures/)")
+    return EXIT_OK if result.completed else EXIT_FAILED
 
 
 def cmd_regress(args) -> int:
     from snake_mj.analysis import regress
-    from snake_mj.analysis.metrics import write_json
+    from snake_mj.core.output_dir import write_json
 
     directory = args.scenarios
     if directory is None:
@@ -379,7 +300,7 @@ def cmd_regress(args) -> int:
         return EXIT_OK
     if args.update:
         old = regress.load_baseline(baseline_path) if baseline_path.exists() else None
-        new = regress.make_baseline(cases)
+        new = regress.make_baseline(cases, progress=print)
         if old is not None and args.only is not None:  # keep the other cases
             merged = dict(old, versions=new["versions"])
             merged["cases"] = {**old["cases"], **new["cases"]}
@@ -398,18 +319,19 @@ def cmd_regress(args) -> int:
 
 
 def cmd_figures(args) -> int:
-    from snake_mj.presentation.figures import FiguresIncomplete, paper_figure_files, paper_figures
     from snake_mj.core.output_dir import OutputDir
+    from snake_mj.studies.paper_figures import FiguresIncomplete, paper_figure_files, paper_figures
 
     if args.replot and args.duration is not None:
         raise cfg.ConfigError("--duration: --replot re-plots the saved records and simulates nothing")
-    files = paper_figure_files()
+    files = paper_figure_files(args.figure_format)
     out = OutputDir(args.out, planned=[f for f in files if not (args.replot and f.startswith("data/"))],
                     force=args.force)
     with out as stage:
         try:
             paper_figures(args.out, resimulate=not args.replot, simulate_missing=not args.replot,
-                          experiments_dir=args.experiments, duration=args.duration, stage=stage)
+                          experiments_dir=args.experiments, duration=args.duration, stage=stage,
+                          fmt=args.figure_format)
             code = EXIT_OK
         except FiguresIncomplete as exc:
             code = EXIT_FAILED
@@ -418,13 +340,26 @@ def cmd_figures(args) -> int:
         paths = out.commit(written, keep=[f for f in files if f not in written],
                            completed=code == EXIT_OK)
     for path in paths:
-        if path.suffix == ".png":
+        if path.suffix == f".{args.figure_format}":
             print(path)
     return code
 
 
 COMMANDS = {"regress": cmd_regress, "run": cmd_run, "demo": cmd_demo, "gait": cmd_gait, "transfer": cmd_transfer,
             "figures": cmd_figures}
+
+
+class _StderrHandler(logging.Handler):
+    """The library's log records on the current ``sys.stderr`` as ``snake-mj: <message>``
+    (warnings and errors; everything with --debug)."""
+
+    def __init__(self):
+        super().__init__(logging.INFO)
+        self.setFormatter(logging.Formatter("snake-mj: %(message)s"))
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if record.levelno >= logging.WARNING or self.level <= logging.DEBUG:
+            print(self.format(record), file=sys.stderr)
 
 
 _SIGNALS = ("SIGTERM", "SIGHUP")
@@ -446,8 +381,14 @@ def main(argv: list[str] | None = None, *, restore_signals: bool = True) -> int:
     if threading.current_thread() is threading.main_thread():
         for name in _SIGNALS:
             handlers[name] = signal.signal(getattr(signal, name), _on_signal)
+    log_handler = _StderrHandler()
+    library_log = logging.getLogger("snake_mj")
+    library_log.addHandler(log_handler)
     try:
         args = build_parser().parse_args(argv)
+        if args.debug:
+            log_handler.setLevel(logging.DEBUG)
+            library_log.setLevel(logging.DEBUG)
         return COMMANDS[args.command](args)
     except cfg.ConfigError as exc:
         print(f"snake-mj: error: {exc}", file=sys.stderr)
@@ -462,6 +403,7 @@ def main(argv: list[str] | None = None, *, restore_signals: bool = True) -> int:
               "directory was left as it was", file=sys.stderr)
         return EXIT_FAILED
     finally:
+        library_log.removeHandler(log_handler)
         for name, old in handlers.items():
             signal.signal(getattr(signal, name), old if restore_signals else signal.SIG_IGN)
 

@@ -9,6 +9,7 @@ import pytest
 
 from snake_mj.core import config as cfg
 from snake_mj.presentation import figures
+from snake_mj.studies import paper_figures as paper
 from snake_mj.simulation import runner
 from snake_mj.cli import main
 from snake_mj.simulation.record import RunRecord
@@ -73,7 +74,7 @@ def test_paper_figures_then_replot_without_simulating(tmp_path, monkeypatch, cap
     """paper_figures saves both records and plots from them; ``snake-mj figures --replot``
     re-plots the saved npz files and simulates nothing."""
     out = tmp_path / "figures"
-    paths = figures.paper_figures(out, duration=2.0)
+    paths = paper.paper_figures(out, duration=2.0)
     assert [p.name for p in paths] == PAPER_FILES
     for p in paths:
         assert_png(p)
@@ -87,8 +88,8 @@ def test_paper_figures_then_replot_without_simulating(tmp_path, monkeypatch, cap
 
     monkeypatch.setattr(runner, "simulate", no_simulation)
     # one figure from each record is enough to show both are re-read (and keeps this quick)
-    monkeypatch.setattr(figures, "PAPER_FIGURES",
-                        (figures.PAPER_FIGURES[0], figures.PAPER_FIGURES[-1]))
+    monkeypatch.setattr(paper, "PAPER_FIGURES",
+                        (paper.PAPER_FIGURES[0], paper.PAPER_FIGURES[-1]))
     for p in paths:
         p.unlink()
     stamps = {p: p.stat().st_mtime_ns for p in (out / "data").iterdir()}
@@ -105,7 +106,7 @@ def test_paper_figures_then_replot_without_simulating(tmp_path, monkeypatch, cap
 def test_replot_without_saved_records_is_bad_input(tmp_path, monkeypatch):
     monkeypatch.setattr(runner, "simulate", lambda *a, **k: pytest.fail("simulated"))
     with pytest.raises(cfg.ConfigError, match="no saved record"):
-        figures.paper_figures(tmp_path / "f", resimulate=False, simulate_missing=False)
+        paper.paper_figures(tmp_path / "f", resimulate=False, simulate_missing=False)
     assert not (tmp_path / "f").exists()
     assert main(["figures", "--out", str(tmp_path / "f"), "--replot"]) == 2
     assert not (tmp_path / "f").exists()
@@ -125,9 +126,9 @@ def test_failed_paper_run_saves_plots_and_exits_1(tmp_path, monkeypatch, capsys)
         raise runner.RunFailed("diverged at t = 0.5 s", rec)
 
     monkeypatch.setattr(runner, "simulate", failing)
-    monkeypatch.setattr(figures, "PAPER_FIGURES", figures.PAPER_FIGURES[-1:])  # keep it quick
-    with pytest.raises(figures.FiguresIncomplete) as info:
-        figures.paper_figures(tmp_path / "a")
+    monkeypatch.setattr(paper, "PAPER_FIGURES", paper.PAPER_FIGURES[-1:])  # keep it quick
+    with pytest.raises(paper.FiguresIncomplete) as info:
+        paper.paper_figures(tmp_path / "a")
     assert set(info.value.failures) == {"paper_single", "paper_formation"}
     assert [p.name for p in info.value.paths] == ["fig11_formation.png"]
     assert RunRecord.load(tmp_path / "a" / "data" / "paper_single.npz").meta["completed"] is False
@@ -145,7 +146,7 @@ def test_missing_experiments_dir_is_bad_input(tmp_path):
 def test_paper_figures_full_60s(tmp_path):
     """The real thing: the captions' claims hold in the 60 s runs the figures show."""
     out = tmp_path / "figures"
-    paths = figures.paper_figures(out)
+    paths = paper.paper_figures(out)
     assert [p.name for p in paths] == PAPER_FILES
     single = RunRecord.load(out / "data" / "paper_single.npz")
     form = RunRecord.load(out / "data" / "paper_formation.npz")
@@ -170,7 +171,8 @@ def test_many_robots_keep_legends_and_notes_inside_the_figure(tmp_path):
     import warnings
 
     from snake_mj.core import config
-    from snake_mj.presentation.figures import MAX_LEGEND, plot_run
+    from snake_mj.presentation.figures import plot_run
+    from snake_mj.presentation.figures.style import MAX_LEGEND
     from snake_mj.simulation.runner import simulate
 
     robots = [{"id": i + 1, "y_path": 0.5 * i, "y0": 0.5 * i} for i in range(50)]

@@ -6,9 +6,7 @@ read it, so its keys only grow. Every value is a plain float (NaN becomes ``null
 
 from __future__ import annotations
 
-import json
 import math
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -81,12 +79,16 @@ def compute_metrics(record: RunRecord) -> dict[str, Any]:
     }
 
 
-def write_json(data: dict[str, Any], path: str | Path) -> None:
-    """Write JSON atomically (a ``.part`` file renamed into place)."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n", encoding="utf-8")
-    tmp.replace(path)
+def flatten(metrics: dict[str, Any]) -> dict[str, float | None]:
+    """Per-robot metrics as ``"robot1.final.cross_track" -> value`` (plus formation ones)."""
+    flat: dict[str, float | None] = {}
+    for rb in metrics["robots"]:
+        for group in ("final", "rms_last_10s", "mean_last_10s", "max_abs"):
+            for key, value in rb.get(group, {}).items():
+                flat[f"robot{rb['id']}.{group}.{key}"] = value
+    for key, value in metrics["formation"].items():
+        flat[f"formation.{key}"] = value
+    return flat
 
 
 def summary_table(metrics: dict[str, Any]) -> str:

@@ -38,6 +38,7 @@ recorded but not gated (``"gated": false`` with the reason); the windowed statis
 from __future__ import annotations
 
 import json
+import logging
 import math
 import platform
 from dataclasses import dataclass
@@ -45,8 +46,9 @@ from pathlib import Path
 from typing import Any
 
 from snake_mj.core import config as cfg
-from snake_mj.analysis.metrics import compute_metrics
-from snake_mj.analysis.compare import flatten
+from snake_mj.analysis.metrics import compute_metrics, flatten
+
+log = logging.getLogger(__name__)
 
 ERROR_KEYS = ("cross_track", "pt_err", "sync_err", "joint_err", "heading_err", "vt_err",
               "joint_err_after_5s", "max_abs_sync_err_final")
@@ -172,9 +174,10 @@ def measure_case(case: Case) -> dict[str, dict[str, Any]]:
     return metrics
 
 
-def make_baseline(cases: list[Case], progress=print) -> dict[str, Any]:
+def make_baseline(cases: list[Case], progress=None) -> dict[str, Any]:
     """The baseline of ``cases``: :func:`measure_case` for each, with the tolerance rule and
-    the versions it was made with."""
+    the versions it was made with. ``progress(text)`` is told each case (default: logged)."""
+    progress = progress or log.info
     out: dict[str, Any] = {"versions": versions(), "tolerance_rule": TOLERANCE_RULE, "cases": {}}
     for case in cases:
         progress(f"baseline {case.name} ({case.plant}): nominal, half step, perturbed")

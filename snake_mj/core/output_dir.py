@@ -13,8 +13,8 @@ it wrote. So:
   those few renames), the earlier run is intact: a run that dies before that, or fails before
   it has recorded anything, leaves it as it was;
 - a run that failed with a record (divergence, an exception, an interrupt) is written like
-  any other, its metrics saying ``completed: false`` and why, and the traceback of an
-  exception goes to ``error.log``.
+  any other (snake_mj.studies.run), its metrics saying ``completed: false`` and why, and the
+  traceback of an exception goes to ``error.log``.
 
 Every file is also written under a temporary name and renamed, so a reader never sees half a
 file.
@@ -30,12 +30,9 @@ import sys
 import threading
 import time
 from collections.abc import Iterable
-from dataclasses import dataclass
 from pathlib import Path
 
 from snake_mj.core import config as cfg
-from snake_mj.analysis.metrics import compute_metrics, write_json
-from snake_mj.simulation.record import RunRecord
 
 MANIFEST = "manifest.json"
 ERROR_LOG = "error.log"
@@ -189,104 +186,14 @@ def _remove_stale_staging(parent: Path) -> None:
                 pass
 
 
-def write_text(path: Path, text: str) -> None:
+def write_text(path: str | Path, text: str) -> None:
+    """Write UTF-8 text atomically (a ``.part`` file renamed into place)."""
+    path = Path(path)
     tmp = path.with_name(path.name + ".part")
     tmp.write_text(text, encoding="utf-8")
     tmp.replace(path)
 
 
-@dataclass(frozen=True)
-class OutputOptions:
-    """Which sinks a run feeds besides metrics, arrays and the resolved config."""
-
-    rrd: bool = True
-    video: bool = True
-    figures: bool = True
-    camera: str = "track"
-    fps: float = 30.0
-    size: tuple[int, int] = (640, 480)
-
-
-def planned_files(opts: "OutputOptions") -> list[str]:
-    """What :func:`write_outputs` writes with ``opts`` (relative paths), for the clash check."""
-    names = ["scenario.toml", "timeseries.npz", "metrics.json"]
-    if opts.rrd:
-        names.append("run.rrd")
-    if opts.figures:
-        from snake_mj.presentation.figures import RUN_FIGURES
-        names += [f"figures/{stem}.png" for stem, _ in RUN_FIGURES]
-    if opts.video:
-        names.append("video.mp4")
-    return names
-
-
-def write_error_log(record: RunRecord, stage: Path) -> list[str]:
-    """``error.log`` with the failure and the traceback of an exception, when there is one."""
-    trace = record.meta.get("traceback")
-    if not trace:
-        return []
-    write_text(stage / ERROR_LOG, f"{record.meta.get('failure')}\n\n{trace}")
-    return [ERROR_LOG]
-
-
-def write_outputs(record: RunRecord, stage: Path, opts: OutputOptions, *,
-                  video=None) -> tuple[dict, list[str], list[str]]:
-    """Feed every requested sink from the one record, in ``stage``; return (metrics, the
-    files written relative to ``stage``, errors of sinks that failed).
-
-    A run that did not complete (divergence, exception, Ctrl-C) still gets its metrics,
-    arrays, recording and figures; its video is skipped (no half-run video under the final
-    name). A sink that fails, or is interrupted, does not stop the others: its error is
-    returned, and recorded in metrics.json (``output_errors``), which is written last.
-
-    ``video``: a :class:`~snake_mj.presentation.video.VideoStream` that watched the run (rendering
-    during it); it is closed after the other sinks, so that its last frames are drawn while
-    they write (aborted for a run that did not complete). Without one the video is rendered
-    from the record.
-    """
-    complete = record.meta.get("completed", True)
-    if video is not None and not (opts.video and complete):
-        video.abort()  # no video for this run: stop the worker before writing the rest
-    write_text(stage / "scenario.toml", cfg.dumps_toml(record.scenario))
-    record.save(stage / "timeseries.npz")
-    written = ["scenario.toml", "timeseries.npz", *write_error_log(record, stage)]
-    errors: list[str] = []
-    stopped = []
-
-    def sink(name, fn):
-        if stopped:  # asked to stop: no more slow sinks (the cheap files are already there)
-            errors.append(f"{name}: skipped after the interruption")
-            if video is not None:
-                video.abort()
-            return
-        try:
-            for p in fn():
-                written.append(Path(p).relative_to(stage).as_posix())
-        except Exception as exc:  # noqa: BLE001 - one failed sink does not cost the others
-            errors.append(f"{name}: {type(exc).__name__}: {exc}")
-        except KeyboardInterrupt as exc:  # Ctrl-C or a signal while it wrote: the rest is kept
-            errors.append(f"{name}: interrupted ({str(exc) or 'SIGINT'})")
-            stopped.append(name)
-
-    if opts.rrd:
-        from snake_mj.presentation.rrd import write_rrd
-        sink("run.rrd", lambda: [write_rrd(record, stage / "run.rrd")])
-    if opts.figures:
-        from snake_mj.presentation.figures import plot_run
-        sink("figures", lambda: plot_run(record, stage / "figures"))
-    if opts.video:
-        if not complete:
-            print("snake-mj: video skipped: the run did not complete", file=sys.stderr)
-        elif video is not None:
-            sink("video.mp4", lambda: [video.close()])
-        else:
-            from snake_mj.presentation.video import write_video
-            sink("video.mp4", lambda: [write_video(record, stage / "video.mp4", fps=opts.fps,
-                                                   width=opts.size[0], height=opts.size[1],
-                                                   camera=opts.camera)])
-    metrics = compute_metrics(record)
-    if errors:
-        metrics["output_errors"] = errors
-    write_json(metrics, stage / "metrics.json")
-    written.append("metrics.json")
-    return metrics, written, errors
+def write_json(data: dict, path: str | Path) -> None:
+    """Write JSON atomically; NaN and inf are refused (give them as None)."""
+    write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
