@@ -16,7 +16,7 @@ from matplotlib.figure import Figure
 from snake_mj.presentation.figures.style import (
     FIGSIZE, MAX_ROBOT_PANELS, FigureFn, caption, check_format, final_note,
     legend, line_width, missing, new_figure, note, robot_color, robot_indices, robot_label,
-    save_figure, signal_or_none, style_context, style_key, time_axis, time_label)
+    plot_robots, save_figure, signal_or_none, style_context, style_key, time_axis, time_label)
 from snake_mj.simulation.record import RunRecord
 
 N_SNAPSHOTS = 5
@@ -88,20 +88,14 @@ def fig_heading(record: RunRecord, robots: Sequence[int] | None = None,
                 title: str | None = None) -> Figure:
     """Fig 4: θ and θ_ref; the heading error θ − θ_ref."""
     js = robot_indices(record, robots)
-    t = record.t
     fig, (ax1, ax2) = new_figure(2)
     theta, theta_ref = signal_or_none(record, "theta"), signal_or_none(record, "theta_ref")
     err = signal_or_none(record, "heading_err")
     if err is None and theta is not None and theta_ref is not None:
         err = theta - theta_ref
-    for j in js:
-        c, lw = robot_color(j), line_width(j, js)
-        if theta is not None:
-            ax1.plot(t, theta[:, j], color=c, lw=lw)
-        if theta_ref is not None:
-            ax1.plot(t, theta_ref[:, j], color=c, ls="--", lw=1.1)
-        if err is not None:
-            ax2.plot(t, err[:, j], color=c, lw=lw, label=robot_label(record, j))
+    plot_robots(ax1, record, js, theta)
+    plot_robots(ax1, record, js, theta_ref, ls="--", lw=1.1)
+    plot_robots(ax2, record, js, err, label=True)
     if theta is None and theta_ref is None:
         missing(ax1, "theta", "theta_ref")
     elif theta_ref is None:
@@ -112,7 +106,7 @@ def fig_heading(record: RunRecord, robots: Sequence[int] | None = None,
     ax2.set_ylabel(r"$\tilde\theta = \theta - \theta_{ref}$ [rad]")
     ax2.axhline(0.0, color="k", lw=0.6)
     style_key(ax1, record, js, [(r"$\theta$", "-"), (r"$\theta_{ref}$ (14)", "--")],
-         loc="upper right", ncol=2 if len(js) > 1 else 1)
+              loc="upper right", ncol=2 if len(js) > 1 else 1)
     legend(ax2, loc="lower right")
     time_axis(ax2)
     caption(fig, record, title or "Orientation reference tracking and orientation error")
@@ -123,20 +117,13 @@ def fig_velocities(record: RunRecord, robots: Sequence[int] | None = None,
                    title: str | None = None) -> Figure:
     """Fig 5: v_t with v_t,ref; v_n and the transformed v̄_n, whose reference is zero."""
     js = robot_indices(record, robots)
-    t = record.t
     fig, (ax1, ax2) = new_figure(2)
     vt, vt_ref = signal_or_none(record, "vt"), signal_or_none(record, "vt_ref")
     vn, vbn = signal_or_none(record, "vn"), signal_or_none(record, "vbar_n")
-    for j in js:
-        c, lw = robot_color(j), line_width(j, js)
-        if vt is not None:
-            ax1.plot(t, vt[:, j], color=c, lw=lw)
-        if vt_ref is not None:
-            ax1.plot(t, vt_ref[:, j], color=c, ls="--", lw=1.1)
-        if vn is not None:
-            ax2.plot(t, vn[:, j], color=c, lw=lw)
-        if vbn is not None:
-            ax2.plot(t, vbn[:, j], color=c, ls=":", lw=1.2)
+    plot_robots(ax1, record, js, vt)
+    plot_robots(ax1, record, js, vt_ref, ls="--", lw=1.1)
+    plot_robots(ax2, record, js, vn)
+    plot_robots(ax2, record, js, vbn, ls=":", lw=1.2)
     if vt is None:
         missing(ax1, "vt")
     if vn is None and vbn is None:
@@ -145,10 +132,10 @@ def fig_velocities(record: RunRecord, robots: Sequence[int] | None = None,
     ax1.set_ylabel(r"$v_t$, $v_{t,ref}$ [m/s]")
     ax2.set_ylabel(r"$v_n$, $\bar v_n$ [m/s]")
     style_key(ax1, record, js, [(r"$v_t$", "-"), (r"$v_{t,ref}$", "--")], loc="lower right",
-         ncol=2 if len(js) > 1 else 1)
+              ncol=2 if len(js) > 1 else 1)
     style_key(ax2, record, js, [(r"$v_n$", "-"), (r"$\bar v_n = v_n + \epsilon v_\theta$", ":"),
-                           (r"reference $\bar v_n = 0$", "--")],
-         loc="lower right", ncol=2 if len(js) > 1 else 1)
+                                (r"reference $\bar v_n = 0$", "--")],
+              loc="lower right", ncol=2 if len(js) > 1 else 1)
     time_axis(ax2)
     caption(fig, record, title or "Forward and sideways velocities with references")
     return fig
@@ -158,15 +145,10 @@ def fig_gait(record: RunRecord, robots: Sequence[int] | None = None,
              title: str | None = None) -> Figure:
     """Fig 6: gait frequency λ̇; joint offset φ_o with the bound ±α of Remark 1."""
     js = robot_indices(record, robots)
-    t = record.t
     fig, (ax1, ax2) = new_figure(2)
     lam_dot, phi_o = signal_or_none(record, "lambda_dot"), signal_or_none(record, "phi_o")
-    for j in js:
-        c, lab, lw = robot_color(j), robot_label(record, j), line_width(j, js)
-        if lam_dot is not None:
-            ax1.plot(t, lam_dot[:, j], color=c, lw=lw, label=lab)
-        if phi_o is not None:
-            ax2.plot(t, phi_o[:, j], color=c, lw=lw, label=lab)
+    plot_robots(ax1, record, js, lam_dot, label=True)
+    plot_robots(ax2, record, js, phi_o, label=True)
     if lam_dot is None:
         missing(ax1, "lambda_dot")
     else:
@@ -189,7 +171,7 @@ def fig_gait(record: RunRecord, robots: Sequence[int] | None = None,
     legend(ax2, loc="upper right", ncol=len(js) + 1)
     time_axis(ax2)
     caption(fig, record, title or r"The joint oscillation frequency $\dot\lambda$ converges to a "
-           r"positive constant and the joint offset $\phi_o$ is bounded and becomes zero")
+            r"positive constant and the joint offset $\phi_o$ is bounded and becomes zero")
     return fig
 
 
@@ -197,7 +179,6 @@ def fig_position(record: RunRecord, robots: Sequence[int] | None = None,
                  title: str | None = None) -> Figure:
     """Fig 7: p_y with the path y = y_j; p_t with p_t,ref (and p_x); the error p_t − p_t,ref."""
     js = robot_indices(record, robots)
-    t = record.t
     fig, (ax1, ax2, ax3) = new_figure(3, height=6.5)
     py, px = signal_or_none(record, "py"), signal_or_none(record, "px")
     pt, pt_ref = signal_or_none(record, "pt"), signal_or_none(record, "pt_ref")
@@ -205,19 +186,13 @@ def fig_position(record: RunRecord, robots: Sequence[int] | None = None,
     if pt_err is None and pt is not None and pt_ref is not None:
         pt_err = pt - pt_ref
     robots_cfg = record.scenario.formation.robots
+    plot_robots(ax1, record, js, py)
     for j in js:
-        c, lw = robot_color(j), line_width(j, js)
-        if py is not None:
-            ax1.plot(t, py[:, j], color=c, lw=lw)
-        ax1.axhline(robots_cfg[j].y_path, color=c, ls="--", lw=0.9)
-        if pt is not None:
-            ax2.plot(t, pt[:, j], color=c, lw=lw)
-        if pt_ref is not None:
-            ax2.plot(t, pt_ref[:, j], color=c, ls="--", lw=1.1)
-        if px is not None:
-            ax2.plot(t, px[:, j], color=c, ls=":", lw=1.1)
-        if pt_err is not None:
-            ax3.plot(t, pt_err[:, j], color=c, lw=lw)
+        ax1.axhline(robots_cfg[j].y_path, color=robot_color(j), ls="--", lw=0.9)
+    plot_robots(ax2, record, js, pt)
+    plot_robots(ax2, record, js, pt_ref, ls="--", lw=1.1)
+    plot_robots(ax2, record, js, px, ls=":", lw=1.1)
+    plot_robots(ax3, record, js, pt_err)
     if py is None:
         missing(ax1, "py")
     elif len(js) == 1:
@@ -234,8 +209,8 @@ def fig_position(record: RunRecord, robots: Sequence[int] | None = None,
                   else r"path $y = y_j$")
     style_key(ax1, record, js, [(r"$p_y$", "-"), (path_label, "--")], loc="center right")
     style_key(ax2, record, js, [(r"$p_t = \int v_t\,dt$", "-"),
-                           (r"$p_{t,ref} = \int v_{t,ref}\,dt$", "--"), (r"$p_x$", ":")],
-         loc="upper left", ncol=2 if len(js) > 1 else 1)
+                                (r"$p_{t,ref} = \int v_{t,ref}\,dt$", "--"), (r"$p_x$", ":")],
+              loc="upper left", ncol=2 if len(js) > 1 else 1)
     style_key(ax3, record, js, [], loc="lower right")
     time_axis(ax3)
     if title is None:
@@ -253,24 +228,21 @@ def fig_reference_velocities(record: RunRecord, robots: Sequence[int] | None = N
                              title: str | None = None) -> Figure:
     """Fig 8: v_t,ref of every robot (51) with the formation's desired speed v_d."""
     js = robot_indices(record, robots)
-    t = record.t
     fig, (ax,) = new_figure(1)
     vt_ref = signal_or_none(record, "vt_ref")
     v_d = record.scenario.formation.v_d
     if vt_ref is None:
         missing(ax, "vt_ref")
     else:
-        for j in js:
-            ax.plot(t, vt_ref[:, j], color=robot_color(j), lw=line_width(j, js),
-                    label=robot_label(record, j))
+        plot_robots(ax, record, js, vt_ref, label=True)
         final_note(ax, record, js, vt_ref, "m/s", 4)
     ax.axhline(v_d, color="k", ls="--", lw=0.9, label=rf"$v_d = {v_d:g}$ m/s")
     ax.set_ylabel(r"$v_{t,ref}$ [m/s]")
     legend(ax, loc="upper right")
     time_axis(ax)
     caption(fig, record, title or "The reference velocities converge to the desired speed "
-           f"profile of the formation $v_d = {v_d:g}$ m/s after compensating the formation "
-           "error")
+            f"profile of the formation $v_d = {v_d:g}$ m/s after compensating the formation "
+            "error")
     return fig
 
 
@@ -285,9 +257,7 @@ def _per_robot_error(record: RunRecord, robots: Sequence[int] | None, name: str,
     elif values is None:
         missing(ax, name)
     else:
-        for j in js:
-            ax.plot(record.t, values[:, j], color=robot_color(j), lw=line_width(j, js),
-                    label=robot_label(record, j))
+        plot_robots(ax, record, js, values, label=True)
         final_note(ax, record, js, values, "m", 4)
     ax.axhline(0.0, color="k", lw=0.6)
     ax.set_ylabel(ylabel)

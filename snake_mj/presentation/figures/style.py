@@ -57,6 +57,21 @@ def signal_or_none(record: RunRecord, name: str) -> np.ndarray | None:
     return v
 
 
+def plot_robots(ax, record: RunRecord, js: Sequence[int], values: np.ndarray | None, *,
+                x: np.ndarray | None = None, ls: str = "-", lw: float | None = None,
+                label: bool = False) -> None:
+    """One line per robot index in ``js`` of ``values`` (T, R) against ``x`` (default the
+    record's time), in the robot's colour; nothing when ``values`` is None. ``lw`` defaults
+    to :func:`line_width`; ``label`` names each line after its robot."""
+    if values is None:
+        return
+    x = record.t if x is None else x
+    for j in js:
+        ax.plot(x, values[:, j], color=robot_color(j), ls=ls,
+                lw=line_width(j, js) if lw is None else lw,
+                label=robot_label(record, j) if label else None)
+
+
 def missing(ax, *names: str) -> None:
     ax.text(0.5, 0.5, ", ".join(names) + " not recorded in this run", transform=ax.transAxes,
             ha="center", va="center", color="0.4", fontsize=9, style="italic")
