@@ -15,6 +15,8 @@ import pytest
 from snake_mj.core import config
 from snake_mj.simulation.runner import simulate
 
+pytest.register_assert_rewrite("helpers")   # its shared assertions report like a test's own
+
 ROOT = Path(__file__).resolve().parents[1]
 EXPERIMENTS = ROOT / "experiments"
 

@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from helpers import run_gait_command
 from snake_mj.core import config as cfg
 from snake_mj.cli import build_parser, main
 
@@ -179,11 +180,9 @@ def test_gait_moves_forward_without_turning(tmp_path, experiments_dir):
     """Open-loop lateral undulation propels the robot towards its head; with N = 10 and
     δ = 40° (ēᵀS ≡ 0) it does not turn (heading drift measured ≈ 1e-16 rad)."""
     out = tmp_path / "gait"
-    code = main(["gait", str(experiments_dir / "paper_single.toml"), "--plant", "simplified",
-                 "--amplitude", "0.045", "--phase", "40", "--omega", "10", "--duration", "10",
-                 "--out", str(out), "--quiet"])
-    assert code == 0
-    g = json.loads((out / "gait.json").read_text())
+    g = run_gait_command(out, experiments_dir / "paper_single.toml", "--plant", "simplified",
+                         "--amplitude", "0.045", "--phase", "40", "--omega", "10",
+                         "--duration", "10")
     assert g["plant"] == "simplified"
     assert (g["amplitude"], g["phase_deg"], g["omega"]) == (0.045, 40.0, 10.0)
     assert g["duration_s"] == pytest.approx(10.0)
@@ -195,19 +194,15 @@ def test_gait_moves_forward_without_turning(tmp_path, experiments_dir):
 
 def test_gait_with_a_turning_phase_drifts(tmp_path, experiments_dir):
     """Control for the test above: δ = 30° leaves ēᵀS ≠ 0, and the open-loop gait turns."""
-    out = tmp_path / "gait30"
-    code = main(["gait", str(experiments_dir / "paper_single.toml"), "--plant", "simplified",
-                 "--amplitude", "0.045", "--phase", "30", "--omega", "10", "--duration", "10",
-                 "--out", str(out), "--quiet"])
-    assert code == 0
-    g = json.loads((out / "gait.json").read_text())
+    g = run_gait_command(tmp_path / "gait30", experiments_dir / "paper_single.toml",
+                         "--plant", "simplified", "--amplitude", "0.045", "--phase", "30",
+                         "--omega", "10", "--duration", "10")
     assert abs(g["heading_drift"]) > 1e-3
 
 
 def test_gait_reverses_with_negative_frequency(tmp_path, experiments_dir):
     """A wave travelling tail to head (ω < 0) pushes the robot backwards."""
-    out = tmp_path / "gaitneg"
-    assert main(["gait", str(experiments_dir / "paper_single.toml"), "--amplitude", "0.045",
-                 "--phase", "40", "--omega", "-10", "--duration", "10", "--out", str(out),
-                 "--quiet"]) == 0
-    assert json.loads((out / "gait.json").read_text())["mean_forward_speed"] < -0.05
+    g = run_gait_command(tmp_path / "gaitneg", experiments_dir / "paper_single.toml",
+                         "--amplitude", "0.045", "--phase", "40", "--omega", "-10",
+                         "--duration", "10")
+    assert g["mean_forward_speed"] < -0.05

@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from snake_mj.core import config as cfg
+from helpers import gait_on_both_plants, scenario
 from snake_mj.control.paper import OpenLoopGait, PaperController
 from snake_mj.plants.base import PlantDiverged
 from snake_mj.plants.mujoco import MujocoPlant
@@ -20,11 +20,6 @@ from snake_mj.core.interface import JointCommand
 
 def _command(rng, R, K, k_p=20.0, k_d=5.0) -> JointCommand:
     return JointCommand(*(rng.normal(size=(R, K)) * s for s in (0.04, 0.3, 3.0, 30.0)), k_p, k_d)
-
-
-def _scenario(n_robots=1, **changes) -> cfg.Scenario:
-    robots = [{"id": i + 1, "y_path": float(i)} for i in range(n_robots)]
-    return cfg.Scenario().replace(**{"formation.robots": robots, **changes})
 
 
 def test_joint_law_is_the_commands_law_through_the_joint_map():
@@ -64,7 +59,7 @@ def test_joint_law_evaluates_other_command_types_literally():
 def test_computed_torque_gives_mujocos_joint_accelerations_the_commanded_ones(n_robots):
     """In the plant's own loop: after every physics step MuJoCo's hinge accelerations (qacc,
     from its forward dynamics with the torques and the friction applied) equal q̈_des."""
-    plant = MujocoPlant(_scenario(n_robots))
+    plant = MujocoPlant(scenario(n_robots))
     rng = np.random.default_rng(2)
     K, lay = plant.layout.n_joints, plant.layout
     for r in range(n_robots):
@@ -105,14 +100,10 @@ def test_joint_tracking_on_both_friction_models():
     error dynamics (13) like the simplified plant's (the same transient from rest, to the
     physics step's Euler error); with Coulomb contacts (PFL on the previous step's contact
     forces) the joint error stays within a few per cent of the amplitude."""
-    from snake_mj.simulation.runner import simulate
-
-    sc = _scenario(1)
-    ref = simulate(sc, plant="simplified", controller=OpenLoopGait(sc, omega=8.0), duration=4.0)
+    sc = scenario(1)
+    ref, runs = gait_on_both_plants(sc, omega=8.0, duration=4.0)
     alpha = sc.gait.amplitude
-    for friction in ("viscous", "coulomb"):
-        s = sc.replace(**{"mujoco.friction": friction})
-        rec = simulate(s, plant="mujoco", controller=OpenLoopGait(s, omega=8.0), duration=4.0)
+    for friction, rec in runs.items():
         if friction == "viscous":
             assert np.abs(rec["joint_err"] - ref["joint_err"]).max() < 0.01 * alpha
         else:
@@ -123,8 +114,8 @@ def test_servo_respects_its_torque_limit_and_tracks():
     from snake_mj.simulation.runner import simulate
 
     def run(kp, kd, limit):
-        sc = _scenario(1, **{"mujoco.actuation": "servo", "mujoco.servo_kp": kp,
-                             "mujoco.servo_kd": kd, "mujoco.torque_limit": limit})
+        sc = scenario(1, **{"mujoco.actuation": "servo", "mujoco.servo_kp": kp,
+                            "mujoco.servo_kd": kd, "mujoco.torque_limit": limit})
         plant = MujocoPlant(sc)
         peaks = []
         step = plant.step
@@ -150,7 +141,7 @@ def test_servo_respects_its_torque_limit_and_tracks():
 
 
 def test_torque_beyond_max_torque_is_a_divergence():
-    sc = _scenario(1, **{"mujoco.max_torque": 1e-3, "mujoco.torque_limit": 1e-3})
+    sc = scenario(1, **{"mujoco.max_torque": 1e-3, "mujoco.torque_limit": 1e-3})
     plant = MujocoPlant(sc)
     state = plant.reset()
     ctrl = PaperController(sc)
@@ -162,7 +153,7 @@ def test_torque_beyond_max_torque_is_a_divergence():
 
 
 def test_non_finite_state_is_a_divergence():
-    sc = _scenario(1)
+    sc = scenario(1)
     plant = MujocoPlant(sc)
     state = plant.reset()
     ctrl = PaperController(sc)
@@ -178,7 +169,7 @@ def test_non_finite_state_is_a_divergence():
 
 def test_mujoco_warning_is_a_divergence():
     """A state whose accelerations blow up (bad qacc), with the torque bounded by a servo."""
-    sc = _scenario(1, **{"mujoco.actuation": "servo"})
+    sc = scenario(1, **{"mujoco.actuation": "servo"})
     plant = MujocoPlant(sc)
     state = plant.reset()
     ctrl = OpenLoopGait(sc, omega=4.0)

@@ -7,15 +7,10 @@ import math
 import numpy as np
 import pytest
 
+from helpers import mujoco_plant
 from snake_mj.core import config as cfg
 from snake_mj.core.kinematics import chain_poses
 from snake_mj.plants.mujoco import MujocoPlant
-
-
-def _plant(friction="viscous", n_robots=1) -> MujocoPlant:
-    robots = [{"id": i + 1, "y_path": float(i)} for i in range(n_robots)]
-    return MujocoPlant(cfg.Scenario().replace(**{"formation.robots": robots,
-                                                 "mujoco.friction": friction}))
 
 
 def _place(plant: MujocoPlant, r: int, theta: float, px: float, py: float, q, **vel) -> np.ndarray:
@@ -30,7 +25,7 @@ def _place(plant: MujocoPlant, r: int, theta: float, px: float, py: float, q, **
 
 @pytest.mark.parametrize("friction", ["viscous", "coulomb"])
 def test_known_poses(friction):
-    plant = _plant(friction, 2)
+    plant = mujoco_plant(2, **{"mujoco.friction": friction})
     rng = np.random.default_rng(3)
     K = plant.layout.n_joints
     truth = []
@@ -53,7 +48,7 @@ def test_known_poses(friction):
 def test_velocities_of_a_rigid_motion():
     """A bent snake translating with the tail at v and turning at ω about the tail, joints at
     rest: v_θ = ω, the CM velocity is v + ω × (p - tail), seen in the heading frame."""
-    plant = _plant()
+    plant = mujoco_plant()
     K = plant.layout.n_joints
     rng = np.random.default_rng(4)
     q = rng.uniform(-0.3, 0.3, K)
@@ -79,7 +74,7 @@ def test_velocities_of_a_rigid_motion():
 
 
 def test_heading_is_continuous_across_pi_and_over_turns():
-    plant = _plant()
+    plant = mujoco_plant()
     K = plant.layout.n_joints
     q = 0.3 * np.sin(np.arange(K))                          # links straddle ±π at θ ≈ π
     plant.estimator.theta = np.array([3.0])

@@ -8,15 +8,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from snake_mj.core import config as cfg
+from helpers import mujoco_plant
 from snake_mj.plants.mujoco import MujocoPlant
 from snake_mj.plants.mujoco.friction import link_force
 from snake_mj.plants.mujoco.plant import _stage1
-
-
-def _plant(n_robots=1, **changes) -> MujocoPlant:
-    robots = [{"id": i + 1, "y_path": float(i)} for i in range(n_robots)]
-    return MujocoPlant(cfg.Scenario().replace(**{"formation.robots": robots, **changes}))
 
 
 def _random_motion(plant: MujocoPlant, seed: int = 0) -> None:
@@ -31,7 +26,7 @@ def _random_motion(plant: MujocoPlant, seed: int = 0) -> None:
 
 
 def test_link_forces_equal_the_formula():
-    p = _plant(2)
+    p = mujoco_plant(2)
     _random_motion(p, 1)
     p.friction.apply()
     m, d = p.model, p.data
@@ -51,7 +46,7 @@ def test_link_forces_equal_the_formula():
 
 
 def test_generalised_forces_are_the_jacobian_transpose_of_the_link_forces():
-    p = _plant(2)
+    p = mujoco_plant(2)
     _random_motion(p, 2)
     m, d = p.model, p.data
     d.qfrc_applied[:] = 0.0
@@ -70,7 +65,7 @@ def test_translating_straight_snake_decelerates_by_the_law():
     """A straight snake sliding at 30° to its axis, no joint torques: every link (and the centre
     of mass) accelerates by f/m, the joints do not move, and MuJoCo integrates v_t, v_n with
     the time constants m/c_t, m/c_n."""
-    p = _plant(1)
+    p = mujoco_plant(1)
     m, d = p.model, p.data
     rt = p.scenario.robot
     yaw, v0 = 0.3, 0.2
@@ -102,5 +97,5 @@ def test_translating_straight_snake_decelerates_by_the_law():
 
 
 def test_coulomb_scene_has_no_viscous_forces():
-    p = _plant(1, **{"mujoco.friction": "coulomb"})
+    p = mujoco_plant(1, **{"mujoco.friction": "coulomb"})
     assert p.friction is None

@@ -12,15 +12,15 @@ actuators, integrated implicitly, tracking the joint law's set point with veloci
 
 from __future__ import annotations
 
-import json
-
 import mujoco
 import numpy as np
 import pytest
 
+from helpers import (assert_formation_reached, assert_single_robot_converges,
+                     assert_single_robot_moves_on_coulomb, gait_on_both_plants, run_gait_command,
+                     scenario)
 from snake_mj.core import config as cfg
 from snake_mj.control.paper import OpenLoopGait
-from snake_mj.analysis.metrics import compute_metrics
 from snake_mj.plants.base import PlantDiverged
 from snake_mj.plants.mujoco import MujocoPlant, mjcf
 from snake_mj.plants.mujoco.actuation import servo_torque
@@ -31,12 +31,8 @@ SERVO = {"mujoco.actuation": "servo"}
 
 
 def _scenario(n_robots=1, **changes) -> cfg.Scenario:
-    robots = [{"id": i + 1, "y_path": float(i)} for i in range(n_robots)]
-    return cfg.Scenario().replace(**{"formation.robots": robots, **SERVO, **changes})
-
-
-def _window_mean(rec, name, seconds, robot=0):
-    return float(rec[name][rec.t >= rec.t[-1] - seconds, robot].mean())
+    """helpers.scenario with servo actuation."""
+    return scenario(n_robots, **SERVO, **changes)
 
 
 # -- the model ------------------------------------------------------------------------------------
@@ -207,11 +203,9 @@ def test_joint_law_setpoint_moves_the_joints_like_computed_torque():
     plant's error dynamics (13) (as under computed torque) to the servo's tracking error, on
     both friction models."""
     sc = _scenario(1)
-    ref = simulate(sc, plant="simplified", controller=OpenLoopGait(sc, omega=8.0), duration=4.0)
+    ref, runs = gait_on_both_plants(sc, omega=8.0, duration=4.0)
     alpha = sc.gait.amplitude
-    for friction in ("viscous", "coulomb"):
-        s = sc.replace(**{"mujoco.friction": friction})
-        rec = simulate(s, plant="mujoco", controller=OpenLoopGait(s, omega=8.0), duration=4.0)
+    for rec in runs.values():
         assert rec.meta["completed"]
         assert np.abs(rec["joint_err"] - ref["joint_err"]).max() < 0.02 * alpha
         assert np.abs(rec["joint_err"][rec.t >= 3.0]).max() < 0.02 * alpha
@@ -233,31 +227,22 @@ def test_setpoint_restarts_from_the_joints_on_sync():
 def test_single_robot_converges_through_the_servos(paper_single):
     sc = paper_single.replace(**SERVO)
     rec = simulate(sc, plant="mujoco", duration=20.0)
-    assert rec.meta["completed"]
-    assert abs(_window_mean(rec, "theta", 2.0) - _window_mean(rec, "theta_ref", 2.0)) < 0.06
-    assert abs(_window_mean(rec, "vt", 2.0) - _window_mean(rec, "vt_ref", 2.0)) < 0.01
-    assert _window_mean(rec, "py", 1.0) > 0.5
-    assert np.abs(rec["joint_err"][rec.t >= 5.0]).max() < 0.03 * sc.gait.amplitude
+    assert_single_robot_converges(rec, heading=0.06, speed=0.01, py=(0.5, np.inf),
+                                  joint_err=0.03)
     assert np.abs(rec["lambda_dot"]).max() < 30.0          # no λ̇ runaway
 
 
 def test_single_robot_through_servos_on_coulomb_contacts(paper_single):
     sc = paper_single.replace(**SERVO, **{"mujoco.friction": "coulomb"})
     rec = simulate(sc, plant="mujoco", duration=15.0)
-    assert rec.meta["completed"]
-    assert abs(_window_mean(rec, "vt", 3.0) / _window_mean(rec, "vt_ref", 3.0) - 1.0) < 0.05
-    assert _window_mean(rec, "py", 1.0) > 0.3
+    assert_single_robot_moves_on_coulomb(rec, speed_ratio=0.05, py=(0.3, np.inf))
 
 
 def test_gait_command_switches_to_servos_with_gains(tmp_path, experiments_dir):
-    from snake_mj.cli import main
-
     out = tmp_path / "gait"
-    code = main(["gait", str(experiments_dir / "paper_single.toml"), "--plant", "mujoco",
-                 "--amplitude", "0.3", "--phase", "40", "--omega", "8", "--kp", "2500",
-                 "--kd", "15", "--duration", "6", "--out", str(out), "--quiet"])
-    assert code == 0
-    g = json.loads((out / "gait.json").read_text())
+    g = run_gait_command(out, experiments_dir / "paper_single.toml", "--plant", "mujoco",
+                         "--amplitude", "0.3", "--phase", "40", "--omega", "8", "--kp", "2500",
+                         "--kd", "15", "--duration", "6")
     assert g["completed"] and 0.15 < g["mean_forward_speed"] < 0.25
     sc = cfg.load(out / "scenario.toml")
     assert sc.mujoco.actuation == "servo"
@@ -269,15 +254,9 @@ def test_paper_triangle_through_the_servos(paper_formation):
     """The goal: 60 s of the triangle through the servos reaches the formation, as computed
     torque does. Limits: 3 x the value measured on this tree (the largest over the robots)."""
     rec = simulate(paper_formation.replace(**SERVO), plant="mujoco")
-    m = compute_metrics(rec)
-    assert m["completed"]
-    v_d = paper_formation.formation.v_d
-    for r in m["robots"]:
-        assert abs(r["final"]["sync_err"]) < 3 * 0.0003
-        assert abs(r["mean_last_10s"]["vt"] - v_d) < 3 * 0.00019
-        assert abs(r["mean_last_10s"]["cross_track"]) < 3 * 0.0167
-        assert abs(r["final"]["cross_track"]) < 3 * 0.041
-        assert r["max_abs"]["joint_err_after_5s"] < 3 * 0.0115 * paper_formation.gait.amplitude
+    assert_formation_reached(rec, sync_err=3 * 0.0003, vt=3 * 0.00019,
+                             cross_track_mean=3 * 0.0167, cross_track_final=3 * 0.041,
+                             joint_err=3 * 0.0115)
 
 
 # -- bad input ------------------------------------------------------------------------------------

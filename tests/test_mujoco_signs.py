@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from helpers import window_mean
 from snake_mj.core import config as cfg
 from snake_mj.control.paper import OpenLoopGait
 from snake_mj.core import joint_map
@@ -46,10 +47,6 @@ def runs(scenario):
     return out
 
 
-def _mean_last(rec, name, seconds=1.0):
-    return float(rec[name][rec.t >= rec.t[-1] - seconds, 0].mean())
-
-
 def test_joint_map_sign_is_the_measured_one():
     assert joint_map.SIGN == 1.0
     jm = joint_map.JointMap(length=0.14)
@@ -60,9 +57,9 @@ def test_joint_map_sign_is_the_measured_one():
 def test_positive_offset_turns_counter_clockwise(runs, plant):
     """θ (mean over the last second, the gait's own heading sway averaged out) increases for
     φ_o > 0 and decreases for φ_o < 0, by clearly more than the straight gait drifts."""
-    straight = _mean_last(runs[plant, 0.0], "theta")
-    left = _mean_last(runs[plant, 0.01], "theta")
-    right = _mean_last(runs[plant, -0.01], "theta")
+    straight = window_mean(runs[plant, 0.0], "theta", 1.0)
+    left = window_mean(runs[plant, 0.01], "theta", 1.0)
+    right = window_mean(runs[plant, -0.01], "theta", 1.0)
     assert abs(straight) < 0.1
     assert left > straight + 0.15
     assert right < straight - 0.15
@@ -71,12 +68,12 @@ def test_positive_offset_turns_counter_clockwise(runs, plant):
 @pytest.mark.parametrize("plant", ["simplified", "mujoco"])
 def test_gait_moves_towards_the_head(runs, plant):
     rec = runs[plant, 0.0]
-    assert _mean_last(rec, "vt", 3.0) > 0.05
+    assert window_mean(rec, "vt", 3.0) > 0.05
     assert rec["px"][-1, 0] - rec["px"][0, 0] > 0.2          # head points along +x at θ = 0
 
 
 def test_both_plants_turn_the_same_way(runs):
     for phi_o in (-0.01, 0.01):
-        d = [_mean_last(runs[p, phi_o], "theta") - _mean_last(runs[p, 0.0], "theta")
+        d = [window_mean(runs[p, phi_o], "theta", 1.0) - window_mean(runs[p, 0.0], "theta", 1.0)
              for p in ("simplified", "mujoco")]
         assert np.sign(d[0]) == np.sign(d[1]) == np.sign(phi_o)

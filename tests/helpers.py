@@ -1,0 +1,114 @@
+"""Setup and checks shared by several test modules: small scenarios and MuJoCo plants, the
+open-loop gait on both plants, last-window means, and the closed-loop convergence assertions
+that the computed-torque (test_mujoco_closed_loop) and servo (test_mujoco_servo) runs share.
+
+Imported as ``from helpers import ...`` (tests/ has no __init__.py; pytest puts it on sys.path,
+as for badcontrollers.py). Fixtures stay in conftest.py.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from snake_mj.analysis.metrics import compute_metrics
+from snake_mj.control.paper import OpenLoopGait
+from snake_mj.core import config as cfg
+from snake_mj.plants.mujoco import MujocoPlant
+from snake_mj.simulation.record import RunRecord
+from snake_mj.simulation.runner import simulate
+
+
+# -- setup ----------------------------------------------------------------------------------------
+
+
+def robots(n_robots: int) -> list[dict]:
+    """``formation.robots`` for n robots: ids 1..n on the paths y = 0, 1, ..., n - 1 [m]."""
+    return [{"id": i + 1, "y_path": float(i)} for i in range(n_robots)]
+
+
+def scenario(n_robots: int = 1, **changes) -> cfg.Scenario:
+    """The default scenario with ``robots(n_robots)`` and the dotted-key ``changes``."""
+    return cfg.Scenario().replace(**{"formation.robots": robots(n_robots), **changes})
+
+
+def mujoco_plant(n_robots: int = 1, **changes) -> MujocoPlant:
+    """A MuJoCo plant of ``scenario(n_robots, **changes)``."""
+    return MujocoPlant(scenario(n_robots, **changes))
+
+
+def gait_on_both_plants(sc: cfg.Scenario, *, omega: float = 8.0,
+                        duration: float = 4.0) -> tuple[RunRecord, dict[str, RunRecord]]:
+    """The open-loop gait at ω [rad/s] for ``duration`` [s]: the simplified plant's run, and
+    the MuJoCo runs by friction model ("viscous", "coulomb")."""
+    ref = simulate(sc, plant="simplified", controller=OpenLoopGait(sc, omega=omega),
+                   duration=duration)
+    runs = {}
+    for friction in ("viscous", "coulomb"):
+        s = sc.replace(**{"mujoco.friction": friction})
+        runs[friction] = simulate(s, plant="mujoco", controller=OpenLoopGait(s, omega=omega),
+                                  duration=duration)
+    return ref, runs
+
+
+def run_gait_command(out: Path, config: Path, *flags: str) -> dict:
+    """``snake-mj gait CONFIG FLAGS --out OUT --quiet``: asserts exit code 0 and returns
+    gait.json."""
+    from snake_mj.cli import main
+
+    assert main(["gait", str(config), *flags, "--out", str(out), "--quiet"]) == 0
+    return json.loads((out / "gait.json").read_text())
+
+
+# -- signals --------------------------------------------------------------------------------------
+
+
+def window_mean(rec: RunRecord, name: str, seconds: float, robot: int = 0) -> float:
+    """Mean of signal ``name`` of one robot over the last ``seconds`` [s] of the run."""
+    return float(rec[name][rec.t >= rec.t[-1] - seconds, robot].mean())
+
+
+# -- closed-loop convergence ----------------------------------------------------------------------
+
+
+def assert_single_robot_converges(rec: RunRecord, *, heading: float, speed: float,
+                                  py: tuple[float, float], joint_err: float) -> None:
+    """One robot in closed loop (viscous friction): the run completed; heading error |θ - θ_ref|
+    [rad] and speed error |v_t - v_t,ref| [m/s] of the last-2 s means below ``heading``,
+    ``speed``; the last-1 s mean of p_y [m] inside the open interval ``py``; |joint error| after
+    5 s below ``joint_err`` x the gait amplitude."""
+    assert rec.meta["completed"]
+    assert abs(window_mean(rec, "theta", 2.0) - window_mean(rec, "theta_ref", 2.0)) < heading
+    assert abs(window_mean(rec, "vt", 2.0) - window_mean(rec, "vt_ref", 2.0)) < speed
+    assert py[0] < window_mean(rec, "py", 1.0) < py[1]
+    amplitude = rec.scenario.gait.amplitude
+    assert np.abs(rec["joint_err"][rec.t >= 5.0]).max() < joint_err * amplitude
+
+
+def assert_single_robot_moves_on_coulomb(rec: RunRecord, *, speed_ratio: float,
+                                         py: tuple[float, float]) -> None:
+    """One robot on Coulomb contacts: the run completed; the last-3 s means satisfy
+    |v_t / v_t,ref - 1| < ``speed_ratio``; the last-1 s mean of p_y [m] inside ``py``."""
+    assert rec.meta["completed"]
+    assert abs(window_mean(rec, "vt", 3.0) / window_mean(rec, "vt_ref", 3.0) - 1.0) < speed_ratio
+    assert py[0] < window_mean(rec, "py", 1.0) < py[1]
+
+
+def assert_formation_reached(rec: RunRecord, *, sync_err: float, vt: float,
+                             cross_track_mean: float, cross_track_final: float,
+                             joint_err: float) -> None:
+    """Every robot of a formation run (compute_metrics): the run completed; |final sync error|
+    < ``sync_err`` [m]; |last-10 s mean v_t - v_d| < ``vt`` [m/s]; |last-10 s mean cross-track
+    error| < ``cross_track_mean`` [m]; |final cross-track error| < ``cross_track_final`` [m];
+    max |joint error| after 5 s < ``joint_err`` x the gait amplitude."""
+    m = compute_metrics(rec)
+    assert m["completed"]
+    v_d, amplitude = rec.scenario.formation.v_d, rec.scenario.gait.amplitude
+    for r in m["robots"]:
+        assert abs(r["final"]["sync_err"]) < sync_err
+        assert abs(r["mean_last_10s"]["vt"] - v_d) < vt
+        assert abs(r["mean_last_10s"]["cross_track"]) < cross_track_mean
+        assert abs(r["final"]["cross_track"]) < cross_track_final
+        assert r["max_abs"]["joint_err_after_5s"] < joint_err * amplitude
