@@ -122,6 +122,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_figure_format(tr)
     _add_force(tr)
 
+    md = sub.add_parser("models", help="regenerate or check the committed MJCF files (models/)")
+    mg = md.add_mutually_exclusive_group(required=True)
+    mg.add_argument("--write", metavar="DIR", type=Path, help="write the models under DIR")
+    mg.add_argument("--check", metavar="DIR", type=Path,
+                    help="exit 1 if regenerating DIR would change it")
+
     fg = sub.add_parser("figures", help="the paper's Figs 3-11 (simplified plant)")
     fg.add_argument("--out", type=Path, default=Path("out") / "figures",
                     help="output directory (default out/figures); records go to <out>/data/")
@@ -345,8 +351,21 @@ def cmd_figures(args) -> int:
     return code
 
 
+def cmd_models(args) -> int:
+    from snake_mj.plants.mujoco.mjcf import write_models
+
+    if args.write:
+        for rel in write_models(args.write):
+            print(f"wrote {args.write / rel}")
+        return EXIT_OK
+    changed = write_models(args.check, check=True)
+    for rel in changed:
+        print(f"snake-mj: out of date: {args.check / rel}", file=sys.stderr)
+    return EXIT_FAILED if changed else EXIT_OK
+
+
 COMMANDS = {"regress": cmd_regress, "run": cmd_run, "demo": cmd_demo, "gait": cmd_gait, "transfer": cmd_transfer,
-            "figures": cmd_figures}
+            "figures": cmd_figures, "models": cmd_models}
 
 
 class _StderrHandler(logging.Handler):

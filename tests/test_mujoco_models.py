@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from snake_mj.cli import main
 from snake_mj.core import config as cfg
 from snake_mj.plants.mujoco import mjcf
 
@@ -19,15 +20,15 @@ MODELS = ROOT / "models"
 def test_committed_models_are_up_to_date():
     changed = mjcf.write_models(MODELS, check=True)
     assert not changed, (f"models/ is out of date for {changed}: run "
-                         "`python -m snake_mj.plants.mujoco.mjcf --write models/`")
+                         "`snake-mj models --write models/`")
 
 
 def test_check_entry_point_reports_changes(tmp_path):
-    assert mjcf.main(["--check", str(tmp_path)]) == 1          # nothing there yet
-    assert mjcf.main(["--write", str(tmp_path)]) == 0
-    assert mjcf.main(["--check", str(tmp_path)]) == 0
+    assert main(["models", "--check", str(tmp_path)]) == 1          # nothing there yet
+    assert main(["models", "--write", str(tmp_path)]) == 0
+    assert main(["models", "--check", str(tmp_path)]) == 0
     (tmp_path / "snake" / "snake.xml").write_text("<mujoco/>", encoding="utf-8")
-    assert mjcf.main(["--check", str(tmp_path)]) == 1
+    assert main(["models", "--check", str(tmp_path)]) == 1
 
 
 @pytest.mark.parametrize("rel", sorted(mjcf.generated_files()))

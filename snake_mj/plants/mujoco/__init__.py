@@ -1,7 +1,7 @@
 """The MuJoCo full-dynamics plant (see plant.py) and its parts.
 
 - mjcf.py: model generation (MjSpec) and the committed models in ``models/``
-  (``python -m snake_mj.plants.mujoco.mjcf --write models/``)
+  (``snake-mj models --write models/``)
 - friction.py: the viscous ground friction law, applied as forces
 - actuation.py: computed torque (collocated PFL) and PD servos
 - estimator.py: the reduced state from the full MuJoCo state
