@@ -5,10 +5,14 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+import tomllib
+import typing
+from pathlib import Path
 
 import pytest
 
 from snake_mj.core import config as cfg
+from snake_mj.core import params
 
 
 # --------------------------------------------------------------------------------------------
@@ -187,6 +191,115 @@ def test_validate_checks_python_built_scenarios():
     bad = dataclasses.replace(cfg.Scenario(), robot=cfg.RobotConfig(link_mass=float("nan")))
     with pytest.raises(cfg.ConfigError, match="robot.link_mass = nan"):
         cfg.validate(bad)
+
+
+def test_per_robot_errors_name_the_robot_index(tmp_path):
+    robots = "".join(f"[[formation.robots]]\nid = {i}\n" for i in (1, 2)) + \
+        "[[formation.robots]]\nid = 3\ny_path = nan\n"
+    msg = _error(tmp_path, robots)
+    assert msg.startswith("formation.robots[2].y_path = nan: must be a finite number")
+    msg = _error(tmp_path, "[[formation.robots]]\nid = 1\n[[formation.robots]]\nid = 2.0\n")
+    assert msg.startswith("formation.robots[1].id = 2.0: expected an integer")
+    assert _error(tmp_path, "[[formation.robots]]\nx0 = 1.0\n") == \
+        "formation.robots[0].id: required key is missing"
+
+
+@pytest.mark.parametrize("bad, message", [
+    (cfg.Scenario(robot=cfg.RobotConfig(n_links=10.5)), "robot.n_links = 10.5: expected an integer"),
+    (cfg.Scenario(gains=cfg.GainsConfig(k_p="20")), "gains.k_p = '20': expected a number"),
+    (cfg.Scenario(mujoco=cfg.MujocoConfig(friction="ice")),
+     "mujoco.friction = 'ice': allowed values are 'viscous', 'coulomb'"),
+    (cfg.Scenario(simulation=cfg.SimulationConfig(seed=2**32)),
+     "simulation.seed = 4294967296: allowed range is [0, 4294967295]"),
+    (cfg.Scenario(formation=cfg.FormationConfig(gamma=((0.0, -1.0), (-1.0, 0.0)),
+                                                robots=(cfg.RobotInit(id=1), cfg.RobotInit(id=2)))),
+     "formation.gamma[0][1] = -1.0: allowed range is [0, inf)"),
+    (cfg.Scenario(robot=None), "robot = None: expected a table (RobotConfig)"),
+])
+def test_validate_holds_python_values_to_the_declarations(bad, message):
+    with pytest.raises(cfg.ConfigError) as info:
+        cfg.validate(bad)
+    assert str(info.value) == message
+
+
+# --------------------------------------------------------------------------------------------
+# The declarations: each field once, with its unit, range or choices
+# --------------------------------------------------------------------------------------------
+
+
+SPECS = cfg.field_specs()
+
+
+def test_every_numeric_field_declares_a_unit_and_a_range_and_every_string_its_choices():
+    assert len(SPECS) >= 50
+    for spec in SPECS:
+        if spec.type in (int, float) or typing.get_origin(spec.type) in (typing.Union, type(int | str)):
+            assert spec.unit and isinstance(spec.range, cfg.Range), spec.path
+        elif spec.path not in ("name", "controller"):
+            assert spec.choices, f"{spec.path}: a string setting needs a Literal[...] type"
+            assert spec.default in spec.choices, spec.path
+
+
+def _set(path: str, value) -> cfg.Scenario:
+    """The default scenario with one field (robot 1's for ``formation.robots[].``) set, unchecked."""
+    data = cfg.to_dict(cfg.Scenario())
+    section, _, key = path.rpartition(".")
+    node = data
+    for part in section.split("."):
+        node = node[part.removesuffix("[]")]
+        node = node[0] if part.endswith("[]") else node
+    node[key] = value
+    return params.build(cfg.Scenario, data)
+
+
+BOUNDED = [s for s in SPECS if s.range is not None and s.range.bounded]
+
+
+@pytest.mark.parametrize("spec", BOUNDED, ids=[s.path for s in BOUNDED])
+def test_each_range_is_enforced_at_its_ends_as_declared(spec):
+    rng, path = spec.range, spec.path
+    step = 1 if spec.type is int else 1e-9 * max(1.0, abs(rng.low), abs(rng.high) if math.isfinite(rng.high) else 1)
+    for end, inclusive, outside in ((rng.low, rng.low_inclusive, rng.low - step),
+                                    (rng.high, rng.high_inclusive, rng.high + step)):
+        if not math.isfinite(end):
+            continue
+        for value, ok in ((end, inclusive), (outside, False)):
+            value = spec.type(value) if spec.type is int else float(value)
+            if ok:
+                params.check(_set(path, value))          # the field's own rule passes
+                continue
+            with pytest.raises(cfg.ConfigError) as info:
+                cfg.validate(_set(path, value))
+            assert str(info.value) == f"{path} = {value!r}: allowed range is {rng}"
+
+
+def test_readme_scenario_block_names_real_keys_with_their_declared_units():
+    """README's ``[section]  # key [unit], ...`` lines agree with the declarations."""
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    block = readme.split("## Scenarios", 1)[1].split("```toml", 1)[1].split("```", 1)[0]
+    by_path = {s.path: s for s in SPECS}
+    sections = {p.split(".")[0] for p in by_path if "." in p}
+    checked = 0
+    for line in block.splitlines():
+        m = re.match(r"\[(\w+)\]\s*#(.*)", line)
+        if not m:
+            continue
+        section, comment = m.groups()
+        assert section in sections, f"README names section [{section}]"
+        for key, unit in re.findall(r"\b(\w+) \[([^\]]+)\]", comment):
+            assert by_path[f"{section}.{key}"].unit == unit, f"README: {section}.{key} [{unit}]"
+            checked += 1
+        for key in re.findall(r"\b([a-z]\w*_\w+)\b", comment):
+            assert f"{section}.{key}" in by_path, f"README names {section}.{key}"
+    assert checked >= 8
+
+
+def test_dumps_toml_writes_strings_toml_can_read():
+    name = 'a "q" \\ back\nnew\ttab \x7f del \x01 é 🐍'
+    text = cfg.dumps_toml(cfg.Scenario(name=name))
+    assert tomllib.loads(text)["name"] == name
+    assert text.startswith("name = ") and "\n[robot]\nn_links = 10\n" in text
+    assert text.count("[[formation.robots]]") == 1
 
 
 # --------------------------------------------------------------------------------------------
