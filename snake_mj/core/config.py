@@ -1,7 +1,7 @@
 """Scenario configuration: frozen dataclasses, TOML loading and the one validation step.
 
 This module owns every number a run depends on. The defaults are the values of the paper's
-section 8 (see ``../shared/paper/NOTES.md``); the values the paper leaves out are chosen here,
+section 8 (see ``docs/NOTES.md``); the values the paper leaves out are chosen here,
 explained in README.md ("Choices the paper leaves open") and configurable.
 
 Each field is declared once: ``param(default, unit=..., gt/ge/lt/le=...)`` holds its unit and

@@ -1,103 +1,11 @@
 """Joint actuation of the MuJoCo plant: computed torque (collocated PFL) or PD position servos.
 
-Both turn the controller's :class:`~snake_mj.core.interface.JointCommand` into hinge torques every
-physics step, at τ = time into the control period, through the joint map q = JointMap(φ).
-Computed torque is a control law evaluated here: the plant applies its torques as generalised
-forces on the hinge dofs through ``qfrc_applied`` (the computed-torque scenes carry no
-actuators). The servos are MuJoCo actuators of the servo scenes, driven through ``ctrl``.
-
-``computed_torque`` (default): collocated partial feedback linearisation. Per robot, with the
-generalised coordinates split into the unactuated root u (planar: x, y, yaw; free: 6 dofs)
-and the actuated hinges a, MuJoCo's equations of motion read
-
-    M_uu q̈_u + M_ua q̈_a = b_u
-    M_au q̈_u + M_aa q̈_a = b_a + τ
-
-with M the mass matrix (``mj_fullM``) and b every generalised force but τ. b is MuJoCo's own
-``qfrc_smooth`` = qfrc_passive - qfrc_bias + Σ J_iᵀ xfrc_applied,i (Coriolis, centrifugal,
-gravity, passive joint forces and the viscous friction of this step, exactly what MuJoCo
-applies in this step), obtained by ``mj_fwdAcceleration`` with ``qfrc_applied = 0``. With
-Coulomb contacts b also gets the constraint forces of the *previous* physics step
-(``qfrc_constraint``): the contact forces of this step depend on τ and are only known after
-MuJoCo's constraint solve, so there the linearisation is approximate, and the PD terms of
-the joint law (12) absorb the error. Given the commanded joint accelerations
-q̈_a,des = JointMap.to_q(ū(τ, φ, v_φ)):
-
-    q̈_u = M_uu⁻¹ (b_u - M_ua q̈_a,des)
-    τ   = M_au q̈_u + M_aa q̈_a,des - b_a          (= (M q̈)_a - b_a, by mj_mulM)
-
-so that MuJoCo's own joint accelerations equal q̈_a,des (tests/test_mujoco_actuation.py).
-
-``servo``: torque-limited PD position servos, as on real hardware: a joint position loop
-with no model knowledge, with velocity feedforward,
-
-    τ = clip(k_p (q_s - q) + k_v (q̇_s - q̇), -τ_max, τ_max)
-
-(k_p = ``mujoco.servo_kp``, k_v = ``mujoco.servo_kd``, τ_max = ``mujoco.torque_limit``) on a set
-point (q_s, q̇_s) described below. These are MuJoCo actuators of the servo scene
-(mjcf.add_servos: ``general``, gain k_p, affine bias (0, -k_p, -k_v), forcelimited ±τ_max), not
-torques computed here: MuJoCo evaluates them in ``mj_step2`` and its ``implicitfast`` integrator
-treats the -k_v q̇ term implicitly, so k_v is not bounded by the physics step. (An explicit PD
-on these links, I = m l²/12 = 1.6e-3 kg m², an effective inertia of 1.0e-3 kg m² at a joint whose
-neighbours are free, is unstable for k_v h / I ≳ 2, i.e. k_v ≳ 2-3 N m s/rad at h = 1 ms.)
-A ``position`` actuator alone damps towards zero joint velocity, which makes a servo lag a
-moving set point by k_v q̇_s / k_p; :class:`Servo` instead commands
-
-    ctrl = q_s + (k_v / k_p) q̇_s    so that    k_p ctrl - k_p q - k_v q̇ = k_p (q_s - q) + k_v (q̇_s - q̇)
-
-exactly: the velocity feedforward of an industrial servo, through a single actuator per joint,
-so that the torque limit applies to the total torque (a second ``velocity`` actuator for the
-q̇_s term would have its own force range). There is no acceleration (torque) feedforward: the
-servo knows nothing of the robot's inertia or the ground, and the joint error is what its
-stiffness leaves, e ≈ (load + I q̈_s) / k_p.
-
-Set point (``mujoco.servo_setpoint``):
-
-- ``"joint_law"`` (default, :class:`JointLawSetPoint`): the joint trajectory the command's joint
-  law (12) asks for, q̈_s = JointMap.to_q(ū(τ, φ_s, φ̇_s)), integrated per physics step from the
-  joints' state at the start. Its error to φ_ref obeys (13), as the joints' own error does under
-  computed torque, which is what the paper's controller assumes; the servo then tracks it.
-  This is how an acceleration-level joint command is run on position-controlled joints.
-- ``"reference"``: φ_ref(τ) itself (q_s = JointMap.to_q(φ_ref(τ)), q̇_s likewise). The controller's
-  reference starts on the gait (φ_ref(0) = α sin((i-1)δ) + φ_o, up to 0.32 rad) while the body
-  starts straight, so the servos step the joints onto it at their torque limit. The kick stops
-  or reverses the robot (v_t < 0 within 0.1 s), the dynamic compensator (21)-(35) answers with a
-  large λ̇, the torque-limited servos cannot follow the faster gait, v_t falls further and λ̇
-  runs away (the heading spins, the robot tumbles). Whether a run survives the start depends
-  erratically on k_p, k_v and τ_max (kp 400 / kv 10 / limit 20 does; it fails at the defaults).
-
-Default gains (config.MujocoConfig: k_p = 3000 N m/rad, k_v = 20 N m s/rad, τ_max = 80 N m). The
-gait runs at λ̇ ≈ 7-11 rad/s (1.1-1.8 Hz; up to 27 rad/s in the triangle's start-up, robot 2)
-with a joint amplitude α / l ≈ 0.32 rad. Computed on the model (straight body, floating root):
-
-- one hinge with its neighbours held moves the two rigid sub-chains on either side: effective
-  inertia 1/(M⁻¹)_jj of (root, joint) = 4.8e-3 kg m² (end joints) ... 0.10 kg m² (middle joint,
-  the link's own 1.6e-3 plus the reflected body). At k_p = 3000 the middle joint has
-  sqrt(k_p / I) = 171 rad/s (15 x the gait) at damping k_v / (2 sqrt(k_p I)) = 0.57; the end
-  joints are overdamped, slowest pole ≈ k_p / k_v = 150 rad/s.
-- the whole servoed body (all hinges at k_p, k_v, viscous ground friction, free root): lowest
-  mode, the first body bending mode, at 88 rad/s (8 x the gait) with damping ratio 0.31; every
-  other mode is overdamped at 150 rad/s or faster.
-- stiffness, not bandwidth, sets k_p: the joint error is ≈ load / k_p, and the load is mostly
-  ground friction, so a servo much softer than this one lets the gait sag at high λ̇ during the
-  start-up and the same λ̇ runaway follows. The closed-loop triangle (20 s, joint_law set point)
-  works for k_p = 2000-4000 with k_v = 15-25 and τ_max = 60-120 N m; at k_p = 1500 only some k_v
-  do, at k_p ≤ 1000 few. The steady joint error is 1.1 % of α (0.75 % under computed torque).
-- k_v is also bounded above, by saturation: MuJoCo's implicit damping drops out while an
-  actuator is clamped (its force does not depend on q̇ there), so a saturated servo with
-  k_v h / I ≳ 2 can jump from one limit to the other in one step, and for k_v ≳ 30 it can lock
-  into that chatter (k_v = 45: a stepped servo still chatters after 0.3 s). k_v = 20 leaves a margin (a saturated servo settles within a few steps).
-- τ_max: measured in computed-torque mode on the triangle, the gait needs ≤ 8 N m in steady
-  state (3.8 N m rms) and 54 N m at its start-up peak (robot 2, t = 0.38 s, λ̇ = 27 rad/s).
-  80 N m is 1.5 x that peak; with it the servos saturate for 17 ms (robot 2) in a 60 s triangle
-  run. 60 N m also works; 40 N m does not (robot 2's start-up runs away).
-
-:class:`JointLaw` evaluates the joint law of the command at every physics step with a few
-vectorised operations: the joint map is linear, so JointMap.to_q(command.accel(τ, φ, v_φ))
-= P(τ) - k_d q̇ - k_p q with P a cubic in τ whose coefficients are computed once per control
-period from the command's reference and its derivatives. It equals the literal expression to
-rounding (tested); a command of another type than :class:`~snake_mj.core.interface.JointCommand` is
-evaluated literally.
+Both turn the controller's :class:`~snake_mj.core.interface.JointCommand` into hinge torques
+every physics step, at τ = time into the control period, through the joint map
+q = JointMap(φ): :class:`ComputedTorque` writes ``qfrc_applied``, :class:`Servo` drives the
+servo scenes' actuators on a set point (:class:`JointLawSetPoint` or the reference), and
+:class:`JointLaw` evaluates the command's law per step. Equations and design notes:
+docs/mujoco_plant.md.
 """
 
 from __future__ import annotations

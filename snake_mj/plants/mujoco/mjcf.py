@@ -2,55 +2,9 @@
 
 The MuJoCo plant builds its model here from the scenario at run time (MjSpec compiles
 natively, no XML round trip). The same builder writes the committed files in ``models/``
-(mujoco_menagerie layout: the robot apart from the scenes)::
-
-    snake-mj models --write models/    # regenerate
-    snake-mj models --check models/    # exit 1 if regeneration differs
-
-Robot (one snake, names prefixed ``r<id>_`` in scenes):
-
-- links ``link1`` (tail) ... ``linkN`` (head); body ``link{i}``'s frame sits at the tail end
-  of the link, its x axis along the link towards the head; at zero joint angles and heading
-  0 the head points along +x.
-- link i+1 is a child of link i at (l, 0, 0); hinge ``joint{i}`` (axis +z) between them has
-  angle q_i = θ_{i+1} - θ_i (θ_i the absolute angle of link i).
-- each link is a thin rod: mass m, explicit inertia at the link centre (l/2, 0, 0),
-  diag(m r²/2, m l²/12, m l²/12). I_zz = m l²/12 is the rod's inertia about the joint axis;
-  I_xx (about the rod) is small; I_yy cannot be small too, as MuJoCo requires
-  I_xx + I_yy >= I_zz (it would reject the body), and a rod's I_yy is m l²/12 anyway.
-- a capsule of radius r = ``mujoco.link_radius`` spanning exactly the link
-  (from r to l - r along x, plus the caps), contype = conaffinity = 0: there is no
-  self-collision; floor contact exists only through explicit ``<pair>`` elements.
-- root joints on link 1 (at its tail end): ``root_x``, ``root_y`` (slides), ``root_yaw``
-  (hinge about z) for the viscous model ("planar"); a free joint ``root`` for the Coulomb
-  model ("free").
-
-Scenes (one snake per robot of ``formation.robots``, straight body, centre of mass at
-(x0, y0), heading theta0_deg, so that ``qpos0`` is the scenario's initial pose):
-
-- ``viscous``: planar roots, gravity off, contacts disabled (the viscous ground friction is
-  applied as forces by :mod:`.friction`).
-- ``coulomb``: free roots, links resting on the floor (centre height r), gravity on, one
-  capsule-floor ``<pair>`` per link with friction (μ_t, μ_n) along / across the link: for a
-  capsule on a plane MuJoCo aligns the first contact tangent with the capsule axis, so the
-  anisotropy follows each link. condim 3, elliptic friction cone.
-- both: a floor plane (visual only in the viscous scene), thin boxes marking each robot's
-  path y = y_path (contype = conaffinity = 0, geom group 2, visual only), a ``track``
-  camera (mode trackcom, following the centre of mass of all snakes) and a fixed top-down
-  ``top`` camera covering the run, an offscreen buffer of 1280 x 720, and per-link sensors
-  ``r<id>_link<i>_vel`` (framelinvel: link centre velocity) and ``r<id>_link<i>_axis``
-  (framexaxis: link axis), which the plant reads every physics step (:class:`Layout`).
-- ``mujoco.actuation = "computed_torque"``: no actuators (the plant writes the computed
-  torques into ``qfrc_applied``), Euler integrator.
-- ``mujoco.actuation = "servo"``: one position servo ``r<id>_servo<i>`` per hinge (a
-  ``general`` actuator, :func:`add_servos`): force = kp ctrl - kp q - kv q̇, clamped to
-  ±``mujoco.torque_limit`` (forcelimited), kp = ``mujoco.servo_kp``, kv = ``mujoco.servo_kd``;
-  ``implicitfast`` integrator, so that MuJoCo integrates the servo damping kv implicitly
-  (M + h kv instead of an explicit kv q̇: stable for any kv at the 1 ms step while the servo
-  is inside its limit, where an explicit PD on these light links is limited to kv ≲ 3 N m s/rad;
-  see actuation.py for the bound saturation puts on kv). The servo scenes are committed as
-  ``scenes/<name>_<friction>_servo.xml``.
-- the plant uses MuJoCo's split step mj_step1 / mj_step2; auto-reset off.
+(mujoco_menagerie layout: the robot apart from the scenes; ``snake-mj models --write
+models/`` regenerates, ``--check`` compares). Conventions (link numbering, frames, inertia,
+roots, scenes, sensors, servos): docs/mujoco_plant.md.
 """
 
 from __future__ import annotations

@@ -1,38 +1,9 @@
 """The MuJoCo full-dynamics plant: N-link rotational snakes driven by the paper's controller.
 
-:class:`MujocoPlant` implements :class:`~snake_mj.plants.base.Plant`. Per control period
-``dt`` (an integer multiple of ``mujoco.timestep``, checked by config validation) it runs
-``dt / timestep`` physics steps of MuJoCo's split step; each physics step is
-
-    mj_step1's stages              positions, velocities, mass matrix, bias forces, sensors
-    friction (viscous)             f_i = -R_i diag(c_t, c_n) R_iᵀ v_i at every link centre,
-                                   into xfrc_applied (friction.py)
-    mj_fwdAcceleration             (computed torque) qfrc_smooth = every generalised force
-                                   but the torque
-    q̈_a,des                        (computed torque) JointMap.to_q(command.accel(τ, φ, v_φ)),
-                                   φ, v_φ from the current hinge angles, τ = time into the
-                                   period (actuation.py)
-    torque                         computed torque (PFL), into qfrc_applied; or, for the
-                                   servos, ctrl = q_s + (kv/kp) q̇_s on the set point (q_s, q̇_s):
-                                   the joint law's trajectory (q̈_s = the law at the set point,
-                                   advanced one step) or the reference itself
-    mj_step2                       actuators (servo scenes), constraint solve (Coulomb
-                                   contacts), semi-implicit Euler (computed torque) or
-                                   implicitfast (servo scenes: the servo damping implicit)
-
-and after the period the first stage of the next step runs on the new state and the
-estimator (estimator.py) turns the full state into the reduced state. Models come from
-:mod:`.mjcf` (viscous: planar roots, no gravity, no contacts; Coulomb: free roots on a floor
-with anisotropic contact pairs, gravity on).
-
-Divergence raises :class:`~snake_mj.plants.base.PlantDiverged` naming the time and signal:
-``"joint torque"`` (a hinge torque beyond ``mujoco.max_torque`` or non-finite; the servos'
-torque is MuJoCo's actuator force of the step, checked after it), ``"mjWARN_BADQACC"``
-(MuJoCo's bad-acceleration warning) and, for the servos, ``"mjWARN_BADCTRL"`` (a non-finite
-set point, which MuJoCo would otherwise silently replace by ctrl = 0) are checked every physics
-step and report that step's start time; MuJoCo's other warnings (full contact / constraint
-buffers) and ``"qpos"`` / ``"qvel"`` (non-finite or beyond 1e10) are checked after every control
-period. Auto-reset is disabled in the models, so a blown-up state is never silently reset.
+:class:`MujocoPlant` implements :class:`~snake_mj.plants.base.Plant`: per control period it
+runs ``dt / timestep`` split physics steps (friction, actuation, mj_step2), checks for
+divergence and hands the estimator's reduced state back. The physics step, divergence
+checks and design notes: docs/mujoco_plant.md.
 """
 
 from __future__ import annotations
