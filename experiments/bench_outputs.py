@@ -5,7 +5,7 @@
 
 Prints the wall time of the run without outputs, then, each as a share of it:
 
-- the rerun recording, written from the record after the run (``write_rrd``);
+- the rerun recording, written from the record after the run (``write_rrd``), and its size;
 - the 640x480, 30 fps video streamed during the run (``VideoStream``): the run with the
   stream observing it plus the final flush (``close()``: the frames of the last 3 s and
   the end of encoding), minus the run without outputs;
@@ -100,7 +100,8 @@ def main() -> None:
             wall, cpu, (t_sim, st) = _timed(streamed)
             streams.append((wall, cpu, t_sim))
             stats.append(st)
-        t_rrd, c_rrd, _ = _timed(lambda: write_rrd(record, Path(tmp) / "run.rrd"))
+        t_rrd, c_rrd, rrd_path = _timed(lambda: write_rrd(record, Path(tmp) / "run.rrd"))
+        rrd_mb = rrd_path.stat().st_size / 1e6
         post = None
         if args.post_video:
             post = _timed(lambda: write_video(record, Path(tmp) / "video.mp4", **video_kw))[:2]
@@ -119,7 +120,8 @@ def main() -> None:
           f"(imports {t_import:.2f} s, not counted)")
     print(f"run without outputs        : {t_run:6.2f} s  (x{args.duration / t_run:.1f} real time)"
           f"   cpu {c_run:6.2f} s   [runs: {', '.join(f'{r[0]:.2f}' for r in runs)}]")
-    print(f"+ rerun recording (after)  : {share(t_rrd, c_rrd)}")
+    print(f"+ rerun recording (after)  : {share(t_rrd, c_rrd)}   [{rrd_mb:.1f} MB, "
+          f"{1e3 * rrd_mb / args.duration:.0f} kB per simulated s]")
     print(f"+ video streamed, {args.camera:5s}    : {share(t_str - t_run, c_str - c_run)}"
           f"   [run with stream {t_sim:.2f} s + flush {t_str - t_sim:.2f} s = {t_str:.2f} s;"
           f" runs: {', '.join(f'{s[0]:.2f}' for s in streams)}]")

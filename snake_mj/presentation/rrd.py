@@ -1,126 +1,10 @@
-r"""Rerun recording (``run.rrd``) of one run: every signal, the scene, a layout and provenance.
+"""Rerun recording (``run.rrd``) of one run: every signal, the plane scene, a layout, provenance.
 
-:func:`write_rrd` writes a headless recording file (no viewer is spawned, nothing goes over
-the network) from a :class:`~snake_mj.simulation.record.RunRecord`. Open it with ``rerun run.rrd``; the
-file carries its own default layout (blueprint). Time series are written in bulk, column by
-column, never row by row: all the entities of one kind go in one wide Arrow record batch
-(``RecordingStream.send_record_batch``, each column naming its entity path and rerun component;
-rerun splits it into one chunk per entity, the chunks ``send_columns`` would make). One
-``send_columns`` call costs about 1 ms per entity whatever its length; the batch costs tens of
-ms for a few hundred entities, so a 60 s, 3-robot run (6001 samples) writes in well under 1 s.
-
-Timelines
----------
-
-* ``sim_time`` (duration): the sample time t [s] of the record.
-* ``step`` (sequence): the sample index k, t = k·dt.
-
-Every time-varying entity is on both timelines, one row per control sample (scene included
-unless ``scene_hz`` subsamples it). ``{id}`` is the 1-based robot number of the paper.
-
-Per-robot signals
------------------
-
-One ``rr.Scalars`` entity per robot and signal. A scalar signal (T, R) is one series; a joint
-signal (T, R, N-1) is one entity with N-1 instances per row, **instance i-1 = joint i**
-(φ_1 … φ_{N-1}), which the viewer plots as N-1 series (one entity per joint would cost a
-chunk, a row-id and both time columns per joint: twice the file and the writing time). Each
-entity has a static ``rr.SeriesLines`` with the legend names ``r{id} {signal}`` (joints
-``r{id} {signal}[{i}]``) and colours: the robot's colour for scalar signals (references
-lighter and thinner), one hue per joint for joint signals.
-
-Only the signals present in the record are written (a user controller may report fewer); a
-signal that is NaN throughout (a derived error whose reference is missing) is left out.
-Boolean signals are written as 0/1. A signal snake_mj does not know (a user controller's
-extra, (T, R) or (T, R, K)) goes to ``robots/{id}/other/{name}``. ``link_pose`` (MuJoCo) is
-drawn in the scene, not plotted.
-
-| entity path | signal | unit | description |
-|---|---|---|---|
-| `robots/{id}/joints/phi` | `phi` | m | joint coordinates φ (simplified units) |
-| `robots/{id}/joints/v_phi` | `v_phi` | m/s | joint velocities v_φ |
-| `robots/{id}/joints/u_bar` | `u_bar` | m/s^2 | joint accelerations ū of (12) at each sample |
-| `robots/{id}/joints/phi_ref` | `phi_ref` | m | joint references φ_ref (10) |
-| `robots/{id}/joints/phi_dot_ref` | `phi_dot_ref` | m/s | joint reference velocities |
-| `robots/{id}/joints/phi_ddot_ref` | `phi_ddot_ref` | m/s^2 | joint reference accelerations |
-| `robots/{id}/heading/theta` | `theta` | rad | heading θ (continuous) |
-| `robots/{id}/heading/v_theta` | `v_theta` | rad/s | heading rate v_θ |
-| `robots/{id}/heading/theta_ref` | `theta_ref` | rad | heading reference θ_ref (14), filtered when configured |
-| `robots/{id}/heading/theta_ref_dot` | `theta_ref_dot` | rad/s | θ̇_ref used in (17) |
-| `robots/{id}/heading/theta_los` | `theta_los` | rad | unfiltered LOS heading -atan(e/Δ) |
-| `robots/{id}/position/px` | `px` | m | centre of mass x |
-| `robots/{id}/position/py` | `py` | m | centre of mass y |
-| `robots/{id}/position/pbar_x` | `pbar_x` | m | transformed position p̄_x |
-| `robots/{id}/position/pbar_y` | `pbar_y` | m | transformed position p̄_y |
-| `robots/{id}/position/pt` | `pt` | m | tangential position p_t = ∫ v_t |
-| `robots/{id}/position/pt_ref` | `pt_ref` | m | reference position p_t,ref = ∫ v_t,ref |
-| `robots/{id}/speed/vt` | `vt` | m/s | tangential velocity v_t |
-| `robots/{id}/speed/vt_ref` | `vt_ref` | m/s | reference velocity v_t,ref (51) |
-| `robots/{id}/speed/vt_ref_dot` | `vt_ref_dot` | m/s^2 | time derivative of v_t,ref |
-| `robots/{id}/speed/vn` | `vn` | m/s | normal velocity v_n |
-| `robots/{id}/speed/vbar_n` | `vbar_n` | m/s | transformed normal velocity v̄_n |
-| `robots/{id}/gait/lambda` | `lambda` | rad | gait phase λ |
-| `robots/{id}/gait/lambda_dot` | `lambda_dot` | rad/s | gait frequency λ̇ |
-| `robots/{id}/gait/u_lambda` | `u_lambda` | rad/s^2 | compensator input u_λ (35) |
-| `robots/{id}/gait/phi_o` | `phi_o` | m | joint offset φ_o after the reference filter (19) |
-| `robots/{id}/gait/phi_o_cmd` | `phi_o_cmd` | m | joint offset of the static compensator (17) before filtering |
-| `robots/{id}/backstepping/delta1` | `delta1` | m/s^2/(rad/s) | δ1 = ηC (28) |
-| `robots/{id}/backstepping/delta2` | `delta2` | rad/s | δ2 (30) |
-| `robots/{id}/backstepping/z1` | `z1` | m/s | backstepping error z1 (24) |
-| `robots/{id}/backstepping/z2` | `z2` | rad/s | backstepping error z2 = λ̇ - δ2 |
-| `robots/{id}/guards/vt_guard` | `vt_guard` | bool | singularity guard of (17) active |
-| `robots/{id}/guards/delta1_guard` | `delta1_guard` | bool | singularity guard of (29) active |
-| `robots/{id}/errors/cross_track` | `cross_track` | m | p̄_y - y_path |
-| `robots/{id}/errors/heading_err` | `heading_err` | rad | θ - θ_ref |
-| `robots/{id}/errors/vt_err` | `vt_err` | m/s | v_t - v_t,ref |
-| `robots/{id}/errors/pt_err` | `pt_err` | m | p_t - p_t,ref |
-| `robots/{id}/errors/joint_err` | `joint_err` | m | max over joints \|φ - φ_ref\| |
-| `robots/{id}/errors/sync_err` | `sync_err` | m | argument of g in (51) |
-
-Scene (``world/``, the plane z = 0, +z up)
-------------------------------------------
-
-| entity path | archetype | content |
-|---|---|---|
-| `world` | ViewCoordinates (static) | right-handed, z up |
-| `world/paths/{id}` | LineStrips3D (static) | robot j's path y = y_j, from min p_x − 1 m to max p_x + Δ + 1 m |
-| `world/robots/{id}/links` | Capsules3D (over time) | the N links: static lengths l − 2r and radii r (r = `mujoco.link_radius`, so a capsule spans its link end to end); per sample translations and quaternions (the +z capsule axis turned onto the link direction, a rotation about +z by the link angle) from `kinematics.link_poses` (recorded on MuJoCo, reconstructed on the simplified plant) |
-| `world/robots/{id}/com` | Points3D (over time) | centre of mass (p_x, p_y) |
-| `world/robots/{id}/com_path` | LineStrips3D (static) | the whole centre-of-mass trajectory (a trail of the full run; the moving `com` point shows where the robot is now) |
-| `world/robots/{id}/los_target` | Points3D (over time) | line-of-sight target (p̄_x + Δ, y_j): the point of the path Δ = `guidance.look_ahead` ahead of the projection of p̄ onto it |
-| `world/robots/{id}/los` | LineStrips3D (over time) | the line of sight from p̄ to the target; its direction is θ_los = −atan(e/Δ) |
-| `world/formation/frp` | Points3D (over time) | formation reference point (x_FRP, mean of y_j), x_FRP(t) = mean over robots of (p_x^j − D_xj) |
-| `world/formation/slots` | Points3D (over time) | one point per robot at its slot (x_FRP + D_xj, y_j), where its centre of mass should be |
-
-The scene is written at every sample by default; ``scene_hz`` subsamples it (sim time) for
-very long runs. Signals are always written at every sample.
-
-Provenance
-----------
-
-| where | content |
-|---|---|
-| `provenance/scenario` | TextDocument (static, text/plain): the resolved scenario as TOML (`config.dumps_toml`) |
-| `provenance/run` | TextDocument (static, text/markdown): a table of the provenance values below |
-| recording property `provenance` | AnyValues, one field per value: `snake_mj_version`, `numpy_version`, `mujoco_version`, `rerun_version`, `git_revision`, `git_dirty`, `scenario`, `plant`, `controller`, `seed`, `completed`, `failure`, `samples`, `duration_s`, `dt`, every `meta.*` of the record, any caller-supplied value, and `scenario_toml` |
-
-The recording's name is ``{scenario name} ({plant})``; its application id is ``snake_mj``.
-
-Default layout
---------------
-
-Tab "overview": the plane view of ``world/`` beside time-series plots of the tracking errors
-(cross-track, heading and p_t errors), the velocities (v_t, v_t,ref, v_n), the gait frequency λ̇,
-the joint offset φ_o and the synchronisation errors, one colour per robot. Tab "joints": φ and
-φ_ref of each robot. Tab "provenance": the scenario and run documents.
-
-Reading a recording back
-------------------------
-
-``rerun.chunk.RrdReader(path)``: ``.recordings()`` / ``.blueprints()`` list the stores and
-``.stream()`` yields chunks (``chunk.entity_path``, ``chunk.is_static``,
-``chunk.to_record_batch()`` with columns ``sim_time``, ``step`` and e.g. ``Scalars:scalars``);
-:func:`read_scalars` does this for one scalar entity.
+:func:`write_rrd` writes a headless ``.rrd`` file (no viewer, no network) from a
+:class:`~snake_mj.simulation.record.RunRecord` with rerun's public API: ``send_columns`` for
+every time series (one timeline, ``sim_time``), static components for styles, a stored
+blueprint. :func:`read_scalars` reads a signal back. The file format (entity table, scene,
+provenance, layout, viewer versions) and the design notes are in ``docs/rerun.md``.
 """
 
 from __future__ import annotations
@@ -140,12 +24,15 @@ from typing import Any
 import numpy as np
 
 from snake_mj.core import config as cfg
+from snake_mj.core.palette import FRP_RGB, robot_rgb
 from snake_mj.simulation.derived import link_poses
 from snake_mj.simulation.record import SIGNALS, RunRecord
 
 APPLICATION_ID = "snake_mj"
+TIMELINE = "sim_time"
 
-# signal -> group: its entity is robots/{id}/{group}/{signal}.
+# signal -> group. A (T, R) signal is one series of the entity robots/{id}/{group}; a joint
+# signal (group "joints") or any (T, R, K) signal is its own entity robots/{id}/{group}/{name}.
 SIGNAL_GROUPS: dict[str, str] = {
     "phi": "joints", "v_phi": "joints", "u_bar": "joints", "phi_ref": "joints",
     "phi_dot_ref": "joints", "phi_ddot_ref": "joints",
@@ -162,34 +49,55 @@ SIGNAL_GROUPS: dict[str, str] = {
     "cross_track": "errors", "heading_err": "errors", "vt_err": "errors", "pt_err": "errors",
     "joint_err": "errors", "sync_err": "errors",
 }
+JOINT_GROUP = "joints"
 SCENE_SIGNALS = ("link_pose",)  # drawn under world/, not plotted
 OTHER_GROUP = "other"
+REFERENCES = ("theta_los", "phi_o_cmd")  # drawn like references (name *_ref): lighter, thinner
 
-ROBOT_COLORS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
-                (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207))
-FRP_COLOR = (20, 20, 20)
-
-
-def robot_color(robot_id: int) -> tuple[int, int, int]:
-    return ROBOT_COLORS[(robot_id - 1) % len(ROBOT_COLORS)]
+# The default layout's overview plots: title -> the signals shown (other series hidden).
+OVERVIEW_PLOTS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("tracking errors: cross-track [m], heading [rad], p_t [m]", ("cross_track", "heading_err", "pt_err")),
+    ("velocities v_t, v_t,ref, v_n [m/s]", ("vt", "vt_ref", "vn")),
+    ("gait frequency λ̇ [rad/s]", ("lambda_dot",)),
+    ("joint offset φ_o [m]", ("phi_o",)),
+    ("synchronisation errors [m]", ("sync_err",)),
+)
 
 
 def _lighter(color: tuple[int, int, int], f: float = 0.5) -> tuple[int, int, int]:
     return tuple(int(round(c + (255 - c) * f)) for c in color)  # type: ignore[return-value]
 
 
+def _own_entity(name: str, ndim: int) -> bool:
+    """Whether signal ``name`` of ``ndim`` dimensions ((T, R) or (T, R, K)) is its own entity."""
+    return ndim == 3 or SIGNAL_GROUPS.get(name, OTHER_GROUP) in (JOINT_GROUP, OTHER_GROUP)
+
+
 def signal_path(name: str, robot_id: int) -> str:
-    """Entity path (no leading slash) of signal ``name`` of robot ``robot_id`` (1-based)."""
+    """Address ``robots/{id}/{group}/{name}`` of signal ``name`` of robot ``robot_id`` (1-based).
+
+    For a joint or unknown signal it is the entity path; for a (T, R) signal of a group it names
+    the series ``name`` of the entity ``robots/{id}/{group}``. :func:`read_scalars` takes both.
+    """
     return f"robots/{robot_id}/{SIGNAL_GROUPS.get(name, OTHER_GROUP)}/{name}"
 
 
+def series_name(name: str, robot_id: int, joint: int | None = None) -> str:
+    """Legend name of a series: ``r{id} {signal}``, or ``r{id} {signal}[{i}]`` for joint i."""
+    return f"r{robot_id} {name}" + ("" if joint is None else f"[{joint}]")
+
+
 def entity_table() -> str:
-    """The per-robot signal table of the module docstring (markdown), from :data:`SIGNAL_GROUPS`."""
-    rows = ["| entity path | signal | unit | description |", "|---|---|---|---|"]
+    """The per-robot signal table of docs/rerun.md (markdown), from :data:`SIGNAL_GROUPS`."""
+    rows = ["| entity path | series | signal | unit | description |", "|---|---|---|---|---|"]
     for name, group in SIGNAL_GROUPS.items():
         unit, desc = SIGNALS[name]
         desc = desc.replace("|", "\\|")
-        rows.append(f"| `robots/{{id}}/{group}/{name}` | `{name}` | {unit} | {desc} |")
+        if group == JOINT_GROUP:
+            path, series = f"robots/{{id}}/{group}/{name}", f"`r{{id}} {name}[1]` … `[N-1]`"
+        else:
+            path, series = f"robots/{{id}}/{group}", f"`r{{id}} {name}`"
+        rows.append(f"| `{path}` | {series} | `{name}` | {unit} | {desc} |")
     return "\n".join(rows)
 
 
@@ -261,6 +169,18 @@ def _plain(value: Any) -> str | int | float | bool:
     return json.dumps(value, default=str)
 
 
+def _typed(value: Any):
+    """A one-element Arrow array of ``value``, its type given here: ``rr.AnyValues`` would
+    reuse the type it inferred for the same name earlier in the process (a value that is a
+    bool in one run and a string in the next would fail)."""
+    import pyarrow as pa
+
+    v = _plain(value)
+    typ = (pa.bool_() if isinstance(v, bool) else pa.int64() if isinstance(v, int)
+           else pa.float64() if isinstance(v, float) else pa.string())
+    return pa.array([v], typ)
+
+
 def _markdown_table(prov: Mapping[str, Any]) -> str:
     rows = ["| key | value |", "|---|---|"]
     for key, value in prov.items():
@@ -270,40 +190,64 @@ def _markdown_table(prov: Mapping[str, Any]) -> str:
 
 
 # ----------------------------------------------------------------------------------------------
-# Writing
+# Signals
 # ----------------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
-class _Series:
-    name: str           # signal name
-    robot_id: int       # 1-based
-    path: str           # entity path
-    values: np.ndarray  # (T,) float64, or (T, N-1) for a joint signal (one instance per joint)
+class _Entity:
+    """One scalar entity: k series of one robot, one row per sample."""
+
+    path: str                # entity path, no leading slash
+    robot: int               # robot index j, 0-based (colour robot_rgb(j))
+    robot_id: int            # 1-based robot number of the paper
+    signals: tuple[str, ...]  # the signal of each series; one signal repeated for a joint entity
+    values: np.ndarray       # (T, k) float64
+    per_joint: bool          # series i-1 = joint i of one signal
+
+    def names(self) -> list[str]:
+        if self.per_joint:
+            return [series_name(self.signals[0], self.robot_id, i + 1) for i in range(len(self.signals))]
+        return [series_name(s, self.robot_id) for s in self.signals]
 
 
-def _plan(record: RunRecord) -> list[_Series]:
-    """Every scalar entity :func:`write_rrd` writes for ``record``, in signal order."""
+def _plan(record: RunRecord) -> list[_Entity]:
+    """Every scalar entity :func:`write_rrd` writes for ``record``.
+
+    Only the signals present are written; a signal NaN throughout (a derived error whose
+    reference is missing) is left out; booleans become 0/1. Group entities come first in the
+    order of :data:`SIGNAL_GROUPS`, then joint signals, then unknown signals in record order.
+    """
     ids = [rb.id for rb in record.scenario.formation.robots]
     shape = (len(record.t), len(ids))
-    out: list[_Series] = []
+    usable: dict[str, np.ndarray] = {}
     for name, values in record.signals.items():
-        if name in SCENE_SIGNALS:
-            continue
         values = np.asarray(values)
-        if values.dtype.kind not in "biuf" or values.ndim not in (2, 3) or values.shape[:2] != shape:
+        if name in SCENE_SIGNALS or values.dtype.kind not in "biuf" or values.ndim not in (2, 3) \
+                or values.shape[:2] != shape:
             continue
         values = values.astype(np.float64, copy=False)
-        if values.size == 0 or np.isnan(values).all():
-            continue
-        out.extend(_Series(name, rid, signal_path(name, rid), values[:, r]) for r, rid in enumerate(ids))
+        if values.size and not np.isnan(values).all():
+            usable[name] = values
+    order = [n for n in SIGNAL_GROUPS if n in usable] + [n for n in usable if n not in SIGNAL_GROUPS]
+    groups: dict[str, list[str]] = {}
+    own: list[str] = []
+    for name in order:
+        if _own_entity(name, usable[name].ndim):
+            own.append(name)
+        else:
+            groups.setdefault(SIGNAL_GROUPS[name], []).append(name)
+    out: list[_Entity] = []
+    for j, rid in enumerate(ids):
+        for group, names in groups.items():
+            values = np.stack([usable[n][:, j] for n in names], axis=1)
+            out.append(_Entity(f"robots/{rid}/{group}", j, rid, tuple(names), values, False))
+    for j, rid in enumerate(ids):
+        for name in own:
+            values = usable[name][:, j].reshape(shape[0], -1)
+            out.append(_Entity(signal_path(name, rid), j, rid, (name,) * values.shape[1], values,
+                               usable[name].ndim == 3))
     return out
-
-
-def _packed(color: tuple[int, int, int]) -> int:
-    """0xRRGGBBAA, rerun's colour component."""
-    r, g, b = color
-    return (r << 24) | (g << 16) | (b << 8) | 0xFF
 
 
 def _joint_colors(n: int) -> list[tuple[int, int, int]]:
@@ -312,160 +256,71 @@ def _joint_colors(n: int) -> list[tuple[int, int, int]]:
             for k in range(n)]
 
 
-def _style(s: _Series) -> tuple[list[str], list[int], list[float]]:
-    """Legend names, colours and widths of the series of entity ``s``."""
-    is_ref = s.name.endswith("_ref") or s.name in ("theta_los", "phi_o_cmd")
-    width = 1.0 if is_ref else 1.5
-    if s.values.ndim == 1:
-        color = robot_color(s.robot_id)
-        return [f"r{s.robot_id} {s.name}"], [_packed(_lighter(color) if is_ref else color)], [width]
-    n = s.values.shape[1]
-    colors = [_lighter(c, 0.5) if is_ref else c for c in _joint_colors(n)]
-    return ([f"r{s.robot_id} {s.name}[{j}]" for j in range(1, n + 1)], [_packed(c) for c in colors],
-            [width] * n)
+def _style(rr, e: _Entity):
+    """Static legend names, colours and widths of the series of ``e``: the robot's colour
+    (``palette.robot_rgb(j)``), one hue per joint for a joint signal; references lighter
+    and thinner."""
+    refs = [s.endswith("_ref") or s in REFERENCES for s in e.signals]
+    base = _joint_colors(len(e.signals)) if e.per_joint else [robot_rgb(e.robot)] * len(e.signals)
+    colors = [_lighter(c) if ref else c for c, ref in zip(base, refs)]
+    return rr.SeriesLines(names=e.names(), colors=colors, widths=[1.0 if r else 1.5 for r in refs])
 
 
-class _Wide:
-    """Columns of many entities in one Arrow record batch, sent with one rerun call.
-
-    ``send_columns`` costs about 1 ms per entity whatever its length; one record batch whose
-    columns name their entity paths (``rerun:entity_path`` field metadata; rerun splits it into
-    one chunk per entity) costs a few tens of ms for hundreds of entities. Component
-    descriptors and Arrow types are taken from rerun's own archetypes (``templates``), so the
-    chunks are the ones ``send_columns`` / ``log`` would write.
-
-    With ``t`` None the batch is static: one row.
-    """
-
-    def __init__(self, pa, rr, t: np.ndarray | None = None, steps: np.ndarray | None = None):
-        self.pa = pa
-        self.static = t is None
-        self.n = 1 if t is None else len(t)
-        self.fields: list = []
-        self.arrays: list = []
-        self._offsets: dict[int, Any] = {}
-        if not self.static:
-            ns = np.round(np.asarray(t) * 1e9).astype(np.int64).astype("timedelta64[ns]")
-            self.fields += [pa.field("sim_time", pa.duration("ns")), pa.field("step", pa.int64())]
-            self.arrays += [pa.array(ns, pa.duration("ns")), pa.array(steps, pa.int64())]
-        self.templates: dict[str, Any] = {}
-        self._types: dict[str, Any] = {}
-        for columns in (rr.Scalars.columns(scalars=[0.0]),
-                        rr.Points3D.columns(positions=np.zeros((1, 3))),
-                        rr.Capsules3D.columns(translations=np.zeros((1, 3)), quaternions=np.zeros((1, 4))),
-                        rr.LineStrips3D.columns(strips=np.zeros((1, 2, 3)))):
-            for col in columns:
-                self.templates[col.component_descriptor().component] = col
-        for batch in rr.SeriesLines(names=["x"], colors=[0], widths=[1.0]).as_component_batches():
-            self.templates[batch.component_descriptor().component] = batch
-
-    def _inner_type(self, component: str):
-        if component not in self._types:
-            template = self.templates[component]
-            typ = template.as_arrow_array().type
-            # a ComponentColumn's array is already a list per row; a component batch's is not
-            self._types[component] = typ.value_type if hasattr(template, "component_batch") else typ
-        return self._types[component]
-
-    def add(self, entity: str, component: str, values: Any, per_row: int | None = None) -> None:
-        """Add ``values`` (numpy (M,) or (M, k) or (M, P, 3) for strips, or a list) of
-        ``component`` (e.g. ``"Scalars:scalars"``) to ``entity``: ``per_row`` instances per row
-        (default M / rows)."""
-        pa = self.pa
-        desc = self.templates[component].component_descriptor()
-        inner = self._inner_type(component)
-        flat = self._flat(values, inner)
-        per_row = len(flat) // self.n if per_row is None else per_row
-        if len(flat) != per_row * self.n:
-            raise ValueError(f"{entity}:{component}: {len(flat)} instances for {self.n} rows")
-        if self.static:
-            offsets = pa.array(np.array([0, len(flat)], dtype=np.int32))
-        else:
-            if per_row not in self._offsets:
-                self._offsets[per_row] = pa.array(np.arange(self.n + 1, dtype=np.int32) * per_row)
-            offsets = self._offsets[per_row]
-        self.fields.append(pa.field(f"/{entity}:{component}", pa.list_(inner), metadata={
-            "rerun:kind": "data", "rerun:entity_path": "/" + entity,
-            "rerun:archetype": desc.archetype or "", "rerun:component": desc.component,
-            "rerun:component_type": desc.component_type or ""}))
-        self.arrays.append(pa.ListArray.from_arrays(offsets, flat))
-
-    def _flat(self, values: Any, inner):
-        pa = self.pa
-        if pa.types.is_fixed_size_list(inner):
-            arr = np.asarray(values, dtype=np.float32).reshape(-1, inner.list_size)
-            return pa.FixedSizeListArray.from_arrays(pa.array(arr.ravel(), pa.float32()), type=inner)
-        if pa.types.is_list(inner):  # line strips: (M, P, 3) -> M strips of P points
-            arr = np.asarray(values, dtype=np.float32)
-            m, n_pts = arr.shape[:2]
-            points = pa.FixedSizeListArray.from_arrays(pa.array(arr.ravel(), pa.float32()),
-                                                       type=inner.value_type)
-            return pa.ListArray.from_arrays(pa.array(np.arange(m + 1, dtype=np.int32) * n_pts), points,
-                                            type=inner)
-        if isinstance(values, np.ndarray):
-            return pa.array(values.ravel(), inner)
-        return pa.array(list(values), inner)
-
-    def send(self, rec) -> None:
-        if not self.arrays or len(self.arrays) == (0 if self.static else 2):
-            return
-        batch = self.pa.RecordBatch.from_arrays(self.arrays, schema=self.pa.schema(self.fields))
-        rec.send_record_batch(batch, index=None if self.static else ["sim_time", "step"])
+def _time_column(rr, t: np.ndarray):
+    ns = np.round(np.asarray(t, dtype=np.float64) * 1e9).astype(np.int64)
+    return rr.TimeColumn(TIMELINE, duration=ns.astype("timedelta64[ns]"))
 
 
-def _send_series(rr, rec, series: list[_Series], t: np.ndarray, steps: np.ndarray) -> None:
-    """All scalar entities: one temporal and one static (styles) record batch."""
-    import pyarrow as pa
+def _send_series(rr, rec, entities: list[_Entity], t: np.ndarray) -> None:
+    """Each scalar entity: one ``send_columns`` (T rows of k scalars) and its static style."""
+    times = _time_column(rr, t)
+    for e in entities:
+        rec.send_columns(e.path, [times], rr.Scalars.columns(scalars=e.values), strict=True)
+        rec.log(e.path, _style(rr, e), static=True, strict=True)
 
-    if not series:
-        return
-    data, style = _Wide(pa, rr, t, steps), _Wide(pa, rr)
-    for s in series:
-        data.add(s.path, "Scalars:scalars", s.values)
-        names, colors, widths = _style(s)
-        style.add(s.path, "SeriesLines:names", names)
-        style.add(s.path, "SeriesLines:colors", colors)
-        style.add(s.path, "SeriesLines:widths", widths)
-    data.send(rec)
-    style.send(rec)
+
+# ----------------------------------------------------------------------------------------------
+# Scene
+# ----------------------------------------------------------------------------------------------
 
 
 def _capsule_quaternions(angle: np.ndarray) -> np.ndarray:
-    """xyzw quaternions q_z(angle) ⊗ q_y(90°): the capsule's +z axis onto (cos a, sin a, 0)."""
-    s, c = np.sin(0.5 * angle), np.cos(0.5 * angle)
-    return np.stack([-s, c, s, c], axis=-1) * np.sqrt(0.5)
+    """xyzw quaternions turning the capsule axis +z onto (cos a, sin a, 0): a quarter turn
+    about (-sin a, cos a, 0). Its z and w are constant (the file compresses them)."""
+    s, c = np.sin(angle), np.cos(angle)
+    return np.stack([-s, c, np.zeros_like(s), np.ones_like(s)], axis=-1) * np.sqrt(0.5)
 
 
 def _scene(rr, rec, record: RunRecord, sel: np.ndarray) -> None:
-    """The plane scene under ``world/`` at the samples ``sel``: static parts, then one batch."""
-    import pyarrow as pa
-
+    """The plane scene under ``world/`` at the samples ``sel``: static parts and styles, then
+    one ``send_columns`` per moving entity."""
     sc = record.scenario
     robots = sc.formation.robots
-    ids = [rb.id for rb in robots]
-    n_r, n_t = len(ids), len(sel)
+    n_r, n_t = len(robots), len(sel)
     look = sc.guidance.look_ahead
     y_path = np.array([rb.y_path for rb in robots])
     d_x = np.array([rb.offset_x for rb in robots])
-    zeros = np.zeros(n_t)
-    wide = _Wide(pa, rr, np.asarray(record.t)[sel], sel.astype(np.int64))
+    times = _time_column(rr, np.asarray(record.t)[sel])
 
     def put(entity: str, archetype) -> None:
         rec.log(entity, archetype, static=True, strict=True)
 
+    def send(entity: str, columns) -> None:
+        rec.send_columns(entity, [times], columns, strict=True)
+
     def xyz(x, y) -> np.ndarray:
         x, y = np.broadcast_arrays(x, y)
-        return np.stack([x, y, np.zeros_like(x)], axis=-1)
+        return np.stack([x, y, np.zeros_like(x)], axis=-1).astype(np.float32)
 
     put("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP)
     px, py = np.asarray(record["px"]), np.asarray(record["py"])
     finite_x = px[np.isfinite(px)]
     x_lo = min(float(finite_x.min()) if finite_x.size else 0.0, 0.0) - 1.0
     x_hi = (float(finite_x.max()) if finite_x.size else 0.0) + look + 1.0
-    for rb in robots:
+    for j, rb in enumerate(robots):
         put(f"world/paths/{rb.id}",
             rr.LineStrips3D([[(x_lo, rb.y_path, 0.0), (x_hi, rb.y_path, 0.0)]],
-                            colors=[_lighter(robot_color(rb.id), 0.6)], radii=[0.005],
+                            colors=[_lighter(robot_rgb(j), 0.6)], radii=[0.005],
                             labels=[f"path {rb.id}: y = {rb.y_path:g}"], show_labels=False))
 
     poses = link_poses(record)[sel]  # (T', R, N, 3)
@@ -474,59 +329,62 @@ def _scene(rr, rec, record: RunRecord, sel: np.ndarray) -> None:
     cap_len = max(sc.robot.link_length - 2.0 * radius, 0.0)
     pbx = np.asarray(record.signals.get("pbar_x", px))[sel]
     pby = np.asarray(record.signals.get("pbar_y", py))[sel]
-    for r, rid in enumerate(ids):
-        color = robot_color(rid)
+    for j, rb in enumerate(robots):
+        color = robot_rgb(j)
         pale = _lighter(color, 0.4)
-        base = f"world/robots/{rid}"
-        ang = poses[:, r, :, 2]
-        start = xyz(poses[:, r, :, 0] - 0.5 * cap_len * np.cos(ang),
-                    poses[:, r, :, 1] - 0.5 * cap_len * np.sin(ang))
+        base = f"world/robots/{rb.id}"
+        ang = poses[:, j, :, 2]
+        start = xyz(poses[:, j, :, 0] - 0.5 * cap_len * np.cos(ang),
+                    poses[:, j, :, 1] - 0.5 * cap_len * np.sin(ang))
         put(f"{base}/links", rr.Capsules3D(lengths=np.full(n_links, cap_len),
                                            radii=np.full(n_links, radius), colors=[color] * n_links))
-        wide.add(f"{base}/links", "Capsules3D:translations", start, n_links)
-        wide.add(f"{base}/links", "Capsules3D:quaternions", _capsule_quaternions(ang), n_links)
+        send(f"{base}/links", rr.Capsules3D.columns(
+            translations=start, quaternions=_capsule_quaternions(ang).astype(np.float32)))
 
         put(f"{base}/com", rr.Points3D.from_fields(radii=[0.03], colors=[color]))
-        wide.add(f"{base}/com", "Points3D:positions", xyz(px[sel, r], py[sel, r]))
-        trail = xyz(px[:, r], py[:, r])
-        trail = trail[np.isfinite(trail).all(-1)]
-        put(f"{base}/com_path", rr.LineStrips3D([trail], colors=[_lighter(color, 0.3)], radii=[0.004]))
+        send(f"{base}/com", rr.Points3D.columns(positions=xyz(px[sel, j], py[sel, j])))
+        trail = xyz(px[:, j], py[:, j])
+        put(f"{base}/com_path", rr.LineStrips3D([trail[np.isfinite(trail).all(-1)]],
+                                                colors=[_lighter(color, 0.3)], radii=[0.004]))
 
-        target = xyz(pbx[:, r] + look, y_path[r])
+        target = xyz(pbx[:, j] + look, y_path[j])
         put(f"{base}/los_target", rr.Points3D.from_fields(radii=[0.025], colors=[pale]))
-        wide.add(f"{base}/los_target", "Points3D:positions", target)
+        send(f"{base}/los_target", rr.Points3D.columns(positions=target))
         put(f"{base}/los", rr.LineStrips3D.from_fields(colors=[pale], radii=[0.003]))
-        wide.add(f"{base}/los", "LineStrips3D:strips",
-                 np.stack([xyz(pbx[:, r], pby[:, r]), target], axis=1))
+        send(f"{base}/los", rr.LineStrips3D.columns(
+            strips=np.stack([xyz(pbx[:, j], pby[:, j]), target], axis=1)))
 
     x_frp = (px[sel] - d_x).mean(axis=1)
-    put("world/formation/frp",
-        rr.Points3D.from_fields(radii=[0.04], colors=[FRP_COLOR], labels=["FRP"]))
-    wide.add("world/formation/frp", "Points3D:positions", xyz(x_frp, np.full(n_t, y_path.mean())))
+    put("world/formation/frp", rr.Points3D.from_fields(radii=[0.04], colors=[FRP_RGB], labels=["FRP"]))
+    send("world/formation/frp", rr.Points3D.columns(positions=xyz(x_frp, np.full(n_t, y_path.mean()))))
     put("world/formation/slots",
-        rr.Points3D.from_fields(radii=[0.035], colors=[_lighter(robot_color(i), 0.5) for i in ids],
-                                labels=[f"slot {i}" for i in ids], show_labels=False))
-    wide.add("world/formation/slots", "Points3D:positions",
-             xyz(x_frp[:, None] + d_x, np.broadcast_to(y_path, (n_t, n_r))), n_r)
-    wide.send(rec)
+        rr.Points3D.from_fields(radii=[0.035], colors=[_lighter(robot_rgb(j), 0.5) for j in range(n_r)],
+                                labels=[f"slot {rb.id}" for rb in robots], show_labels=False))
+    send("world/formation/slots", rr.Points3D.columns(
+        positions=xyz(x_frp[:, None] + d_x, np.broadcast_to(y_path, (n_t, n_r)))))
 
 
-def _blueprint(rrb, record: RunRecord, written: Mapping[str, list[str]], with_scene: bool):
-    ids = [rb.id for rb in record.scenario.formation.robots]
+# ----------------------------------------------------------------------------------------------
+# Layout
+# ----------------------------------------------------------------------------------------------
 
-    def contents(*names: str) -> list[str]:
-        return [f"+ /{p}" for n in names for p in written.get(n, [])]
 
-    plots = []
-    for title, names in (("tracking errors: cross-track [m], heading [rad], p_t [m]",
-                          ("cross_track", "heading_err", "pt_err")),
-                         ("velocities v_t, v_t,ref, v_n [m/s]", ("vt", "vt_ref", "vn")),
-                         ("gait frequency λ̇ [rad/s]", ("lambda_dot",)),
-                         ("joint offset φ_o [m]", ("phi_o",)),
-                         ("synchronisation errors [m]", ("sync_err",))):
-        exprs = contents(*names)
-        if exprs:
-            plots.append(rrb.TimeSeriesView(name=title, origin="/robots", contents=exprs))
+def _plot(rr, rrb, title: str, wanted: tuple[str, ...], entities: list[_Entity]):
+    """A time-series view of the ``wanted`` signals: their entities, other series hidden."""
+    contents, overrides = [], {}
+    for e in entities:
+        shown = [s in wanted for s in e.signals]
+        if any(shown):
+            contents.append(f"+ /{e.path}")
+            if not all(shown):
+                overrides[f"/{e.path}"] = rr.SeriesLines.from_fields(visible_series=shown)
+    if not contents:
+        return None
+    return rrb.TimeSeriesView(name=title, origin="/robots", contents=contents, overrides=overrides or None)
+
+
+def _blueprint(rr, rrb, record: RunRecord, entities: list[_Entity], with_scene: bool):
+    plots = [p for title, wanted in OVERVIEW_PLOTS if (p := _plot(rr, rrb, title, wanted, entities))]
     left = []
     if with_scene:
         y = np.array([rb.y_path for rb in record.scenario.formation.robots])
@@ -537,24 +395,29 @@ def _blueprint(rrb, record: RunRecord, written: Mapping[str, list[str]], with_sc
         eye = rrb.EyeControls3D(position=(x0, y0 - 0.8 * spread, 1.2 * spread), look_target=(x0, y0, 0.0),
                                 eye_up=(0.0, 0.0, 1.0), tracking_entity="/world/formation/frp")
         left.append(rrb.Spatial3DView(name="plane", origin="/world", eye_controls=eye))
-    overview_parts = left + ([rrb.Vertical(*plots)] if plots else [])
+    overview = left + ([rrb.Vertical(*plots)] if plots else [])
     tabs = []
-    if overview_parts:
-        tabs.append(rrb.Horizontal(*overview_parts, name="overview",
-                                   column_shares=[3, 2] if len(overview_parts) == 2 else None))
+    if overview:
+        tabs.append(rrb.Horizontal(*overview, name="overview",
+                                   column_shares=[3, 2] if len(overview) == 2 else None))
     joint_views = []
-    for rid in ids:
-        exprs = [e for e in contents("phi", "phi_ref") if e.startswith(f"+ /robots/{rid}/")]
-        if exprs:
-            joint_views.append(rrb.TimeSeriesView(name=f"robot {rid}: φ, φ_ref [m]",
-                                                  origin=f"/robots/{rid}/joints", contents=exprs))
+    for rb in record.scenario.formation.robots:
+        mine = [e for e in entities if e.robot_id == rb.id and e.per_joint]
+        view = _plot(rr, rrb, f"robot {rb.id}: φ, φ_ref [m]", ("phi", "phi_ref"), mine)
+        if view is not None:
+            joint_views.append(view)
     if joint_views:
         tabs.append(rrb.Vertical(*joint_views, name="joints"))
     tabs.append(rrb.Vertical(rrb.TextDocumentView(name="run", origin="/provenance/run"),
                              rrb.TextDocumentView(name="scenario", origin="/provenance/scenario"),
                              name="provenance"))
-    return rrb.Blueprint(rrb.Tabs(*tabs, active_tab=0), rrb.TimePanel(timeline="sim_time"),
+    return rrb.Blueprint(rrb.Tabs(*tabs, active_tab=0), rrb.TimePanel(timeline=TIMELINE),
                          auto_layout=False, auto_views=False)
+
+
+# ----------------------------------------------------------------------------------------------
+# Writing
+# ----------------------------------------------------------------------------------------------
 
 
 def write_rrd(record: RunRecord, path: str | Path, *, provenance: Mapping[str, Any] | None = None,
@@ -571,8 +434,10 @@ def write_rrd(record: RunRecord, path: str | Path, *, provenance: Mapping[str, A
       path: the ``.rrd`` file to write (its directory must exist).
       provenance: extra provenance values (e.g. the command line); see :func:`provenance_of`.
       recording_id: rerun recording id; a fresh UUID by default.
-      scene: draw the plane scene under ``world/`` (needs ``phi``, ``theta``, ``px``, ``py``).
-      scene_hz: write the scene at about this rate of simulated time instead of every sample.
+      scene: draw the plane scene under ``world/`` (needs ``phi`` or ``link_pose``, ``theta``,
+        ``px``, ``py``).
+      scene_hz: write the scene at about this rate of simulated time [Hz] instead of at every
+        sample (the first and last samples are always drawn); the signals stay at every sample.
     """
     import rerun as rr
     import rerun.blueprint as rrb
@@ -582,8 +447,6 @@ def write_rrd(record: RunRecord, path: str | Path, *, provenance: Mapping[str, A
     part = path.with_name(path.name + ".part")
     prov = provenance_of(record, provenance)
     n_t = len(record.t)
-    t = np.asarray(record.t, dtype=np.float64)
-    steps = np.arange(n_t, dtype=np.int64)
     with_scene = scene and n_t > 0 and all(k in record.signals for k in ("theta", "px", "py")) \
         and ("link_pose" in record.signals or "phi" in record.signals)
 
@@ -593,16 +456,13 @@ def write_rrd(record: RunRecord, path: str | Path, *, provenance: Mapping[str, A
         raise RuntimeError(f"cannot write {path}: rerun logging is disabled "
                            "(environment variable RERUN=off)")
     toml = cfg.dumps_toml(record.scenario)
-    properties = {k: _plain(v) for k, v in prov.items()}
-    properties["scenario_toml"] = toml
+    properties = {k: _typed(v) for k, v in prov.items()}
+    properties["scenario_toml"] = _typed(toml)
     try:
         part.unlink(missing_ok=True)
         with catch_and_log_exceptions("snake_mj.write_rrd", strict=True):
-            series = _plan(record)
-            written: dict[str, list[str]] = {}
-            for item in series:
-                written.setdefault(item.name, []).append(item.path)
-            rec.save(part, default_blueprint=_blueprint(rrb, record, written, with_scene))
+            entities = _plan(record)
+            rec.save(part, default_blueprint=_blueprint(rr, rrb, record, entities, with_scene))
             rec.send_recording_name(f"{record.scenario.name} ({record.plant})")
             rec.send_property("provenance", rr.AnyValues(**properties))
             rec.log("provenance/scenario", rr.TextDocument(toml, media_type="text/plain"),
@@ -610,7 +470,7 @@ def write_rrd(record: RunRecord, path: str | Path, *, provenance: Mapping[str, A
             rec.log("provenance/run", rr.TextDocument(_markdown_table(prov),
                                                       media_type=rr.MediaType.MARKDOWN),
                     static=True, strict=True)
-            _send_series(rr, rec, series, t, steps)
+            _send_series(rr, rec, entities, np.asarray(record.t))
             if with_scene:
                 sel = np.arange(n_t)
                 if scene_hz is not None:
@@ -635,33 +495,56 @@ def write_rrd(record: RunRecord, path: str | Path, *, provenance: Mapping[str, A
 # ----------------------------------------------------------------------------------------------
 
 
-def read_scalars(path: str | Path, entity: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(sim_time [s] (T,), step (T,), values (T,) or (T, K)) of the scalar entity ``entity``.
-
-    Reads the recording with ``rerun.chunk.RrdReader``; rows are sorted by step. A joint signal
-    gives (T, N-1), column i-1 = joint i.
-    """
+def _scalar_rows(path: str | Path, entity: str) -> tuple[np.ndarray, np.ndarray, list[str] | None]:
+    """(sim_time [s] (T,), values (T, k), static series names or None) of a scalar entity,
+    rows sorted by time; KeyError when ``entity`` has no scalars."""
     from rerun.chunk import RrdReader
 
     want = "/" + entity.strip("/")
-    times, steps, values, widths = [], [], [], set()
+    times, values, widths, names = [], [], set(), None
     for chunk in RrdReader(path).stream():
-        if chunk.entity_path != want or chunk.is_static:
+        if chunk.entity_path != want:
             continue
         batch = chunk.to_record_batch()
+        if chunk.is_static:
+            if "SeriesLines:names" in batch.schema.names:
+                names = batch.column("SeriesLines:names").to_pylist()[-1]
+            continue
         if "Scalars:scalars" not in batch.schema.names:
             continue
         col = batch.column("Scalars:scalars")
         widths.update(np.diff(col.offsets.to_numpy()).tolist())
-        times.append(batch.column("sim_time").cast("int64").to_numpy() * 1e-9)
-        steps.append(batch.column("step").to_numpy())
+        times.append(batch.column(TIMELINE).cast("int64").to_numpy() * 1e-9)
         values.append(col.flatten().to_numpy(zero_copy_only=False))
-    if not steps:
+    if not times:
         raise KeyError(f"{path}: no scalar entity {entity!r}")
     if len(widths) != 1:
         raise ValueError(f"{path}: {entity!r} has rows of {sorted(widths)} scalars")
     (k,) = widths
-    step = np.concatenate(steps)
-    order = np.argsort(step, kind="stable")
-    vals = np.concatenate(values).reshape(len(step), k)[order]
-    return np.concatenate(times)[order], step[order], vals[:, 0] if k == 1 else vals
+    t = np.concatenate(times)
+    order = np.argsort(t, kind="stable")
+    return t[order], np.concatenate(values).reshape(len(t), k)[order], names
+
+
+def read_scalars(path: str | Path, entity: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(sim_time [s] (T,), sample index (T,), values (T,) or (T, K)) of a signal or entity.
+
+    ``entity`` is an entity path (``robots/3/joints/phi`` gives (T, N-1), column i-1 = joint i;
+    ``robots/1/speed`` gives every series of the group, (T, k)) or a signal's address
+    :func:`signal_path` (``robots/2/speed/vt``: the series ``r2 vt`` of ``robots/2/speed``).
+    Signals are written at every sample from the first, so the sample index is the row
+    number. Reads the file with ``rerun.chunk.RrdReader``.
+    """
+    try:
+        t, values, _ = _scalar_rows(path, entity)
+    except KeyError:
+        parent, _, signal = entity.strip("/").rpartition("/")
+        try:
+            t, values, names = _scalar_rows(path, parent) if parent else (None, None, None)
+        except KeyError:
+            names = None
+        hits = [i for i, n in enumerate(names or []) if n.split(" ", 1)[-1] == signal]
+        if len(hits) != 1:
+            raise KeyError(f"{path}: no scalar entity or series {entity!r}") from None
+        values = values[:, hits[0]:hits[0] + 1]
+    return t, np.arange(len(t)), values[:, 0] if values.shape[1] == 1 else values
