@@ -1,5 +1,5 @@
 """The MP4 sink (snake_mj.presentation.video): frames rendered from the record, both cameras, safe
-output, headless backend choice.
+output, streaming, headless backend choice (the cameras alone: test_video_cameras.py).
 
 Short runs of the paper's triangle on the simplified plant, rendered small (160x120) and
 decoded back with imageio-ffmpeg.
@@ -7,17 +7,23 @@ decoded back with imageio-ffmpeg.
 
 from __future__ import annotations
 
+import json
+import logging
 import os
+import subprocess
 import sys
 import time
 
-import numpy as np
-import pytest
+from snake_mj.presentation import video
 
-from snake_mj.presentation import video  # before anything else renders: picks the GL backend
+video.select_gl_backend()  # before mujoco is first imported (when this module is the first)
 
 import imageio_ffmpeg  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 
+from snake_mj.core import palette  # noqa: E402
+from snake_mj.presentation.video import cameras, gl  # noqa: E402
 from snake_mj.simulation.runner import simulate  # noqa: E402
 
 W, H, FPS = 160, 120, 10
@@ -43,7 +49,7 @@ def gl_ready():
 
     model = mujoco.MjModel.from_xml_string("<mujoco/>")
     try:
-        video.Offscreen(model, 32, 32).close()
+        video.FrameRenderer(model, 32, 32).close()
     except RuntimeError as exc:
         pytest.skip(f"no offscreen OpenGL: {exc}")
 
@@ -72,13 +78,6 @@ def _robot_pixels(frame, empty, color):
 # --------------------------------------------------------------------------------------------
 
 
-def test_frame_times_rule():
-    assert len(video.frame_times(3.0, 10)) == 31
-    assert len(video.frame_times(60.0, 30)) == 1801
-    assert len(video.frame_times(2.95, 10)) == 30  # last frame at or before the end
-    assert video.frame_times(1.0, 4)[-1] == pytest.approx(1.0)
-
-
 def test_write_video_frames_size_and_motion(short_run, tmp_path):
     out = tmp_path / "video.mp4"
     got = video.write_video(short_run, out, fps=FPS, width=W, height=H)
@@ -102,7 +101,7 @@ def test_snakes_visible_in_both_cameras(spread_run):
         last = _frames(spread_run, camera=camera, trail=False, fps=1)[-1]
         empty = _frames(spread_run, camera=camera, trail=False, fps=1, show_robots=False)[-1]
         for j in range(spread_run.n_robots):
-            n = _robot_pixels(last, empty, video.ROBOT_COLORS[j]).sum()
+            n = _robot_pixels(last, empty, palette.robot_rgb01(j)).sum()
             assert n >= 8, f"{camera}: robot {j + 1} shows {n} pixels"
 
 
@@ -112,23 +111,28 @@ def test_image_orientation_top_camera(spread_run):
     empty = _frames(spread_run, camera="top", trail=False, fps=1, show_robots=False)[-1]
     rows, cols = {}, {}
     for j in range(3):
-        r, c = np.nonzero(_robot_pixels(last, empty, video.ROBOT_COLORS[j]))
+        r, c = np.nonzero(_robot_pixels(last, empty, palette.robot_rgb01(j)))
         rows[j], cols[j] = r.mean(), c.max()
     assert rows[0] < rows[1] < rows[2]
     assert cols[1] > cols[0] and cols[1] > cols[2]
 
 
-def test_track_camera_keeps_every_link_in_view(spread_run):
-    scene = video.VideoScene(spread_run, fps=FPS, width=W, height=H, camera="track")
-    cam = scene.camera
-    x = scene.poses[..., 0].reshape(scene.n_frames, -1) - cam.lookat[:, :1]
-    y = scene.poses[..., 1].reshape(scene.n_frames, -1) - cam.lookat[:, 1:2]
-    need = video._fit_distance(x, y, cam.elevation, video.FOVY_DEG, W / H)
-    assert np.all(cam.distance >= need)
-    # smooth: no jumps from frame to frame
-    assert np.abs(np.diff(cam.distance, 2)).max() < 0.01
-    top = video.VideoScene(spread_run, fps=FPS, width=W, height=H, camera="top").camera
-    assert np.ptp(top.distance) == 0 and np.ptp(top.lookat, axis=0).max() == 0
+def test_video_scene_frames_and_cameras(spread_run):
+    """The scene's frames show the samples nearest their times, with the cameras'
+    camera_path of those (test_video_cameras.py checks the cameras themselves)."""
+    from snake_mj.simulation.derived import link_poses
+
+    for camera in video.CAMERAS:
+        scene = video.VideoScene(spread_run, fps=FPS, width=W, height=H, camera=camera)
+        assert scene.n_frames == len(video.frame_times(12.0, FPS)) == 121
+        idx = cameras.nearest(spread_run.t, scene.times)
+        assert np.array_equal(scene.poses, link_poses(spread_run)[idx])
+        cm = np.stack([spread_run["px"], spread_run["py"]], -1)[idx]
+        centres = [cameras.frame_centre(c, p) for c, p in zip(cm, scene.poses)]
+        path = cameras.camera_path(camera, scene.poses, centres, FPS, aspect=W / H)
+        assert np.array_equal(scene.camera.lookat, path.lookat)
+        assert np.array_equal(scene.camera.distance, path.distance)
+        assert scene.camera.elevation == (-70.0 if camera == "track" else -90.0)
 
 
 def test_top_camera_video(short_run, tmp_path):
@@ -226,31 +230,62 @@ def test_ffmpeg_choice(monkeypatch, tmp_path):
     assert video.ffmpeg_exe() == str(fake)
 
 
-def test_gl_backend_choice(monkeypatch):
-    """MUJOCO_GL is only set when unset and mujoco not yet imported: EGL, else OSMesa."""
+def test_gl_backend_choice(monkeypatch, caplog):
+    """select_gl_backend sets MUJOCO_GL only when unset (EGL, else OSMesa, else EGL) and
+    never changes it; after mujoco was imported it says that this process keeps GLFW."""
+    gl._probe.cache_clear()
+    monkeypatch.setattr(gl, "_chosen", None)
     monkeypatch.setenv("MUJOCO_GL", "osmesa")
-    assert "set by the environment" in video._choose_gl_backend()
-    assert os.environ["MUJOCO_GL"] == "osmesa"
-    monkeypatch.delenv("MUJOCO_GL")
-    assert "imported before" in video._choose_gl_backend()  # mujoco is imported here
-    assert "MUJOCO_GL" not in os.environ
+    assert video.select_gl_backend() == "osmesa" == os.environ["MUJOCO_GL"]
+    assert "set by the environment" in gl.gl_note()
     monkeypatch.delitem(sys.modules, "mujoco")
-    monkeypatch.setattr(video, "_egl_device_display_works", lambda: True)
-    video._choose_gl_backend()
-    assert os.environ["MUJOCO_GL"] == "egl"
+    for egl, osmesa, want in ((True, False, "egl"), (False, True, "osmesa"),
+                              (False, False, "egl")):
+        gl._probe.cache_clear()
+        monkeypatch.delenv("MUJOCO_GL")
+        monkeypatch.setattr(gl, "egl_device_display_works", lambda: egl)
+        monkeypatch.setattr(gl, "osmesa_present", lambda: osmesa)
+        assert video.choose_gl_backend() == want and "MUJOCO_GL" not in os.environ
+        assert video.select_gl_backend() == want == os.environ["MUJOCO_GL"]
+        assert "chosen by select_gl_backend" in gl.gl_note()
+        monkeypatch.setattr(gl, "egl_device_display_works", lambda: not egl)  # idempotent
+        gl._probe.cache_clear()
+        assert video.select_gl_backend() == want == os.environ["MUJOCO_GL"]
     monkeypatch.delenv("MUJOCO_GL")
-    monkeypatch.setattr(video, "_egl_device_display_works", lambda: False)
-    monkeypatch.setattr(video, "_osmesa_present", lambda: True)
-    video._choose_gl_backend()
-    assert os.environ["MUJOCO_GL"] == "osmesa"
+    assert "unset" in gl.gl_note()
+    monkeypatch.setitem(sys.modules, "mujoco", object())
+    with caplog.at_level(logging.WARNING, logger=gl.__name__):
+        video.select_gl_backend()
+    assert "after mujoco was imported" in caplog.text
+    gl._probe.cache_clear()
+
+
+def test_importing_the_video_modules_changes_no_environment():
+    """No side effect at import: MUJOCO_GL stays unset, and the package, gl and cameras
+    import no mujoco (so the CLI can select the backend before it is imported)."""
+    code = """if True:
+        import importlib, json, os, sys
+        before = dict(os.environ)
+        from snake_mj.presentation.video import select_gl_backend, gl, cameras
+        light = "mujoco" in sys.modules
+        for name in ("scene", "render", "encode", "write", "protocol", "stream", "worker"):
+            importlib.import_module("snake_mj.presentation.video." + name)
+        print(json.dumps([light, dict(os.environ) == before, "MUJOCO_GL" in os.environ]))
+    """
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, check=True).stdout
+    assert json.loads(out) == [False, True, False]
 
 
 def test_no_gl_backend_is_a_clear_error(short_run, monkeypatch, tmp_path):
-    def broken():
+    import mujoco
+
+    def broken(*args, **kwargs):
         raise ImportError("libEGL.so.1: cannot open shared object file")
 
-    monkeypatch.setattr(video, "_context_candidates", lambda: [("egl", broken)])
-    with pytest.raises(RuntimeError, match=r"(?s)libEGL.*EGL.*OSMesa"):
+    monkeypatch.setattr(mujoco, "Renderer", broken)
+    with pytest.raises(RuntimeError, match=r"(?s)libEGL.*EGL.*OSMesa.*select_gl_backend"):
         video.write_video(short_run, tmp_path / "v.mp4", fps=FPS, width=W, height=H)
     assert list(tmp_path.iterdir()) == []
 
@@ -267,7 +302,7 @@ def test_full_triangle_video(formation_run, tmp_path, gl_ready):
     empty = _frames(formation_run, fps=1, width=640, height=480, show_robots=False)[-1]
     rows, cols = {}, {}
     for j in range(3):
-        r, c = np.nonzero(_robot_pixels(frames[-1], empty, video.ROBOT_COLORS[j]))
+        r, c = np.nonzero(_robot_pixels(frames[-1], empty, palette.robot_rgb01(j)))
         assert len(r) >= 30, f"robot {j + 1} shows {len(r)} pixels in the last frame"
         rows[j], cols[j] = r.mean(), c.max()
     assert cols[1] > cols[0] and cols[1] > cols[2]
@@ -315,39 +350,6 @@ def test_observers_see_every_sample(paper_formation):
     assert np.array_equal(np.stack([s.state.px for s in seen]), record["px"])
     assert np.array_equal(np.stack([s.u_bar for s in seen]), record["u_bar"])
     assert all(s.extra == {} for s in seen)  # the simplified plant has no link poses
-
-
-def test_picker_is_nearest():
-    """Samples one at a time pick what _nearest picks from the whole record."""
-    for dt, fps, n in [(0.01, 30, 301), (0.01, 10, 57), (0.03, 7, 40), (0.002, 24, 1001),
-                       (0.1, 30, 5), (0.05, 20, 1)]:
-        t = np.arange(n) * dt
-        for grid in (lambda i: i / fps, lambda i: i * video.TRAIL_DT):
-            picker, got, prev_t, prev = video._Picker(grid), [], None, None
-            for j, tj in enumerate(t):
-                picker.pick(tj, prev_t, prev, j, got)
-                prev_t, prev = tj, j
-            times = np.array([grid(i) for i, _ in got])
-            assert np.array_equal([j for _, j in got], video._nearest(t, times))
-            assert grid(len(got)) > t[-1]  # every grid time up to the end was decided
-
-
-def test_track_camera_streamed_equals_whole(spread_run):
-    """The camera of each frame, decided as frames come, is exactly the whole run's."""
-    scene = video.VideoScene(spread_run, fps=FPS, width=W, height=H, camera="track")
-    cm = np.stack([spread_run["px"], spread_run["py"]], -1)[video._nearest(spread_run.t,
-                                                                           scene.times)]
-    planner, plans = video._TrackPlanner(FPS, W / H), []
-    for k in range(scene.n_frames):
-        planner.push(scene.poses[k], video._frame_centre(cm[k], scene.poses[k]))
-        got = planner.ready()
-        assert all(j <= k - 3 * FPS for j, _, _ in got)  # 3 s of look-ahead
-        plans += got
-    planner.end()
-    plans += planner.ready()
-    assert [k for k, _, _ in plans] == list(range(scene.n_frames))
-    assert np.array_equal(np.array([p[1] for p in plans]), scene.camera.lookat)
-    assert np.array_equal(np.array([p[2] for p in plans]), scene.camera.distance)
 
 
 @pytest.mark.parametrize("camera", video.CAMERAS)
@@ -435,12 +437,24 @@ def test_stream_encoder_failure(paper_formation, gl_ready, tmp_path, monkeypatch
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ffmpeg"]
 
 
-def test_bgr_frames_are_rgb_reversed(short_run):
-    scene = video.VideoScene(short_run, fps=1, width=W + 2, height=H)  # rows not 4-aligned
-    with video.Offscreen(scene.model, W + 2, H) as off:
-        rgb = off.draw(scene.scene, scene.pose(2)).copy()
-        bgr = off.draw(scene.scene, scene.pose(2), bgr=True).copy()
-    assert np.array_equal(bgr, rgb[..., ::-1])
+def test_unaligned_rows_encode_as_rendered(short_run, tmp_path):
+    """Rows of 3 (W + 2) bytes, not a multiple of 4: drawn and encoded as they are (channel
+    order, stride), and each frame the renderer returns is its own array."""
+    w = W + 2
+    raw = _frames(short_run, width=w)
+    _, frames = _decode(video.write_video(short_run, tmp_path / "v.mp4", fps=FPS, width=w,
+                                          height=H))
+    assert frames.shape == raw.shape == (31, H, w, 3)
+    mse = ((frames.astype(float) - raw.astype(float)) ** 2).mean()
+    assert 10 * np.log10(255**2 / mse) > 28  # PSNR [dB]
+    swapped = ((frames.astype(float) - raw[..., ::-1].astype(float)) ** 2).mean()
+    assert swapped > 4 * mse  # not BGR
+    scene = video.VideoScene(short_run, fps=1, width=w, height=H)
+    with video.FrameRenderer(scene.model, w, H) as renderer:
+        first = renderer.draw(scene.scene, scene.pose(0))
+        again = first.copy()
+        last = renderer.draw(scene.scene, scene.pose(2))
+    assert np.array_equal(first, again) and not np.array_equal(first, last)
 
 
 def test_cli_streams_the_video(tmp_path, gl_ready, monkeypatch):
