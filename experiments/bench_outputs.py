@@ -31,7 +31,9 @@ import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+from snake_mj.presentation.video import select_gl_backend
+
+select_gl_backend()  # before mujoco is first imported
 
 from snake_mj.core import config  # noqa: E402
 from snake_mj.simulation.runner import simulate  # noqa: E402

@@ -238,7 +238,7 @@ def test_gl_backend_choice(monkeypatch, caplog):
     monkeypatch.setenv("MUJOCO_GL", "osmesa")
     assert video.select_gl_backend() == "osmesa" == os.environ["MUJOCO_GL"]
     assert "set by the environment" in gl.gl_note()
-    monkeypatch.delitem(sys.modules, "mujoco")
+    monkeypatch.delitem(sys.modules, "mujoco", raising=False)
     for egl, osmesa, want in ((True, False, "egl"), (False, True, "osmesa"),
                               (False, False, "egl")):
         gl._probe.cache_clear()
@@ -276,6 +276,17 @@ def test_importing_the_video_modules_changes_no_environment():
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                          text=True, check=True).stdout
     assert json.loads(out) == [False, True, False]
+
+
+def test_public_names_load_from_their_modules():
+    import importlib
+
+    assert sorted(video.__all__) == sorted(video._EXPORTS)
+    for name in video.__all__:
+        module = importlib.import_module(f"snake_mj.presentation.video.{video._EXPORTS[name]}")
+        assert getattr(video, name) is getattr(module, name)
+    with pytest.raises(AttributeError, match="no attribute 'Offscreen'"):
+        video.Offscreen  # noqa: B018 - the home-made GL context is gone
 
 
 def test_no_gl_backend_is_a_clear_error(short_run, monkeypatch, tmp_path):

@@ -22,7 +22,9 @@ _EXPORTS = {
     "VideoScene": "write", "render_frames": "write", "write_video": "write",
     "VideoStream": "stream",
 }
-__all__ = list(_EXPORTS)
+__all__ = ["select_gl_backend", "choose_gl_backend", "CAMERAS", "frame_times", "trail_times",
+           "CameraPath", "camera_path", "SceneModel", "FrameRenderer", "ffmpeg_exe",
+           "part_path", "VideoScene", "render_frames", "write_video", "VideoStream"]
 
 if TYPE_CHECKING:
     from snake_mj.presentation.video.cameras import (CAMERAS, CameraPath, camera_path,

@@ -42,7 +42,7 @@ class VideoStream:
 
     (leaving the block normally closes it too; leaving it by an exception, e.g. a
     :class:`~snake_mj.simulation.runner.RunFailed`, aborts it). The worker starts on ``start()`` /
-    ``__enter__``; each sample the run records is checked in well under a microsecond, and
+    ``__enter__``; a sample that makes no frame costs the run about 0.15 us (docs/video.md), and
     the samples that make frames (and trail points) are sent as small messages without
     blocking; the run waits only when the worker is too far behind (``max_lag``). The
     ``"track"`` camera lags the run by 3 s of simulated time; the frames of the last 3 s

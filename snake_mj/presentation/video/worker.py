@@ -55,10 +55,8 @@ def main() -> None:
         if not msgs or msgs[0][0] != "init":
             raise _Stop("no init message")
         cfg = msgs[0][1]
-        report = None
-        if cfg.get("progress"):
-            def report(done):
-                os.write(reply_fd, message(("p", done)))
+        report = (lambda done: os.write(reply_fd, message(("p", done)))) \
+            if cfg.get("progress") else None
         drawer = _Drawer(cfg, report)
         n = drawer.run(reader, msgs[1:])
         reply = ("done", n, drawer.stats)

@@ -1,0 +1,136 @@
+"""Benchmark: the video's own ffmpeg pipe encoder against ``mediapy.VideoWriter``, same frames.
+
+    python experiments/bench_encoder.py [--frames 600] [--repeat 3] [--size 640x480]
+                                        [--preset ultrafast] [--crf 23]
+
+Renders ``--frames`` frames of the paper's triangle (simplified plant, 30 fps, ``"track"``
+camera) and encodes them to H.264 MP4 both ways with the same ffmpeg binary
+(:func:`snake_mj.presentation.video.ffmpeg_exe`: ``$SNAKE_MJ_FFMPEG`` or imageio-ffmpeg's)
+and the same x264 settings (crf, preset, ``ENCODER_THREADS`` threads, ``+faststart``):
+
+- encode only: the frames rendered once beforehand, held in memory (RGB), fed to
+  ``snake_mj.presentation.video.encode.Encoder`` (a writer thread feeding ffmpeg's stdin)
+  and to ``mediapy.VideoWriter.add_image`` (writes from the caller's thread);
+- render + encode: :func:`~snake_mj.presentation.video.write_video` against the same frames
+  from :func:`~snake_mj.presentation.video.render_frames` fed to ``mediapy.VideoWriter``:
+  what encoding costs where the video draws its frames.
+
+The two alternate ``--repeat`` times (each first every other time); medians of the wall
+time, the CPU time (encode only: ffmpeg's; render + encode: this process's and ffmpeg's) and
+the file size are printed, with the ratio mediapy / own. The load average is printed before
+and after. mediapy is not a dependency of snake_mj (docs/video.md, *Encoding*): install it to
+run this.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from snake_mj.presentation.video import select_gl_backend
+
+select_gl_backend()  # before mujoco is first imported
+
+try:
+    import mediapy
+except ImportError:  # not a dependency of snake_mj (docs/video.md, *Encoding*)
+    raise SystemExit("bench_encoder.py compares against mediapy: pip install mediapy") from None
+
+from snake_mj.core import config  # noqa: E402
+from snake_mj.presentation.video import ffmpeg_exe, render_frames, write_video  # noqa: E402
+from snake_mj.presentation.video.encode import ENCODER_THREADS, Encoder  # noqa: E402
+from snake_mj.simulation.runner import simulate  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+FPS = 30
+
+
+def _load() -> str:
+    try:
+        return " ".join(Path("/proc/loadavg").read_text().split()[:3])
+    except OSError:
+        return "n/a"
+
+
+def _cpu(children_only: bool) -> float:
+    c = resource.getrusage(resource.RUSAGE_CHILDREN)
+    s = resource.getrusage(resource.RUSAGE_SELF)
+    return c.ru_utime + c.ru_stime + (0.0 if children_only else s.ru_utime + s.ru_stime)
+
+
+def _mediapy(path: Path, frames, *, width: int, height: int, crf: int, preset: str) -> None:
+    args = ["-preset", preset, "-threads", str(ENCODER_THREADS), "-movflags", "+faststart"]
+    with mediapy.VideoWriter(path, (height, width), fps=FPS, crf=crf,
+                             ffmpeg_args=args) as writer:
+        for frame in frames:
+            writer.add_image(frame)
+
+
+def _own(path: Path, frames, *, width: int, height: int, crf: int, preset: str) -> None:
+    enc = Encoder(path, fps=FPS, width=width, height=height, crf=crf, preset=preset,
+                  ffmpeg=ffmpeg_exe()).start()
+    for frame in frames:
+        enc.put(frame)
+    enc.finish()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=600)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--size", default="640x480", help="WIDTHxHEIGHT")
+    ap.add_argument("--preset", default="ultrafast")
+    ap.add_argument("--crf", type=int, default=23)
+    args = ap.parse_args()
+    width, height = (int(v) for v in args.size.split("x"))
+    enc_kw = dict(width=width, height=height, crf=args.crf, preset=args.preset)
+    print(f"load average before: {_load()} ({os.cpu_count()} CPUs)")
+    mediapy.set_ffmpeg(ffmpeg_exe())
+    sc = config.load(HERE / "paper_formation.toml")
+    record = simulate(sc, plant="simplified", duration=(args.frames - 1) / FPS)
+    video_kw = dict(fps=FPS, width=width, height=height)
+    t = time.perf_counter()
+    frames = list(render_frames(record, **video_kw))
+    print(f"{len(frames)} frames {width}x{height} rendered in {time.perf_counter() - t:.2f} s; "
+          f"ffmpeg {ffmpeg_exe()}; crf {args.crf}, preset {args.preset}, "
+          f"{ENCODER_THREADS} x264 thread(s)")
+
+    cases = {
+        ("encode only", "own"): lambda p: _own(p, frames, **enc_kw),
+        ("encode only", "mediapy"): lambda p: _mediapy(p, frames, **enc_kw),
+        ("render + encode", "own"): lambda p: write_video(record, p, preset=args.preset,
+                                                          crf=args.crf, **video_kw),
+        ("render + encode", "mediapy"): lambda p: _mediapy(
+            p, render_frames(record, **video_kw), **enc_kw),
+    }
+    got: dict = {key: [] for key in cases}
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(max(args.repeat, 1)):
+            for key in sorted(cases, key=lambda k: (k[0], (k[1] == "own") == i % 2)):
+                fn = cases[key]
+                path = Path(tmp) / f"{key[1]}.mp4"
+                children_only = key[0] == "encode only"
+                c, w = _cpu(children_only), time.perf_counter()
+                fn(path)
+                got[key].append((time.perf_counter() - w, _cpu(children_only) - c,
+                                 path.stat().st_size))
+    med = statistics.median
+    for what in ("encode only", "render + encode"):
+        row = {}
+        for who in ("own", "mediapy"):
+            runs = got[(what, who)]
+            row[who] = med(r[0] for r in runs)
+            print(f"{what:15s} {who:8s}: {row[who]:6.2f} s  cpu {med(r[1] for r in runs):6.2f} s"
+                  f"  {med(r[2] for r in runs) / 1e6:6.2f} MB"
+                  f"  [runs: {', '.join(f'{r[0]:.2f}' for r in runs)}]")
+        print(f"{what:15s} mediapy / own: {row['mediapy'] / row['own']:.2f}")
+    print(f"load average after: {_load()}")
+
+
+if __name__ == "__main__":
+    main()
