@@ -135,6 +135,23 @@ def test_video_scene_frames_and_cameras(spread_run):
         assert scene.camera.elevation == (-70.0 if camera == "track" else -90.0)
 
 
+def test_scene_colours_are_the_palette(paper_formation):
+    """Robot j's links in robot_rgb01(j), its head (link N) in head_rgb01(j), the shade
+    the models use."""
+    import mujoco
+
+    scene = video.SceneModel(paper_formation, width=W, height=H, camera="track", t_end=3.0)
+    m, n = scene.model, scene.n_links
+    assert palette.HEAD_SHADE == 0.55
+    for j in range(paper_formation.n_robots):
+        for i in range(n):
+            g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"r{j + 1}_link{i + 1}")
+            want = palette.head_rgb01(j) if i == n - 1 else palette.robot_rgb01(j)
+            assert np.allclose(m.geom_rgba[g], [*want, 1.0])
+        head = np.array(palette.head_rgb01(j))
+        assert np.allclose(head, palette.HEAD_SHADE * np.array(palette.robot_rgb01(j)))
+
+
 def test_top_camera_video(short_run, tmp_path):
     out = tmp_path / "top.mp4"
     video.write_video(short_run, out, fps=FPS, width=W, height=H, camera="top")
