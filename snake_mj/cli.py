@@ -22,6 +22,7 @@ from pathlib import Path
 from snake_mj.core import config as cfg
 from snake_mj.plants import PLANTS
 from snake_mj.presentation.figures.style import FIGURE_FORMATS
+from snake_mj.presentation.video import select_gl_backend
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -396,6 +397,7 @@ def main(argv: list[str] | None = None, *, restore_signals: bool = True) -> int:
     """Run one ``snake-mj`` command; return its exit code. SIGTERM and SIGHUP are handled like
     Ctrl-C while it runs (the handlers before it are put back unless ``restore_signals`` is
     False)."""
+    select_gl_backend()  # before anything imports mujoco: headless rendering (EGL or OSMesa)
     handlers = {}
     if threading.current_thread() is threading.main_thread():
         for name in _SIGNALS:

@@ -12,8 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from snake_mj.core import config
-from snake_mj.simulation.runner import simulate
+from snake_mj.presentation.video import select_gl_backend
+
+select_gl_backend()  # before anything imports mujoco (tests render offscreen)
+
+from snake_mj.core import config  # noqa: E402
+from snake_mj.simulation.runner import simulate  # noqa: E402
 
 pytest.register_assert_rewrite("helpers")   # its shared assertions report like a test's own
 
