@@ -360,3 +360,147 @@ def test_euler_integrator_is_first_order_and_close(paper_single):
     e2 = np.abs(final(0.001, "euler") - ref).max()
     assert e1 < 1e-2                       # measured 5.0e-3 (px, py in m, v_t in m/s)
     assert 0.4 < e2 / e1 < 0.6             # first order: halving dt halves the error (0.49)
+
+
+# --------------------------------------------------------------------------------------------
+# The simplified plant's compiled period kernel is the model above
+# --------------------------------------------------------------------------------------------
+
+
+def _plant_and_command(paper_formation, rng, **changes):
+    from snake_mj.core.interface import JointCommand
+    from snake_mj.plants.simplified import SimplifiedPlant
+    plant = SimplifiedPlant(paper_formation.replace(**changes))
+    r, k = plant.x.shape[0], plant._k
+    plant.x = pack(*_random_state(rng, r, k))
+    cmd = JointCommand(*(rng.normal(size=(r, k)) * s for s in (0.04, 0.3, 3.0, 30.0)), 20.0, 5.0)
+    return plant, cmd
+
+
+def _fine_rk4(model, x, cmd, dt, n):
+    """n classical RK4 steps of the whole packed state under model.derivatives and ū = the
+    command's law (12) at each stage time: the reference the plant's closed form must meet."""
+    h = dt / n
+    for i in range(n):
+        tau = i * h
+        f = lambda s, y: model.derivatives(y, cmd.accel(s, y[:, :model.n - 1],  # noqa: E731
+                                                        y[:, model.n - 1:2 * model.n - 2]))
+        a = f(tau, x)
+        b = f(tau + h / 2, x + h / 2 * a)
+        c = f(tau + h / 2, x + h / 2 * b)
+        d = f(tau + h, x + h * c)
+        x = x + h / 6 * (a + 2 * (b + c) + d)
+    return x
+
+
+def test_plant_period_is_the_model_under_the_joint_law(paper_formation):
+    """One control period of the plant (joints in closed form by (13), body by RK4 on the
+    model's rates) against 400 RK4 steps of SimplifiedModel.derivatives under (12): the joints
+    agree to rounding, the body to RK4's truncation, which falls as substeps⁻⁴."""
+    dt, body = 0.01, {}
+    for substeps in (1, 3):
+        rng = np.random.default_rng(5)
+        plant, cmd = _plant_and_command(paper_formation, rng, **{"simulation.substeps": substeps})
+        k = plant._k
+        ref = _fine_rk4(plant.model, plant.x.copy(), cmd, dt, 400)   # itself within 3e-15
+        x0 = plant.x.copy()
+        plant.step(cmd, dt)
+        np.testing.assert_allclose(plant.x[:, :2 * k], ref[:, :2 * k], rtol=0, atol=1e-13)
+        body[substeps] = np.abs(plant.x[:, 2 * k:] - ref[:, 2 * k:]).max()
+        assert np.abs(plant.x - x0)[:, 2 * k:].max() > 1e6 * body[1]   # the step moves the body
+    assert body[1] < 1e-9                                  # measured 1.4e-10
+    assert 40 < body[1] / body[3] < 160                    # 3⁴ = 81 (measured 81)
+
+
+def test_plant_divergence_is_reported_as_before(paper_formation):
+    """±inf heading at a stage: 'overflow (math domain error)' at t + dt, nothing advanced;
+    NaN: 'non-finite value after the step', the time advanced, the state kept."""
+    from snake_mj.plants.base import PlantDiverged
+    rng = np.random.default_rng(6)
+    for integrator in ("rk4", "euler"):
+        plant, cmd = _plant_and_command(paper_formation, rng, **{"simulation.integrator": integrator})
+        k = plant._k
+        for bad, message, t_after in ((np.inf, "overflow (math domain error)", 0.0),
+                                      (np.nan, "non-finite value after the step", 0.01)):
+            if integrator == "euler" and bad == np.inf:   # Euler: numpy's cos(inf) is NaN
+                message, t_after = "non-finite value after the step", 0.01
+            plant.time = 0.0
+            x = plant.x.copy()
+            x[1, 2 * k] = bad
+            plant.x = x
+            with pytest.raises(PlantDiverged) as info:
+                plant.step(cmd, 0.01)
+            assert str(info.value) == f"run diverged at t = 0.010 s: simplified state ({message})"
+            assert plant.time == t_after and plant.x is x
+
+
+def test_plant_takes_command_subclasses_and_array_likes(paper_formation):
+    """A JointCommand subclass steps the plant: Euler evaluates its ``accel``, the RK4 closed
+    form its reference and gains (law (12) by construction); lists and broadcastable arrays
+    step it as the (R, N-1) float arrays they stand for."""
+    from snake_mj.core.interface import JointCommand
+
+    class Doubled(JointCommand):
+        def accel(self, tau, phi, v_phi):
+            return 2.0 * super().accel(tau, phi, v_phi)
+
+    rng = np.random.default_rng(7)
+    for integrator in ("rk4", "euler"):
+        plant, cmd = _plant_and_command(paper_formation, rng, **{"simulation.integrator": integrator})
+        x0, k = plant.x.copy(), plant._k
+        doubled = Doubled(cmd.phi_ref, cmd.phi_dot_ref, cmd.phi_ddot_ref, cmd.phi_dddot_ref,
+                          cmd.k_p, cmd.k_d)
+
+        def step(c):
+            plant.x = x0.copy()
+            plant.step(c, 0.01)
+            return plant.x
+        base = step(cmd)
+        if integrator == "euler":
+            u = doubled.accel(0.0, x0[:, :k], x0[:, k:2 * k])
+            np.testing.assert_array_equal(step(doubled), x0 + 0.01 * plant.model.derivatives(x0, u))
+            assert np.abs(step(doubled) - base).max() > 1e-4
+        else:
+            np.testing.assert_array_equal(step(doubled), base)
+        as_lists = JointCommand(*(a.tolist() for a in (cmd.phi_ref, cmd.phi_dot_ref,
+                                                       cmd.phi_ddot_ref, cmd.phi_dddot_ref)),
+                                cmd.k_p, cmd.k_d)
+        np.testing.assert_array_equal(step(as_lists), base)
+        one = JointCommand(*(np.broadcast_to(a[:1], a.shape).copy() for a in
+                             (cmd.phi_ref, cmd.phi_dot_ref, cmd.phi_ddot_ref, cmd.phi_dddot_ref)),
+                           cmd.k_p, cmd.k_d)
+        row = JointCommand(*(a[:1] for a in (one.phi_ref, one.phi_dot_ref, one.phi_ddot_ref,
+                                             one.phi_dddot_ref)), cmd.k_p, cmd.k_d)
+        np.testing.assert_array_equal(step(row), step(one))
+        bad = JointCommand(*(a[:, :3] for a in (cmd.phi_ref, cmd.phi_dot_ref, cmd.phi_ddot_ref,
+                                                cmd.phi_dddot_ref)), cmd.k_p, cmd.k_d)
+        with pytest.raises(ValueError):
+            step(bad)
+
+
+def test_the_model_and_the_plant_run_compiled_or_as_the_same_python(paper_formation,
+                                                                     experiments_dir):
+    """The kernels are numba-compiled when numba is there (snake_mj.core.compiled), and
+    SNAKE_MJ_NO_JIT=1 runs the very same functions as Python: the triangle's first second
+    agrees to rounding either way."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from snake_mj.core import compiled, simplified_model
+    from snake_mj.plants import simplified
+    for fn in (simplified_model.body_rates, simplified_model.derivatives, simplified.advance):
+        assert hasattr(fn, "py_func") == compiled.enabled()
+    code = ("import json; from snake_mj.core import config, compiled;"
+            "from snake_mj.simulation.runner import simulate;"
+            f"r = simulate(config.load({str(experiments_dir / 'paper_formation.toml')!r}), duration=1.0);"
+            "print(json.dumps([compiled.enabled(), r['px'][-1].tolist(), r['vt'][-1].tolist()]))")
+    env = {**os.environ, "SNAKE_MJ_NO_JIT": "1"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=300, check=True)
+    jit, px, vt = json.loads(out.stdout.strip().splitlines()[-1])
+    assert jit is False
+    rec = simulate(paper_formation, duration=1.0)
+    np.testing.assert_allclose(px, rec["px"][-1], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(vt, rec["vt"][-1], rtol=0, atol=1e-12)

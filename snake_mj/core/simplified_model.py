@@ -3,7 +3,14 @@
 This module owns the model's constant matrices, the right-hand side of the dynamics and the
 p̄ / v̄_n coordinate transformation. It knows nothing of controllers or of MuJoCo; the
 controllers use :class:`SimplifiedModel` for its coefficients (model-based control), the
-simplified plant integrates :meth:`SimplifiedModel.derivatives`.
+simplified plant integrates its equations.
+
+The equations (2)-(9) are written once, as compiled kernels (:mod:`snake_mj.core.compiled`)
+at the end of this module: :func:`body_rates` per robot over scalars, :func:`heading_accel`,
+:func:`tangential_accel`, :func:`normal_accel` over scalars or arrays, :func:`coupling_row`
+for φᵀ A D̄ v_φ. The :class:`SimplifiedModel` methods call them on arrays; the simplified
+plant's per-period kernel calls them on scalars, so the tests of the methods test the plant's
+equations.
 
 Conventions: links are numbered tail (1) to head (N), joint i lies between links i and i+1,
 ``phi`` is a transversal displacement in metres. Arrays carry a leading robot axis ``R``.
@@ -11,11 +18,13 @@ Conventions: links are numbered tail (1) to head (N), joint i lies between links
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 
+from snake_mj.core.compiled import njit
 from snake_mj.core.config import RobotConfig
 
 
@@ -85,47 +94,47 @@ class SimplifiedModel:
         dbar = d.T @ np.linalg.inv(d @ d.T)
         return addition_matrix(self.n) @ dbar
 
-    # ---- dynamics -------------------------------------------------------------------------
+    @cached_property
+    def coefficients(self) -> np.ndarray:
+        """The rate coefficients of (7)-(9) that the kernels read, (6,):
+        λ1, λ2/(N-1), c_t/m, c_n/m, 2 c_p/(N m), c_p/(N m)."""
+        nm = self.n * self.m
+        return np.array([self.lambda1, self.lambda2 / (self.n - 1), self.c_t / self.m,
+                         self.c_n / self.m, 2 * self.c_p / nm, self.c_p / nm])
+
+    # ---- dynamics (the compiled kernels below; one implementation) ------------------------
 
     def heading_accel(self, v_theta, vt, phi_sum):
         """v̇_θ of (7) [rad/s^2]; ``phi_sum`` is ēᵀφ [m]."""
-        return -self.lambda1 * v_theta + self.lambda2 / (self.n - 1) * vt * phi_sum
+        return heading_accel(v_theta, vt, phi_sum, self.coefficients)
 
     def coupling(self, phi, v_phi):
-        """φᵀ A D̄ v_φ of (8), (R,) [m^2/s]. phi, v_phi: (R, N-1)."""
-        return ((phi @ self.A_Dbar) * v_phi).sum(-1)
+        """φᵀ A D̄ v_φ of (8), (R,) [m^2/s]. phi, v_phi: (..., N-1)."""
+        phi, v_phi = np.asarray(phi, dtype=float), np.asarray(v_phi, dtype=float)
+        k = self.n - 1
+        if phi.shape != v_phi.shape or phi.shape[-1:] != (k,):
+            raise ValueError(f"coupling: phi {phi.shape} and v_phi {v_phi.shape}, expected (..., {k})")
+        return coupling_rows(phi.reshape(-1, k), v_phi.reshape(-1, k), self.A_Dbar).reshape(phi.shape[:-1])
 
     def tangential_accel(self, vt, vn, phi_sum, coupling):
         """v̇_t of (8) [m/s^2] from ēᵀφ and φᵀ A D̄ v_φ (see :meth:`coupling`)."""
-        nm = self.n * self.m
-        return -self.c_t / self.m * vt + 2 * self.c_p / nm * vn * phi_sum - self.c_p / nm * coupling
+        return tangential_accel(vt, vn, phi_sum, coupling, self.coefficients)
 
     def normal_accel(self, vt, vn, phi_sum):
         """v̇_n before the transformation [m/s^2]: -(c_n/m) v_n + (2 c_p/(N m)) v_t ēᵀφ."""
-        return -self.c_n / self.m * vn + 2 * self.c_p / (self.n * self.m) * vt * phi_sum
+        return normal_accel(vt, vn, phi_sum, self.coefficients)
 
     def derivatives(self, x: np.ndarray, u_bar: np.ndarray) -> np.ndarray:
         """Time derivative of the packed plant state (see :func:`pack`) under ū.
 
         x: (R, 2(N-1) + 7) packed state; u_bar: (R, N-1) joint accelerations [m/s^2].
         """
+        x, u_bar = np.asarray(x, dtype=float), np.asarray(u_bar, dtype=float)
         k = self.n - 1
-        phi, v_phi = x[:, :k], x[:, k:2 * k]
-        theta, v_theta, vt, vn = x[:, 2 * k], x[:, 2 * k + 1], x[:, 2 * k + 4], x[:, 2 * k + 5]
-        phi_sum = phi.sum(-1)
-        c, s = np.cos(theta), np.sin(theta)
-        return np.concatenate([
-            v_phi,                                                   # (1)
-            u_bar,                                                   # (6)
-            np.stack([
-                v_theta,                                             # (2)
-                self.heading_accel(v_theta, vt, phi_sum),            # (7)
-                vt * c - vn * s,                                     # (4)
-                vt * s + vn * c,                                     # (5)
-                self.tangential_accel(vt, vn, phi_sum, self.coupling(phi, v_phi)),   # (8)
-                self.normal_accel(vt, vn, phi_sum),                  # (9), untransformed v_n
-                vt,                                                  # (3)
-            ], axis=-1)], axis=-1)
+        if x.ndim != 2 or x.shape[1] != 2 * k + 7 or u_bar.shape != (x.shape[0], k):
+            raise ValueError(f"derivatives: x {x.shape}, u_bar {u_bar.shape}, expected "
+                             f"(R, {2 * k + 7}) and (R, {k})")
+        return derivatives(x, u_bar, self.coefficients, self.A_Dbar)
 
     # ---- the p̄ / v̄_n transformation -------------------------------------------------------
 
@@ -147,3 +156,85 @@ def pack(phi, v_phi, theta, v_theta, px, py, vt, vn, pt) -> np.ndarray:
     """Pack plant states into (R, 2(N-1) + 7): [φ, v_φ, θ, v_θ, p_x, p_y, v_t, v_n, p_t]."""
     return np.concatenate([np.atleast_2d(phi), np.atleast_2d(v_phi),
                            np.stack([theta, v_theta, px, py, vt, vn, pt], axis=-1)], axis=-1)
+
+
+# ---- the model's equations, compiled (snake_mj.core.compiled) --------------------------------
+# Written once over scalars or arrays: the methods above call them on arrays, the simplified
+# plant's per-period kernel (snake_mj.plants.simplified) on scalars. ``coef`` is
+# SimplifiedModel.coefficients.
+
+
+@njit
+def heading_accel(vth, vt, sg, coef):
+    """v̇_θ of (7): (λ2/(N-1)) v_t ēᵀφ - λ1 v_θ; ``sg`` = ēᵀφ."""
+    l1, l2 = coef[0], coef[1]
+    return l2 * vt * sg - l1 * vth
+
+
+@njit
+def tangential_accel(vt, vn, sg, kp, coef):
+    """v̇_t of (8): (2 c_p/(N m)) v_n ēᵀφ - (c_t/m) v_t - (c_p/(N m)) φᵀ A D̄ v_φ (``kp``)."""
+    ctm, b, cc = coef[2], coef[4], coef[5]
+    return b * vn * sg - ctm * vt - cc * kp
+
+
+@njit
+def normal_accel(vt, vn, sg, coef):
+    """v̇_n of (9) before the transformation: (2 c_p/(N m)) v_t ēᵀφ - (c_n/m) v_n."""
+    cnm, b = coef[3], coef[4]
+    return b * vt * sg - cnm * vn
+
+
+@njit
+def body_rates(th, vth, vt, vn, sg, kp, coef):
+    """Rates of (θ, v_θ, p_x, p_y, v_t, v_n, p_t), eqs (2), (7), (4), (5), (8), (9), (3), of
+    one robot (scalars) given ēᵀφ (``sg``) and φᵀ A D̄ v_φ (``kp``)."""
+    if math.isinf(th):  # as numba's cos(inf); Python's math.cos would raise
+        c = s = math.nan
+    else:
+        c, s = math.cos(th), math.sin(th)
+    return (vth, heading_accel(vth, vt, sg, coef), vt * c - vn * s, vt * s + vn * c,
+            tangential_accel(vt, vn, sg, kp, coef), normal_accel(vt, vn, sg, coef), vt)
+
+
+@njit
+def coupling_row(phi, v_phi, a_dbar):
+    """φᵀ A D̄ v_φ of one robot; phi, v_phi: (N-1,), a_dbar: (N-1, N-1)."""
+    k = phi.shape[0]
+    acc = 0.0
+    for j in range(k):
+        w = 0.0
+        for i in range(k):
+            w += phi[i] * a_dbar[i, j]
+        acc += w * v_phi[j]
+    return acc
+
+
+@njit
+def coupling_rows(phi, v_phi, a_dbar):
+    """φᵀ A D̄ v_φ per row of phi, v_phi (R, N-1): (R,)."""
+    out = np.empty(phi.shape[0])
+    for r in range(phi.shape[0]):
+        out[r] = coupling_row(phi[r], v_phi[r], a_dbar)
+    return out
+
+
+@njit
+def derivatives(x, u_bar, coef, a_dbar):
+    """Rate of the packed state x (R, 2(N-1) + 7) under ū (R, N-1): (1), (6) and
+    :func:`body_rates`."""
+    r_, w = x.shape
+    k = (w - 7) // 2
+    out = np.empty((r_, w))
+    for r in range(r_):
+        sg = 0.0
+        for i in range(k):
+            out[r, i] = x[r, k + i]                                  # (1)
+            out[r, k + i] = u_bar[r, i]                              # (6)
+            sg += x[r, i]
+        kp = coupling_row(x[r, :k], x[r, k:2 * k], a_dbar)
+        th, vth, vt, vn = x[r, 2 * k], x[r, 2 * k + 1], x[r, 2 * k + 4], x[r, 2 * k + 5]
+        rates = body_rates(th, vth, vt, vn, sg, kp, coef)
+        for i in range(7):
+            out[r, 2 * k + i] = rates[i]
+    return out

@@ -8,9 +8,14 @@ advanced in closed form (the 2x2 matrix exponential of (13)). The remaining stat
 integrated with RK4 (or Euler) using the joint states at the stage times, in
 ``simulation.substeps`` RK4 steps per control period (1 by default).
 
+One control period is one call of the compiled kernel :func:`advance`
+(:mod:`snake_mj.core.compiled`); the body rates in it are the model's own kernels
+(:func:`snake_mj.core.simplified_model.body_rates`, :func:`~snake_mj.core.simplified_model.coupling_row`),
+the code that tests/test_model.py checks against the paper's equations.
+
 ``simulation.integrator = "euler"`` integrates the whole packed state of
 :func:`snake_mj.core.simplified_model.pack` with one explicit Euler step of :meth:`SimplifiedModel.derivatives`
-(for comparison; it is first-order accurate).
+on ``command.accel(0, φ, v_φ)`` (for comparison; it is first-order accurate).
 """
 
 from __future__ import annotations
@@ -21,22 +26,119 @@ from functools import lru_cache
 import numpy as np
 from scipy.linalg import expm
 
+from snake_mj.core.compiled import njit, warm
 from snake_mj.core.config import Scenario
-from snake_mj.core.simplified_model import SimplifiedModel, pack
+from snake_mj.core.simplified_model import SimplifiedModel, body_rates, coupling_row, pack
 from snake_mj.core.interface import JointCommand, ReducedState
 from snake_mj.plants.base import PlantDiverged
 
 
+OK, DOMAIN, NON_FINITE, SHAPE = 0, 1, 2, 3
+"""Status codes of :func:`advance`: stepped; a stage heading was ±inf (its cos/sin are
+undefined: "math domain error"); a value of the new state is not finite; a command array is
+not (R, N-1)."""
+
+
 @lru_cache(maxsize=64)
-def _period_tables(k_p: float, k_d: float, dt: float, substeps: int = 1):
-    """RK4 stage times τ = h/2, h, 3h/2, ..., dt (h = dt / substeps) as (2 substeps, 1, 1)
-    arrays: τ, τ²/2, τ³/6 and the entries of exp(A τ) for (13) written as
+def _period_table(k_p: float, k_d: float, dt: float, substeps: int = 1) -> np.ndarray:
+    """(2 substeps, 7): per RK4 stage time τ = h/2, h, 3h/2, ..., dt (h = dt / substeps) the
+    row τ, τ²/2, τ³/6, and the entries e00, e01, e10, e11 of exp(A τ) for (13) written as
     d/dt (φ̃, φ̃̇) = A (φ̃, φ̃̇), A = [[0, 1], [-k_p, -k_d]]."""
     taus = np.arange(1, 2 * substeps + 1) * (0.5 * dt / substeps)
     props = np.stack([expm(np.array([[0.0, 1.0], [-k_p, -k_d]]) * tau) for tau in taus])
-    col = lambda v: np.asarray(v, dtype=float).reshape(-1, 1, 1)  # noqa: E731
-    return (col(taus), col(taus**2 / 2), col(taus**3 / 6),
-            col(props[:, 0, 0]), col(props[:, 0, 1]), col(props[:, 1, 0]), col(props[:, 1, 1]))
+    return np.ascontiguousarray(np.stack(
+        [taus, taus**2 / 2, taus**3 / 6, props[:, 0, 0], props[:, 0, 1], props[:, 1, 0],
+         props[:, 1, 1]], axis=1), dtype=float)
+
+
+@njit
+def _rk4_body(y, s0, sh, s1, k0, kh, k1, dt, coef):
+    """One RK4 step of y = (θ, v_θ, p_x, p_y, v_t, v_n, p_t) (a 7-tuple) under
+    :func:`body_rates`, given ēᵀφ (s0, sh, s1) and φᵀ A D̄ v_φ (k0, kh, k1) at 0, dt/2, dt.
+    Returns (ok, y): ok is False when a stage heading is ±inf."""
+    th, vth, px, py, vt, vn, pt = y
+    h = 0.5 * dt
+    if math.isinf(th):
+        return False, y
+    a = body_rates(th, vth, vt, vn, s0, k0, coef)
+    tb = th + h * a[0]
+    if math.isinf(tb):
+        return False, y
+    b = body_rates(tb, vth + h * a[1], vt + h * a[4], vn + h * a[5], sh, kh, coef)
+    tc = th + h * b[0]
+    if math.isinf(tc):
+        return False, y
+    c = body_rates(tc, vth + h * b[1], vt + h * b[4], vn + h * b[5], sh, kh, coef)
+    td = th + dt * c[0]
+    if math.isinf(td):
+        return False, y
+    d = body_rates(td, vth + dt * c[1], vt + dt * c[4], vn + dt * c[5], s1, k1, coef)
+    w = dt / 6.0
+    return True, (th + w * (a[0] + 2.0 * (b[0] + c[0]) + d[0]),
+                  vth + w * (a[1] + 2.0 * (b[1] + c[1]) + d[1]),
+                  px + w * (a[2] + 2.0 * (b[2] + c[2]) + d[2]),
+                  py + w * (a[3] + 2.0 * (b[3] + c[3]) + d[3]),
+                  vt + w * (a[4] + 2.0 * (b[4] + c[4]) + d[4]),
+                  vn + w * (a[5] + 2.0 * (b[5] + c[5]) + d[5]),
+                  pt + w * (a[6] + 2.0 * (b[6] + c[6]) + d[6]))
+
+
+@njit
+def advance(x, phi_ref, phi_dot_ref, phi_ddot_ref, phi_dddot_ref, table, coef, a_dbar, dt):
+    """One control period of the packed state x (R, 2(N-1) + 7): (status, new x).
+
+    Per robot: the joint states at the stage times of ``table`` (:func:`_period_table`, 2
+    substeps rows) from the command's reference φ_ref(τ) plus the error of (13) from x; ēᵀφ
+    and φᵀ A D̄ v_φ there; then ``substeps`` RK4 steps of the body states (:func:`_rk4_body`).
+    ``status`` is one of :data:`OK`, :data:`DOMAIN`, :data:`NON_FINITE`, :data:`SHAPE`.
+    """
+    n_r, w = x.shape
+    k = (w - 7) // 2
+    out = np.empty((n_r, w))
+    if not (phi_ref.shape == phi_dot_ref.shape == phi_ddot_ref.shape == phi_dddot_ref.shape
+            == (n_r, k)):
+        return SHAPE, out
+    n_stage = table.shape[0]
+    sg = np.empty(n_stage + 1)
+    kp = np.empty(n_stage + 1)
+    phi = np.empty(k)
+    v_phi = np.empty(k)
+    h = dt / (n_stage // 2)
+    for r in range(n_r):
+        s = 0.0
+        for i in range(k):
+            s += x[r, i]
+        sg[0] = s
+        kp[0] = coupling_row(x[r, :k], x[r, k:2 * k], a_dbar)
+        for st in range(n_stage):
+            t1, t2, t3 = table[st, 0], table[st, 1], table[st, 2]
+            e00, e01, e10, e11 = table[st, 3], table[st, 4], table[st, 5], table[st, 6]
+            s = 0.0
+            for i in range(k):
+                p, pd, a, j = phi_ref[r, i], phi_dot_ref[r, i], phi_ddot_ref[r, i], phi_dddot_ref[r, i]
+                e0, ed0 = x[r, i] - p, x[r, k + i] - pd
+                phi[i] = p + t1 * pd + t2 * a + t3 * j + e00 * e0 + e01 * ed0
+                v_phi[i] = pd + t1 * a + t2 * j + e10 * e0 + e11 * ed0
+                s += phi[i]
+            sg[st + 1] = s
+            kp[st + 1] = coupling_row(phi, v_phi, a_dbar)
+        for i in range(k):
+            out[r, i] = phi[i]
+            out[r, k + i] = v_phi[i]
+        b = 2 * k
+        y = (x[r, b], x[r, b + 1], x[r, b + 2], x[r, b + 3], x[r, b + 4], x[r, b + 5], x[r, b + 6])
+        for st in range(0, n_stage, 2):
+            ok, y = _rk4_body(y, sg[st], sg[st + 1], sg[st + 2], kp[st], kp[st + 1], kp[st + 2],
+                              h, coef)
+            if not ok:
+                return DOMAIN, out
+        for i in range(7):
+            out[r, b + i] = y[i]
+    for r in range(n_r):
+        for i in range(w):
+            if not math.isfinite(out[r, i]):
+                return NON_FINITE, out
+    return OK, out
 
 
 class SimplifiedPlant:
@@ -50,8 +152,14 @@ class SimplifiedPlant:
         self._k = scenario.robot.n_links - 1
         self._rk4 = scenario.simulation.integrator == "rk4"
         self._substeps = scenario.simulation.substeps
+        self._coef = self.model.coefficients
+        self._a_dbar = np.ascontiguousarray(self.model.A_Dbar)
+        self._convert = False
         self.time = 0.0
         self.x = self._initial()
+        z = np.zeros((self.x.shape[0], self._k))
+        warm("simplified plant", lambda: advance(self.x, z, z, z, z, _period_table(1.0, 1.0, 0.01),
+                                                 self._coef, self._a_dbar, 0.01))
 
     def _initial(self) -> np.ndarray:
         robots = self.scenario.formation.robots
@@ -73,69 +181,39 @@ class SimplifiedPlant:
                             v_theta=x[:, 2 * k + 1], px=x[:, 2 * k + 2], py=x[:, 2 * k + 3],
                             vt=x[:, 2 * k + 4], vn=x[:, 2 * k + 5], pt=x[:, 2 * k + 6])
 
-    def _joints_ahead(self, command: JointCommand, phi0: np.ndarray, v_phi0: np.ndarray, dt: float):
-        """Joint states (φ, v_φ), each (2 substeps, R, N-1), at the RK4 stage times of
-        :func:`_period_tables`: the command's reference φ_ref(τ) plus the error of (13)
-        propagated from (phi0, v_phi0)."""
-        t1, t2, t3, p00, p01, p10, p11 = _period_tables(command.k_p, command.k_d, dt,
-                                                        self._substeps)
-        r, rd, a, j = command.phi_ref, command.phi_dot_ref, command.phi_ddot_ref, command.phi_dddot_ref
-        e0, ed0 = phi0 - r, v_phi0 - rd
-        phi = r + t1 * rd + t2 * a + t3 * j + p00 * e0 + p01 * ed0
-        v_phi = rd + t1 * a + t2 * j + p10 * e0 + p11 * ed0
-        return phi, v_phi
-
-    def _body_rk4(self, y: np.ndarray, sigma, kappa, dt: float) -> np.ndarray:
-        """One RK4 step of y = (θ, v_θ, p_x, p_y, v_t, v_n, p_t), (R, 7), under eqs (2), (7),
-        (4), (5), (8), (9), (3), given ēᵀφ (``sigma``) and φᵀA D̄ v_φ (``kappa``) at the stage
-        times 0, dt/2, dt, each (3, R).
-
-        The body is 7 scalars per robot: plain floats avoid numpy's per-call overhead, which
-        dominates at this size (this loop is the simplified plant's hot path).
-        """
-        m = self.model
-        l1, l2 = m.lambda1, m.lambda2 / (m.n - 1)
-        ctm, cnm, b, cc = m.c_t / m.m, m.c_n / m.m, 2 * m.c_p / (m.n * m.m), m.c_p / (m.n * m.m)
-        cos, sin = math.cos, math.sin
-
-        def rate(th, vth, vt, vn, sg, kp):
-            c, s = cos(th), sin(th)
-            return (vth, l2 * vt * sg - l1 * vth, vt * c - vn * s, vt * s + vn * c,
-                    b * vn * sg - ctm * vt - cc * kp, b * vt * sg - cnm * vn, vt)
-
-        out = []
-        h = 0.5 * dt
-        for r, (th, vth, px, py, vt, vn, pt) in enumerate(y.tolist()):
-            s0, sh, s1 = sigma[0][r], sigma[1][r], sigma[2][r]
-            k0, kh, k1_ = kappa[0][r], kappa[1][r], kappa[2][r]
-            a = rate(th, vth, vt, vn, s0, k0)
-            b_ = rate(th + h * a[0], vth + h * a[1], vt + h * a[4], vn + h * a[5], sh, kh)
-            c_ = rate(th + h * b_[0], vth + h * b_[1], vt + h * b_[4], vn + h * b_[5], sh, kh)
-            d = rate(th + dt * c_[0], vth + dt * c_[1], vt + dt * c_[4], vn + dt * c_[5], s1, k1_)
-            y0 = (th, vth, px, py, vt, vn, pt)
-            out.append([y0[i] + dt / 6.0 * (a[i] + 2.0 * (b_[i] + c_[i]) + d[i]) for i in range(7)])
-        return np.array(out)
+    def _advance(self, command: JointCommand, dt: float):
+        """(status, new x) of :func:`advance` for ``command``'s reference and gains."""
+        table = _period_table(command.k_p, command.k_d, dt, self._substeps)
+        refs = (command.phi_ref, command.phi_dot_ref, command.phi_ddot_ref, command.phi_dddot_ref)
+        if not self._convert:
+            try:
+                out = advance(self.x, *refs, table, self._coef, self._a_dbar, dt)
+            except Exception:  # noqa: BLE001 - not arrays the kernel takes (lists, ...)
+                self._convert = True   # convert from now on (a failed typing is not cached)
+            else:
+                if out[0] != SHAPE:
+                    return out
+        # as numpy arithmetic would: any array-like, broadcast to (R, N-1) (or ValueError)
+        shape = (self.x.shape[0], self._k)
+        refs = tuple(np.ascontiguousarray(np.broadcast_to(np.asarray(r, dtype=float), shape))
+                     for r in refs)
+        return advance(self.x, *refs, table, self._coef, self._a_dbar, dt)
 
     def step(self, command: JointCommand, dt: float) -> None:
-        x, k = self.x, self._k
         if not self._rk4:
+            x, k = self.x, self._k
             u = command.accel(0.0, x[:, :k], x[:, k:2 * k])
             x = x + dt * self.model.derivatives(x, u)
-        else:
-            phi0, v_phi0 = x[:, :k], x[:, k:2 * k]
-            phi, v_phi = self._joints_ahead(command, phi0, v_phi0, dt)
-            sigma = np.array([phi0.sum(-1), *phi.sum(-1)]).tolist()
-            kappa = np.array([self.model.coupling(phi0, v_phi0),
-                              *self.model.coupling(phi, v_phi)]).tolist()
-            y, n = x[:, 2 * k:], self._substeps
-            try:
-                for i in range(0, 2 * n, 2):
-                    y = self._body_rk4(y, sigma[i:i + 3], kappa[i:i + 3], dt / n)
-            except (ValueError, OverflowError) as exc:  # math.sin of inf, float overflow
-                raise PlantDiverged(self.time + dt, "simplified state", f"overflow ({exc})") from None
-            x = np.concatenate([phi[-1], v_phi[-1], y], axis=-1)
+            self.time += dt
+            if not np.isfinite(x).all():
+                raise PlantDiverged(self.time, "simplified state", "non-finite value after the step")
+            self.x = x
+            return
+        status, x = self._advance(command, dt)
+        if status == DOMAIN:
+            raise PlantDiverged(self.time + dt, "simplified state", "overflow (math domain error)")
         self.time += dt
-        if not np.isfinite(x).all():
+        if status == NON_FINITE:
             raise PlantDiverged(self.time, "simplified state", "non-finite value after the step")
         self.x = x
 
