@@ -177,9 +177,9 @@ class SimplifiedPlant:
 
     def state(self) -> ReducedState:
         x, k = self.x, self._k
-        return ReducedState(phi=x[:, :k], v_phi=x[:, k:2 * k], theta=x[:, 2 * k],
-                            v_theta=x[:, 2 * k + 1], px=x[:, 2 * k + 2], py=x[:, 2 * k + 3],
-                            vt=x[:, 2 * k + 4], vn=x[:, 2 * k + 5], pt=x[:, 2 * k + 6])
+        # the body columns x[:, 2k + i] as the rows of x.T (views, unpacked in one go)
+        theta, v_theta, px, py, vt, vn, pt = x.T[2 * k:]
+        return ReducedState(x[:, :k], x[:, k:2 * k], theta, v_theta, px, py, vt, vn, pt)
 
     def _advance(self, command: JointCommand, dt: float):
         """(status, new x) of :func:`advance` for ``command``'s reference and gains."""
