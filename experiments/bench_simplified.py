@@ -55,7 +55,7 @@ def main() -> None:
     args = ap.parse_args()
     sc = config.load(args.config)
     SimplifiedPlant(sc)
-    print(f"{compiled.status()}; first plant: {compiled.compile_times()['simplified plant']:.3f} s "
+    print(f"{compiled.status()}; first plant: {compiled.compile_times()['simplified plant (rk4)']:.3f} s "
           "(compilation, or loading the cache)")
     print(f"{sc.name}: {sc.n_robots} robots, N = {sc.robot.n_links}, dt = {sc.simulation.dt:g} s")
     for label, changes in SETTINGS:

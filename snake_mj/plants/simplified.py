@@ -28,7 +28,8 @@ from scipy.linalg import expm
 
 from snake_mj.core.compiled import njit, warm
 from snake_mj.core.config import Scenario
-from snake_mj.core.simplified_model import SimplifiedModel, body_rates, coupling_row, pack
+from snake_mj.core.simplified_model import (SimplifiedModel, body_rates, coupling_row,
+                                             derivatives, pack)
 from snake_mj.core.interface import JointCommand, ReducedState
 from snake_mj.plants.base import PlantDiverged
 
@@ -141,6 +142,18 @@ def advance(x, phi_ref, phi_dot_ref, phi_ddot_ref, phi_dddot_ref, table, coef, a
     return OK, out
 
 
+@njit
+def euler(x, u_bar, coef, a_dbar, dt):
+    """One explicit Euler step of the packed state x under ū (R, N-1): (status, new x), status
+    :data:`OK` or :data:`NON_FINITE` (:func:`snake_mj.core.simplified_model.derivatives`)."""
+    out = x + dt * derivatives(x, u_bar, coef, a_dbar)
+    for r in range(out.shape[0]):
+        for i in range(out.shape[1]):
+            if not math.isfinite(out[r, i]):
+                return NON_FINITE, out
+    return OK, out
+
+
 class SimplifiedPlant:
     """``R`` robots of the simplified model; the state is ``x``, (R, 2(N-1) + 7), packed."""
 
@@ -157,9 +170,11 @@ class SimplifiedPlant:
         self._convert = False
         self.time = 0.0
         self.x = self._initial()
-        z = np.zeros((self.x.shape[0], self._k))
-        warm("simplified plant", lambda: advance(self.x, z, z, z, z, _period_table(1.0, 1.0, 0.01),
-                                                 self._coef, self._a_dbar, 0.01))
+        z = np.zeros((self.x.shape[0], self._k))   # compile (or load) the kernel in use now
+        warm(f"simplified plant ({scenario.simulation.integrator})",
+             lambda: advance(self.x, z, z, z, z, _period_table(1.0, 1.0, 0.01), self._coef,
+                             self._a_dbar, 0.01) if self._rk4
+             else euler(self.x, z, self._coef, self._a_dbar, 0.01))
 
     def _initial(self) -> np.ndarray:
         robots = self.scenario.formation.robots
@@ -200,16 +215,14 @@ class SimplifiedPlant:
         return advance(self.x, *refs, table, self._coef, self._a_dbar, dt)
 
     def step(self, command: JointCommand, dt: float) -> None:
-        if not self._rk4:
-            x, k = self.x, self._k
-            u = command.accel(0.0, x[:, :k], x[:, k:2 * k])
-            x = x + dt * self.model.derivatives(x, u)
-            self.time += dt
-            if not np.isfinite(x).all():
-                raise PlantDiverged(self.time, "simplified state", "non-finite value after the step")
-            self.x = x
-            return
-        status, x = self._advance(command, dt)
+        if self._rk4:
+            status, x = self._advance(command, dt)
+        else:   # the command's own law, literally (any JointCommand subclass)
+            k = self._k
+            u = np.asarray(command.accel(0.0, self.x[:, :k], self.x[:, k:2 * k]), dtype=float)
+            if u.shape != (self.x.shape[0], k):
+                u = np.broadcast_to(u, (self.x.shape[0], k))
+            status, x = euler(self.x, np.ascontiguousarray(u), self._coef, self._a_dbar, dt)
         if status == DOMAIN:
             raise PlantDiverged(self.time + dt, "simplified state", "overflow (math domain error)")
         self.time += dt
