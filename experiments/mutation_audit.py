@@ -117,9 +117,9 @@ MUTATIONS = [
              "return self.v_d - self.g(s), 0.0 * s_dot, s"),
     # -- plants ---------------------------------------------------------------------------------
     Mutation("simplified_coupling_sign", "plants", "simplified (8): the φᵀAD̄v_φ term with + sign",
-             "snake_mj/plants/simplified.py", "b * vn * sg - ctm * vt - cc * kp", "b * vn * sg - ctm * vt + cc * kp"),
+             "snake_mj/core/simplified_model.py", "b * vn * sg - ctm * vt - cc * kp", "b * vn * sg - ctm * vt + cc * kp"),
     Mutation("simplified_lambda1_halved", "plants", "simplified (7): half the rotational damping",
-             "snake_mj/plants/simplified.py", "l2 * vt * sg - l1 * vth", "l2 * vt * sg - 0.5 * l1 * vth"),
+             "snake_mj/core/simplified_model.py", "l2 * vt * sg - l1 * vth", "l2 * vt * sg - 0.5 * l1 * vth"),
     Mutation("viscous_cn_ct_swapped", "plants", "MuJoCo viscous law with c_t and c_n swapped",
              "snake_mj/plants/mujoco/friction.py", "self.c_t, self.c_n = float(c_t), float(c_n)",
              "self.c_t, self.c_n = float(c_n), float(c_t)"),

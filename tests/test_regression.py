@@ -74,6 +74,27 @@ def test_check_tolerances_passes_on_the_committed_baseline_and_fails_on_inflated
     assert "robot1.rms_last_10s.heading_err" in out.out and "re-measure" in out.err
 
 
+def test_a_tolerance_part_that_gates_nothing_is_not_compared(monkeypatch):
+    """A value at round-off (1e-18) has a noisy relative change, but its tolerance is the
+    absolute floor: only the part that makes the tolerance is compared."""
+    def ref(value, abs_tol, rel_tol):
+        return {"value": value, "abs_tol": abs_tol, "rel_tol": rel_tol}
+
+    measured = {"tiny": ref(1e-18, 1e-9, 0.5), "plain": ref(2.0, 1e-9, 1e-3)}
+    monkeypatch.setattr(regress, "measure_case", lambda case: measured)
+    case = _case("simplified_single")
+
+    def rows(committed):
+        base = {"cases": {case.name: {"metrics": committed}}}
+        return {(r.metric, r.kind): r.failed for r in regress.check_tolerances([case], base)}
+
+    same = rows({"tiny": ref(1e-18, 1e-9, 5.0), "plain": ref(2.0, 1e-9, 1e-3)})
+    # tiny's rel_tol x10 gates nothing, nor does plain's abs_tol; the parts that gate agree
+    assert same == {("tiny", "abs_tol"): False, ("plain", "rel_tol"): False}
+    wide = rows({"tiny": ref(1e-18, 1e-8, 0.5), "plain": ref(2.0, 1e-9, 4e-3)})
+    assert wide == {("tiny", "abs_tol"): True, ("plain", "rel_tol"): True}
+
+
 @pytest.mark.slow
 def test_every_committed_tolerance_is_re_measured(capsys):
     """Each case's tolerances re-measured: a baseline inflated by hand (values and recorded

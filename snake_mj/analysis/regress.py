@@ -64,6 +64,10 @@ GATE_FRACTION = 0.5
 DRIFT_FACTOR = 1.25
 """check_tolerances fails when a committed tolerance differs from the re-measured one by more
 than this factor either way (wider: the gate lets regressions through; narrower: it flakes)."""
+SHARE_FLOOR = 0.01
+"""--check-tolerances compares abs_tol and rel_tol only where they make at least this share of
+the metric's tolerance (committed or re-measured): the other part gates nothing, and for a
+value at round-off (1e-18) its relative change is noise."""
 TOLERANCE_RULE = {
     "abs_tol": f"{TOL_FACTOR:g} x |metric(integration step halved: mujoco.timestep / 2, or "
                f"simulation.substeps x 2 on the simplified plant) - metric|, at least {ABS_FLOOR:g}",
@@ -308,8 +312,17 @@ def check_tolerances(cases: list[Case], baseline: dict[str, Any]) -> list[Tolera
             if ref["value"] is None or old is None or old["value"] is None:
                 continue
             for kind in ("abs_tol", "rel_tol"):
+                if _share(old, kind) < SHARE_FLOOR and _share(ref, kind) < SHARE_FLOOR:
+                    continue   # this part gates nothing (e.g. rel_tol of a value at round-off)
                 rows.append(ToleranceRow(case.name, key, kind, old[kind], ref[kind]))
     return rows
+
+
+def _share(ref: dict[str, Any], kind: str) -> float:
+    """The fraction of a metric's tolerance ``abs_tol + rel_tol |value|`` that ``kind`` makes."""
+    part = ref[kind] * (abs(ref["value"]) if kind == "rel_tol" else 1.0)
+    total = _tolerance(ref)
+    return part / total if total > 0 else 0.0
 
 
 def tolerance_table(rows: list[ToleranceRow]) -> str:
