@@ -18,6 +18,7 @@ from scipy.linalg import expm
 
 from snake_mj.core import config
 from snake_mj.control.filters import DirtyDerivative, SecondOrderReference
+from snake_mj.control.formation import FormationLaw
 from snake_mj.control.gait import gait_phases, gait_reference, gait_vectors
 from snake_mj.core.interface import joint_control
 from snake_mj.control.guidance import los_heading, static_compensator
@@ -232,6 +233,114 @@ def test_dirty_derivative_is_exact_for_a_sampled_ramp(dt, tau):
         est = f.derivative(x)
         f.advance(x)
     assert est[0] == pytest.approx(slope, rel=1e-9)
+
+
+class _Assembled:
+    """The paper controller's period assembled from the public law functions tested above
+    (the pre-compilation ``PaperController.step``): the oracle for the compiled kernel's wiring."""
+
+    def __init__(self, sc, state):
+        self.sc, self.mdl, n = sc, SimplifiedModel.from_config(sc.robot), state.n_robots
+        robots = sc.formation.robots
+        self.y_path = np.array([rb.y_path for rb in robots])
+        self.law = FormationLaw(sc.formation.gamma_matrix(), [rb.offset_x for rb in robots],
+                                sc.formation.v_d, sc.formation.a)
+        self.phases = gait_phases(sc.robot.n_links - 1, sc.gait.phase_shift)
+        self.po = SecondOrderReference(sc.filter.omega_n, sc.filter.damping, sc.simulation.dt, n)
+        self.d2 = DirtyDerivative(sc.filter.delta2_tau, sc.simulation.dt, n)
+        self.th = SecondOrderReference(sc.guidance.derivative_filter_omega, 1.0, sc.simulation.dt, n)
+        self.lam, self.lam_dot, self.pt_ref = np.zeros(n), np.zeros(n), np.array(state.pt)
+        self.first = True
+
+    def step(self, st):
+        sc, mdl, g, dt = self.sc, self.mdl, self.sc.gains, self.sc.simulation.dt
+        c, s = np.cos(st.theta), np.sin(st.theta)
+        e = st.py + mdl.eps * s - self.y_path
+        if sc.guidance.reference_derivatives == "model":
+            vbar_n = st.vn + mdl.eps * st.v_theta
+            vt_dot = mdl.tangential_accel(st.vt, st.vn, st.phi.sum(-1), mdl.coupling(st.phi, st.v_phi))
+            e_ddot = (vt_dot * s + mdl.vbar_n_rate(st.v_theta, vbar_n) * c
+                      + st.v_theta * (st.vt * c - vbar_n * s))
+            th, thd, thdd = los_heading(e, st.vt * s + vbar_n * c, e_ddot, sc.guidance.look_ahead)
+            los = th
+        else:
+            los = los_heading(e, 0 * e, 0 * e, sc.guidance.look_ahead)[0]
+            if self.first:
+                self.th.reset(los)
+            th, thd, thdd = self.th.y, self.th.y_dot, self.th.accel(los)
+        S, C = gait_vectors(self.lam, sc.gait.amplitude, self.phases)
+        cmd, guard = static_compensator(st.theta - th, thd, thdd, st.vt, S.sum(-1),
+                                        lambda1=mdl.lambda1, lambda2=mdl.lambda2, n_links=mdl.n,
+                                        k_theta=g.k_theta, vt_min=sc.guidance.vt_min)
+        po, pod, podd = self.po.y, self.po.y_dot, self.po.accel(cmd)
+        vt_ref, vt_ref_dot, _ = self.law.reference(st.px, st.vt * c - st.vn * s)
+        t = speed_terms(pt=st.pt, pt_ref=self.pt_ref, vt=st.vt, vn=st.vn, vt_ref=vt_ref,
+                        vt_ref_dot=vt_ref_dot, phi_ref=S + po[:, None], C=C, phi_o_dot=pod,
+                        A_Dbar=mdl.A_Dbar, m=mdl.m, n_links=mdl.n, c_t=mdl.c_t, c_p=mdl.c_p,
+                        k_z0=g.k_z0, k_z1=g.k_z1, delta1_min=sc.filter.delta1_min)
+        if self.first:
+            self.d2.reset(t.delta2)
+        u, z2 = compensator_input(t.z1, t.delta1, self.lam_dot, t.delta2,
+                                  self.d2.derivative(t.delta2), g.k_z2)
+        refs = gait_reference(S, C, self.lam_dot, u, po, pod, podd, self.po.jerk(podd))
+        sig = {"theta_ref": th, "theta_ref_dot": thd, "theta_los": los, "vt_ref": vt_ref,
+               "vt_ref_dot": vt_ref_dot, "pt_ref": self.pt_ref, "lambda": self.lam,
+               "lambda_dot": self.lam_dot, "u_lambda": u, "phi_o": po, "phi_o_cmd": cmd,
+               "delta1": t.delta1, "delta2": t.delta2, "z1": t.z1, "z2": z2,
+               "vt_guard": guard, "delta1_guard": t.guarded}
+        self.lam = self.lam + self.lam_dot * dt + 0.5 * u * dt * dt
+        self.lam_dot, self.pt_ref = self.lam_dot + u * dt, self.pt_ref + vt_ref * dt
+        self.po.advance(cmd)
+        self.d2.advance(t.delta2)
+        self.th.advance(los)
+        self.first = False
+        return refs, sig
+
+
+@pytest.mark.parametrize("mode", ["filter", "model"])
+def test_compiled_period_is_the_laws_assembled(paper_formation, mode):
+    """PaperController's one compiled call per period gives what the law functions give when
+    assembled in Python, over 40 periods of the triangle on the plant's own state arrays (a
+    rounding-level difference: sums in another order), with the same signals, dtypes and order."""
+    from snake_mj.plants import make_plant
+
+    sc = paper_formation.replace(**{"guidance.reference_derivatives": mode})
+    plant = make_plant(sc, "simplified")
+    state = plant.reset()
+    ctl, ref = PaperController(sc), _Assembled(sc, state)
+    ctl.reset(state)
+    for k in range(40):
+        out = ctl.step(k * sc.simulation.dt, state)
+        refs, sig = ref.step(state)
+        assert list(out.signals) == list(sig)
+        for name, v in sig.items():
+            assert out.signals[name].dtype == v.dtype, name
+            np.testing.assert_allclose(out.signals[name], v, rtol=1e-12, atol=1e-14, err_msg=name)
+        cmd = out.command
+        for got, want in zip((cmd.phi_ref, cmd.phi_dot_ref, cmd.phi_ddot_ref, cmd.phi_dddot_ref), refs):
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+        assert (cmd.k_p, cmd.k_d) == (sc.gains.k_p, sc.gains.k_d)
+        plant.step(cmd, sc.simulation.dt)
+        state = plant.state()
+    assert np.abs(out.signals["lambda_dot"]).min() > 1.0      # the loop did move
+
+
+def test_the_laws_are_the_compiled_kernels():
+    """With numba, every law the tests above call runs as the compiled kernel the controller
+    uses (no Python copy beside it); without numba, the same functions run as Python."""
+    from snake_mj.control import filters, formation, gait, guidance, paper, speed
+    from snake_mj.core import compiled
+
+    kernels = [gait.gait_vectors_at, gait.gait_reference_at, gait.gait_vectors,
+               gait.gait_reference, guidance.los_angle_at, guidance.los_heading_at,
+               guidance.static_compensator_at, guidance.los_heading,
+               guidance._static_compensator, speed.speed_terms_at, speed.compensator_input_at,
+               speed._speed_terms, speed.compensator_input, formation.g_at, formation.g_prime_at,
+               formation.sync_error_at, formation.formation_reference_at, formation._reference,
+               formation._g, filters.reference_accel_at, filters.reference_jerk_at,
+               filters.reference_advance_at, filters.dirty_derivative_at,
+               filters.dirty_advance_at, paper.paper_step]
+    assert all(hasattr(k, "py_func") == compiled.enabled() for k in kernels)
 
 
 # --------------------------------------------------------------------------------------------

@@ -2,13 +2,19 @@
 
 The joint law (12) that tracks it is part of the command (snake_mj.core.interface).
 
-Pure functions of arrays with a leading robot axis ``R``; joints are indexed i = 1..N-1 as
-``[..., i-1]``. Units: φ and α in metres (simplified coordinates), λ in radians.
+Each law is a compiled scalar kernel (``*_at``, one joint of one robot) that the paper
+controller's per-period kernel calls; the array functions (leading robot axis ``R``) apply the
+same kernels to every element. Joints are indexed i = 1..N-1 as ``[..., i-1]``. Units: φ and α
+in metres (simplified coordinates), λ in radians.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+from snake_mj.core.compiled import njit
 
 
 def gait_phases(n_joints: int, delta: float) -> np.ndarray:
@@ -16,23 +22,50 @@ def gait_phases(n_joints: int, delta: float) -> np.ndarray:
     return np.arange(n_joints) * delta
 
 
-def gait_vectors(lam: np.ndarray, alpha: float, phases: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """S and C of (15), (21): α sin(λ + (i-1)δ), α cos(λ + (i-1)δ); each (R, N-1) [m]."""
-    arg = lam[:, None] + phases[None, :]
-    return alpha * np.sin(arg), alpha * np.cos(arg)
+@njit
+def gait_vectors_at(lam, alpha, phase):
+    """(S_i, C_i) of (15), (21): α sin(λ + (i-1)δ), α cos(λ + (i-1)δ) [m], ``phase`` = (i-1)δ."""
+    arg = lam + phase
+    return alpha * math.sin(arg), alpha * math.cos(arg)
 
 
-def gait_reference(S, C, lam_dot, lam_ddot, phi_o, phi_o_dot, phi_o_ddot, phi_o_dddot):
-    """φ_ref (10) and its first three time derivatives, each (R, N-1), for λ⃛ = 0 (λ̈ held).
+@njit
+def gait_reference_at(s, c, lam_dot, lam_ddot, phi_o, phi_o_dot, phi_o_ddot, phi_o_dddot):
+    """φ_ref,i (10) and its first three time derivatives for λ⃛ = 0 (λ̈ held), from
+    s = α sin(λ + (i-1)δ) and c = α cos(λ + (i-1)δ):
 
-    φ_ref,i   = α sin(λ + (i-1)δ) + φ_o
+    φ_ref,i   = α sin(·) + φ_o
     φ̇_ref,i  = λ̇ α cos(·) + φ̇_o
     φ̈_ref,i  = λ̈ α cos(·) - λ̇² α sin(·) + φ̈_o
     φ⃛_ref,i  = -3 λ̇ λ̈ α sin(·) - λ̇³ α cos(·) + φ⃛_o
     """
-    ld, ldd = lam_dot[:, None], lam_ddot[:, None]
-    phi_ref = S + phi_o[:, None]
-    phi_dot_ref = ld * C + phi_o_dot[:, None]
-    phi_ddot_ref = ldd * C - ld * ld * S + phi_o_ddot[:, None]
-    phi_dddot_ref = -3.0 * ld * ldd * S - ld * ld * ld * C + phi_o_dddot[:, None]
-    return phi_ref, phi_dot_ref, phi_ddot_ref, phi_dddot_ref
+    ld, ldd = lam_dot, lam_ddot
+    return (s + phi_o,
+            ld * c + phi_o_dot,
+            ldd * c - ld * ld * s + phi_o_ddot,
+            -3.0 * ld * ldd * s - ld * ld * ld * c + phi_o_dddot)
+
+
+@njit
+def gait_vectors(lam, alpha, phases):
+    """S and C of (15), (21) (:func:`gait_vectors_at`), each (R, N-1) [m]; ``lam`` (R,)."""
+    n, k = lam.shape[0], phases.shape[0]
+    S, C = np.empty((n, k)), np.empty((n, k))
+    for r in range(n):
+        for i in range(k):
+            S[r, i], C[r, i] = gait_vectors_at(lam[r], alpha, phases[i])
+    return S, C
+
+
+@njit
+def gait_reference(S, C, lam_dot, lam_ddot, phi_o, phi_o_dot, phi_o_ddot, phi_o_dddot):
+    """φ_ref (10) and its first three time derivatives (:func:`gait_reference_at`), each
+    (R, N-1); S, C (R, N-1), the others (R,)."""
+    n, k = S.shape
+    out = np.empty((4, n, k))
+    for r in range(n):
+        for i in range(k):
+            out[0, r, i], out[1, r, i], out[2, r, i], out[3, r, i] = gait_reference_at(
+                S[r, i], C[r, i], lam_dot[r], lam_ddot[r], phi_o[r], phi_o_dot[r],
+                phi_o_ddot[r], phi_o_dddot[r])
+    return out[0], out[1], out[2], out[3]

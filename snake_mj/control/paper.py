@@ -7,7 +7,11 @@ heading or speed control) for open-loop gait studies.
 
 Per control period ``dt`` the controller evaluates its laws on the current reduced state, then
 advances its internal states exactly under zero-order hold (λ̈ = u_λ held; the linear
-filters through their matrix exponentials; p_t,ref with v_t,ref held).
+filters through their matrix exponentials; p_t,ref with v_t,ref held). All of it is one
+compiled call, :func:`paper_step`, which calls the laws' own kernels (``*_at`` in gait,
+guidance, speed, formation, filters) robot by robot; its parameters are packed once
+(:meth:`PaperController.reset`) and its state lives in one preallocated (8, R) array. Its
+numba cache key includes the laws' sources (:func:`_law_sources`).
 
 Internal states, each (R,): λ [rad], λ̇ [rad/s], the φ_o filter (19), the δ2 derivative filter,
 p_t,ref [m] and, with ``guidance.reference_derivatives = "filter"``, the θ_ref filter.
@@ -15,17 +19,156 @@ p_t,ref [m] and, with ``guidance.reference_derivatives = "filter"``, the θ_ref 
 
 from __future__ import annotations
 
+import hashlib
+import math
+from pathlib import Path
+
 import numpy as np
 
+from snake_mj.core.compiled import njit, warm
 from snake_mj.core.config import Scenario
 from snake_mj.core.simplified_model import SimplifiedModel
 from snake_mj.core.interface import JointCommand, ReducedState
+from snake_mj.control import filters, formation, gait, guidance, speed
 from snake_mj.control.base import ControlOutput
-from snake_mj.control.filters import DirtyDerivative, SecondOrderReference
-from snake_mj.control.formation import FormationLaw
-from snake_mj.control.gait import gait_phases, gait_reference, gait_vectors
-from snake_mj.control.guidance import los_heading, static_compensator
-from snake_mj.control.speed import compensator_input, speed_terms
+from snake_mj.control.filters import (dirty_advance_at, dirty_coefficients, dirty_derivative_at,
+                                      reference_accel_at, reference_advance_at,
+                                      reference_coefficients, reference_jerk_at)
+from snake_mj.control.formation import FormationLaw, formation_reference_at
+from snake_mj.control.gait import (gait_phases, gait_reference, gait_reference_at,
+                                   gait_vectors, gait_vectors_at)
+from snake_mj.control.guidance import los_angle_at, los_heading_at, static_compensator_at
+from snake_mj.control.speed import compensator_input_at, speed_terms_at
+
+SIGNALS = ("theta_ref", "theta_ref_dot", "theta_los", "vt_ref", "vt_ref_dot", "pt_ref", "lambda",
+           "lambda_dot", "u_lambda", "phi_o", "phi_o_cmd", "delta1", "delta2", "z1", "z2")
+"""The float signals :func:`paper_step` writes, one row each of its (15, R) output."""
+FLAGS = ("vt_guard", "delta1_guard")
+"""The boolean signals, rows of its (2, R) output: the guards of (17) and (29) were active."""
+(THETA_REF, THETA_REF_DOT, THETA_LOS, VT_REF, VT_REF_DOT, PT_REF_S, LAMBDA, LAMBDA_DOT, U_LAMBDA,
+ PHI_O, PHI_O_CMD, DELTA1, DELTA2, Z1, Z2) = range(len(SIGNALS))
+STATES = ("lambda", "lambda_dot", "pt_ref", "phi_o", "phi_o_dot", "delta2_lag", "theta_ref",
+          "theta_ref_dot")
+"""Rows of the controller's (8, R) internal state."""
+LAM, LAM_DOT, PT_REF, PO_Y, PO_YD, D2_XF, TH_Y, TH_YD = range(len(STATES))
+PARAMS = ("dt", "eps", "look_ahead", "alpha", "lambda1", "lambda2", "n_links", "k_theta",
+          "vt_min", "m", "c_t", "c_p", "k_z0", "k_z1", "k_z2", "delta1_min", "v_d", "a",
+          "po_omega", "po_damping", "po_a00", "po_a01", "po_a10", "po_a11", "po_b0", "po_b1",
+          "d2_gain", "d2_decay", "th_omega", "th_damping", "th_a00", "th_a01", "th_a10",
+          "th_a11", "th_b0", "th_b1")
+"""Entries of the packed parameter vector of :func:`paper_step`."""
+(DT, EPS, LOOK_AHEAD, ALPHA, LAMBDA1, LAMBDA2, N_LINKS, K_THETA, VT_MIN, M, C_T, C_P, K_Z0, K_Z1,
+ K_Z2, DELTA1_MIN, V_D, A, PO_W, PO_Z, PO_A00, PO_A01, PO_A10, PO_A11, PO_B0, PO_B1, D2_GAIN,
+ D2_DECAY, TH_W, TH_Z, TH_A00, TH_A01, TH_A10, TH_A11, TH_B0, TH_B1) = range(len(PARAMS))
+_FIELDS = ("phi", "v_phi", "theta", "v_theta", "px", "py", "vt", "vn", "pt")
+
+
+def _law_sources() -> str:
+    """Digest of the law modules whose kernels :func:`paper_step` calls. numba's on-disk cache
+    checks only the file that defines a kernel, so an edited law would otherwise keep running
+    its old compiled copy inside paper_step; the digest is part of paper_step's cache key."""
+    digest = hashlib.sha256()
+    for module in (filters, formation, gait, guidance, speed):
+        digest.update(Path(module.__file__).read_bytes())
+    return digest.hexdigest()
+
+
+def _compile_step(law_sources: str):
+    """:func:`paper_step`, compiled (and cached) once per version of the laws' sources."""
+
+    @njit
+    def paper_step(first, filter_mode, p, A_Dbar, laplacian, offsets, y_path, phases,
+                   phi, v_phi, theta, v_theta, px, py, vt, vn, pt, vt_dot, vbar_n_dot,
+                   x, sig, flags, cmd):
+        """One control period of :class:`PaperController` for every robot.
+
+        Evaluates the laws on the reduced state (phi ... pt), writes the signals ``sig`` (15, R)
+        and ``flags`` (2, R) (:data:`SIGNALS`, :data:`FLAGS`) and the command ``cmd`` (4, R, N-1)
+        = (φ_ref, φ̇_ref, φ̈_ref, φ⃛_ref), then advances the state ``x`` (8, R) (:data:`STATES`)
+        in place by one period. ``first``: the δ2 and θ_ref filters start at their first input.
+        ``filter_mode``: θ̇_ref, θ̈_ref from the θ_ref filter; otherwise from (14) through
+        ``vt_dot`` = v̇_t and ``vbar_n_dot`` = d v̄_n/dt of the simplified model (R,).
+        """
+        law_sources  # noqa: B018 - a closure variable: part of the cache key
+        n, k = theta.shape[0], phases.shape[0]
+        dt, eps, look_ahead, alpha = p[DT], p[EPS], p[LOOK_AHEAD], p[ALPHA]
+        cos_t, sin_t, px_dot = np.empty(n), np.empty(n), np.empty(n)
+        for r in range(n):
+            cos_t[r], sin_t[r] = math.cos(theta[r]), math.sin(theta[r])
+            px_dot[r] = vt[r] * cos_t[r] - vn[r] * sin_t[r]
+        S, C, phi_ref = np.empty(k), np.empty(k), np.empty(k)
+        for r in range(n):
+            c, s = cos_t[r], sin_t[r]
+            # heading reference (14), θ̇_ref, θ̈_ref
+            e = py[r] + eps * s - y_path[r]                 # p̄_y - y_path
+            if filter_mode:
+                theta_los = los_angle_at(e, look_ahead)
+                if first:
+                    x[TH_Y, r], x[TH_YD, r] = theta_los, 0.0
+                theta_ref, theta_ref_dot = x[TH_Y, r], x[TH_YD, r]
+                theta_ref_ddot = reference_accel_at(theta_ref, theta_ref_dot, theta_los, p[TH_W],
+                                                    p[TH_Z])
+            else:       # differentiate p̄_y through the simplified model on the reduced state
+                vbar_n = vn[r] + eps * v_theta[r]
+                e_dot = vt[r] * s + vbar_n * c
+                e_ddot = (vt_dot[r] * s + vbar_n_dot[r] * c
+                          + v_theta[r] * (vt[r] * c - vbar_n * s))
+                theta_ref, theta_ref_dot, theta_ref_ddot = los_heading_at(e, e_dot, e_ddot,
+                                                                          look_ahead)
+                theta_los = theta_ref
+            # gait (10) at the current λ, static compensator (17), its filter (19)
+            lam, lam_dot = x[LAM, r], x[LAM_DOT, r]
+            S_sum = 0.0
+            for i in range(k):
+                S[i], C[i] = gait_vectors_at(lam, alpha, phases[i])
+                S_sum += S[i]
+            phi_o_cmd, vt_guard = static_compensator_at(
+                theta[r] - theta_ref, theta_ref_dot, theta_ref_ddot, vt[r], S_sum, p[LAMBDA1],
+                p[LAMBDA2], p[N_LINKS], p[K_THETA], p[VT_MIN])
+            phi_o, phi_o_dot = x[PO_Y, r], x[PO_YD, r]
+            phi_o_ddot = reference_accel_at(phi_o, phi_o_dot, phi_o_cmd, p[PO_W], p[PO_Z])
+            # formation (51), speed (24)-(30), compensator (35) with the dirty derivative of δ2
+            vt_ref, vt_ref_dot, _ = formation_reference_at(r, laplacian, offsets, p[V_D], p[A],
+                                                           px, px_dot)
+            for i in range(k):
+                phi_ref[i] = S[i] + phi_o
+            pt_ref = x[PT_REF, r]
+            pt_err, vt_err, z1, delta1, delta2, delta1_guard = speed_terms_at(
+                phi_ref, C, A_Dbar, pt[r], pt_ref, vt[r], vn[r], vt_ref, vt_ref_dot, phi_o_dot,
+                p[M], p[N_LINKS], p[C_T], p[C_P], p[K_Z0], p[K_Z1], p[DELTA1_MIN])
+            if first:
+                x[D2_XF, r] = delta2
+            delta2_dot = dirty_derivative_at(delta2, x[D2_XF, r], p[D2_GAIN])
+            u_lam, z2 = compensator_input_at(z1, delta1, lam_dot, delta2, delta2_dot, p[K_Z2])
+            # the command: φ_ref (10) and its derivatives
+            phi_o_dddot = reference_jerk_at(phi_o_dot, phi_o_ddot, p[PO_W], p[PO_Z])
+            for i in range(k):
+                cmd[0, r, i], cmd[1, r, i], cmd[2, r, i], cmd[3, r, i] = gait_reference_at(
+                    S[i], C[i], lam_dot, u_lam, phi_o, phi_o_dot, phi_o_ddot, phi_o_dddot)
+            sig[THETA_REF, r], sig[THETA_REF_DOT, r], sig[THETA_LOS, r] = \
+                theta_ref, theta_ref_dot, theta_los
+            sig[VT_REF, r], sig[VT_REF_DOT, r], sig[PT_REF_S, r] = vt_ref, vt_ref_dot, pt_ref
+            sig[LAMBDA, r], sig[LAMBDA_DOT, r], sig[U_LAMBDA, r] = lam, lam_dot, u_lam
+            sig[PHI_O, r], sig[PHI_O_CMD, r] = phi_o, phi_o_cmd
+            sig[DELTA1, r], sig[DELTA2, r], sig[Z1, r], sig[Z2, r] = delta1, delta2, z1, z2
+            flags[0, r], flags[1, r] = vt_guard, delta1_guard
+            # advance the internal states over one period, inputs held
+            x[LAM, r] = lam + lam_dot * dt + 0.5 * u_lam * dt * dt
+            x[LAM_DOT, r] = lam_dot + u_lam * dt
+            x[PT_REF, r] = pt_ref + vt_ref * dt
+            x[PO_Y, r], x[PO_YD, r] = reference_advance_at(
+                phi_o, phi_o_dot, phi_o_cmd, p[PO_A00], p[PO_A01], p[PO_A10], p[PO_A11], p[PO_B0],
+                p[PO_B1])
+            x[D2_XF, r] = dirty_advance_at(delta2, x[D2_XF, r], p[D2_DECAY])
+            if filter_mode:
+                x[TH_Y, r], x[TH_YD, r] = reference_advance_at(
+                    theta_ref, theta_ref_dot, theta_los, p[TH_A00], p[TH_A01], p[TH_A10],
+                    p[TH_A11], p[TH_B0], p[TH_B1])
+
+    return paper_step
+
+
+paper_step = _compile_step(_law_sources())
 
 
 class PaperController:
@@ -34,8 +177,6 @@ class PaperController:
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
         self.model = SimplifiedModel.from_config(scenario.robot)
-        self._A_Dbar = self.model.A_Dbar
-        n_robots = scenario.n_robots
         self.dt = scenario.simulation.dt
         self._phases = gait_phases(scenario.robot.n_links - 1, scenario.gait.phase_shift)
         robots = scenario.formation.robots
@@ -43,107 +184,82 @@ class PaperController:
         self.formation = FormationLaw(scenario.formation.gamma_matrix(),
                                       [rb.offset_x for rb in robots],
                                       scenario.formation.v_d, scenario.formation.a)
-        flt = scenario.filter
-        self.phi_o_filter = SecondOrderReference(flt.omega_n, flt.damping, self.dt, n_robots)
-        self.delta2_filter = DirtyDerivative(flt.delta2_tau, self.dt, n_robots)
-        self.theta_filter = (SecondOrderReference(scenario.guidance.derivative_filter_omega, 1.0,
-                                                  self.dt, n_robots)
-                             if scenario.guidance.reference_derivatives == "filter" else None)
-        self.lam = np.zeros(n_robots)
-        self.lam_dot = np.zeros(n_robots)
-        self.pt_ref = np.zeros(n_robots)
+        self._filter_mode = scenario.guidance.reference_derivatives == "filter"
+        self._k_p, self._k_d = float(scenario.gains.k_p), float(scenario.gains.k_d)
+        self._x = np.zeros((len(STATES), scenario.n_robots))
+        self._pack()
         self._first = True
+
+    def _pack(self) -> None:
+        """The parameter vector and matrices of :func:`paper_step`, from the scenario, the
+        model and :attr:`formation` (read at every reset)."""
+        sc, mdl, flt, g = self.scenario, self.model, self.scenario.filter, self.scenario.gains
+        law = self.formation
+        values = dict(
+            dt=self.dt, eps=mdl.eps, look_ahead=sc.guidance.look_ahead, alpha=sc.gait.amplitude,
+            lambda1=mdl.lambda1, lambda2=mdl.lambda2, n_links=mdl.n, k_theta=g.k_theta,
+            vt_min=sc.guidance.vt_min, m=mdl.m, c_t=mdl.c_t, c_p=mdl.c_p, k_z0=g.k_z0,
+            k_z1=g.k_z1, k_z2=g.k_z2, delta1_min=flt.delta1_min, v_d=law.v_d, a=law.a,
+            po_omega=flt.omega_n, po_damping=flt.damping,
+            th_omega=sc.guidance.derivative_filter_omega, th_damping=1.0)
+        po = reference_coefficients(flt.omega_n, flt.damping, self.dt)
+        th = (reference_coefficients(sc.guidance.derivative_filter_omega, 1.0, self.dt)
+              if self._filter_mode else (0.0,) * 6)
+        for prefix, coef in (("po", po), ("th", th)):
+            values.update(zip((f"{prefix}_{c}" for c in ("a00", "a01", "a10", "a11", "b0", "b1")),
+                              coef))
+        values["d2_gain"], values["d2_decay"] = dirty_coefficients(flt.delta2_tau, self.dt)
+        self._p = np.array([float(values[name]) for name in PARAMS])
+        self._A_Dbar = np.ascontiguousarray(mdl.A_Dbar, dtype=float)
+        self._laplacian = np.ascontiguousarray(law.laplacian, dtype=float)
+        self._offsets = np.ascontiguousarray(law.offsets, dtype=float)
+        self._y_path = np.ascontiguousarray(self.y_path, dtype=float)
+        self._phases_c = np.ascontiguousarray(self._phases, dtype=float)
+        self._none = np.zeros(len(self._y_path))
 
     def reset(self, state: ReducedState) -> None:
         """All compensator states zero (section 8: "all the other states were set to zero")."""
-        n = state.n_robots
-        self.lam = np.zeros(n)
-        self.lam_dot = np.zeros(n)
-        self.pt_ref = np.array(state.pt, dtype=float)
-        self.phi_o_filter.reset(np.zeros(n))
+        self._pack()
+        self._x = np.zeros((len(STATES), state.n_robots))
+        self._x[PT_REF] = state.pt
         self._first = True  # δ2 and θ_ref filters start at their first input
+        # compile (or load from the cache) for this plant's array layouts, timed once per process
+        layout = "".join("C" if getattr(state, f).flags.c_contiguous else "A" for f in _FIELDS)
+        warm(f"control.paper_step[{layout}]", lambda: self._outputs(state, self._x.copy()))
 
-    # -- the laws, evaluated on one reduced state ---------------------------------------------
-
-    def _heading_reference(self, state: ReducedState, c: np.ndarray, s: np.ndarray):
-        """θ_ref, θ̇_ref, θ̈_ref from (14) and p̄_y (R,) with the configured derivative source.
-        ``c``, ``s``: cos θ and sin θ."""
+    def _model_rates(self, state: ReducedState) -> tuple[np.ndarray, np.ndarray]:
+        """(v̇_t, d v̄_n/dt) of the simplified model (8), (9) on the reduced state."""
         mdl = self.model
-        eps = mdl.eps
-        e = state.py + eps * s - self.y_path          # p̄_y - y_path
-        vbar_n = state.vn + eps * state.v_theta
-        if self.theta_filter is None:
-            # "model": differentiate p̄_y through the simplified model on the reduced state.
-            e_dot = state.vt * s + vbar_n * c
-            vt_dot = mdl.tangential_accel(state.vt, state.vn, state.phi.sum(-1),
-                                          mdl.coupling(state.phi, state.v_phi))
-            vbar_n_dot = mdl.vbar_n_rate(state.v_theta, vbar_n)
-            e_ddot = vt_dot * s + vbar_n_dot * c + state.v_theta * (state.vt * c - vbar_n * s)
-            theta_ref, theta_ref_dot, theta_ref_ddot = los_heading(
-                e, e_dot, e_ddot, self.scenario.guidance.look_ahead)
-            raw = theta_ref
+        vt_dot = mdl.tangential_accel(state.vt, state.vn, state.phi.sum(-1),
+                                      mdl.coupling(state.phi, state.v_phi))
+        vbar_n = state.vn + mdl.eps * state.v_theta
+        return (np.ascontiguousarray(vt_dot, dtype=float),
+                np.ascontiguousarray(mdl.vbar_n_rate(state.v_theta, vbar_n), dtype=float))
+
+    def _outputs(self, state: ReducedState, x: np.ndarray):
+        """(signals (15, R), flags (2, R), command (4, R, N-1)) of one :func:`paper_step` on
+        ``state`` that advances ``x``."""
+        n, k = state.phi.shape
+        sig = np.empty((len(SIGNALS), n))
+        flags = np.empty((len(FLAGS), n), dtype=np.bool_)
+        cmd = np.empty((4, n, k))
+        if self._filter_mode:
+            vt_dot = vbar_n_dot = self._none
         else:
-            raw = -np.arctan(e / self.scenario.guidance.look_ahead)
-            if self._first:
-                self.theta_filter.reset(raw)
-            theta_ref = self.theta_filter.y
-            theta_ref_dot = self.theta_filter.y_dot
-            theta_ref_ddot = self.theta_filter.accel(raw)
-        return raw, theta_ref, theta_ref_dot, theta_ref_ddot, e
+            vt_dot, vbar_n_dot = self._model_rates(state)
+        paper_step(self._first, self._filter_mode, self._p, self._A_Dbar, self._laplacian,
+                   self._offsets, self._y_path, self._phases_c, state.phi, state.v_phi,
+                   state.theta, state.v_theta, state.px, state.py, state.vt, state.vn, state.pt,
+                   vt_dot, vbar_n_dot, x, sig, flags, cmd)
+        return sig, flags, cmd
 
     def step(self, t: float, state: ReducedState) -> ControlOutput:
-        sc, mdl = self.scenario, self.model
-        g = sc.gains
-        c, s = np.cos(state.theta), np.sin(state.theta)
-        theta_los, theta_ref, theta_ref_dot, theta_ref_ddot, e = self._heading_reference(state, c, s)
-        theta_err = state.theta - theta_ref
-
-        S, C = gait_vectors(self.lam, sc.gait.amplitude, self._phases)
-        phi_o_cmd, vt_guarded = static_compensator(
-            theta_err, theta_ref_dot, theta_ref_ddot, state.vt, S.sum(-1),
-            lambda1=mdl.lambda1, lambda2=mdl.lambda2, n_links=mdl.n, k_theta=g.k_theta,
-            vt_min=sc.guidance.vt_min)
-        flt = self.phi_o_filter
-        phi_o, phi_o_dot, phi_o_ddot = flt.y, flt.y_dot, flt.accel(phi_o_cmd)
-
-        px_dot = state.vt * c - state.vn * s
-        vt_ref, vt_ref_dot, sync_err = self.formation.reference(state.px, px_dot)
-
-        phi_ref_now = S + phi_o[:, None]
-        terms = speed_terms(pt=state.pt, pt_ref=self.pt_ref, vt=state.vt, vn=state.vn,
-                            vt_ref=vt_ref, vt_ref_dot=vt_ref_dot, phi_ref=phi_ref_now, C=C,
-                            phi_o_dot=phi_o_dot, A_Dbar=self._A_Dbar, m=mdl.m, n_links=mdl.n,
-                            c_t=mdl.c_t, c_p=mdl.c_p, k_z0=g.k_z0, k_z1=g.k_z1,
-                            delta1_min=sc.filter.delta1_min)
-        if self._first:
-            self.delta2_filter.reset(terms.delta2)
-            self._first = False
-        delta2_dot = self.delta2_filter.derivative(terms.delta2)
-        u_lam, z2 = compensator_input(terms.z1, terms.delta1, self.lam_dot, terms.delta2,
-                                      delta2_dot, g.k_z2)
-
-        refs = gait_reference(S, C, self.lam_dot, u_lam, phi_o, phi_o_dot, phi_o_ddot,
-                              flt.jerk(phi_o_ddot))
-        signals = {
-            "theta_ref": theta_ref, "theta_ref_dot": theta_ref_dot, "theta_los": theta_los,
-            "vt_ref": vt_ref, "vt_ref_dot": vt_ref_dot, "pt_ref": self.pt_ref,
-            "lambda": self.lam, "lambda_dot": self.lam_dot, "u_lambda": u_lam,
-            "phi_o": phi_o, "phi_o_cmd": phi_o_cmd, "delta1": terms.delta1,
-            "delta2": terms.delta2, "z1": terms.z1, "z2": z2,
-            "vt_guard": vt_guarded, "delta1_guard": terms.guarded,
-        }
-
-        # Advance the internal states over one period, inputs held (new arrays: the ones
-        # returned in ``signals`` above stay valid).
-        dt = self.dt
-        self.lam = self.lam + self.lam_dot * dt + 0.5 * u_lam * dt * dt
-        self.lam_dot = self.lam_dot + u_lam * dt
-        self.pt_ref = self.pt_ref + vt_ref * dt
-        flt.advance(phi_o_cmd)
-        self.delta2_filter.advance(terms.delta2)
-        if self.theta_filter is not None:
-            self.theta_filter.advance(theta_los)
-        return ControlOutput(JointCommand(*refs, g.k_p, g.k_d), signals)
+        sig, flags, cmd = self._outputs(state, self._x)
+        self._first = False
+        signals = dict(zip(SIGNALS, sig))
+        signals["vt_guard"], signals["delta1_guard"] = flags
+        return ControlOutput(JointCommand(cmd[0], cmd[1], cmd[2], cmd[3], self._k_p, self._k_d),
+                             signals)
 
 
 class OpenLoopGait:
@@ -157,7 +273,8 @@ class OpenLoopGait:
     def __init__(self, scenario: Scenario, *, omega: float, phi_o: float = 0.0):
         self.scenario = scenario
         self.omega = float(omega)
-        self._phases = gait_phases(scenario.robot.n_links - 1, scenario.gait.phase_shift)
+        self._phases = np.ascontiguousarray(
+            gait_phases(scenario.robot.n_links - 1, scenario.gait.phase_shift), dtype=float)
         self._zero = np.zeros(scenario.n_robots)
         self._phi_o = np.full(scenario.n_robots, float(phi_o))
 
@@ -168,7 +285,7 @@ class OpenLoopGait:
         sc = self.scenario
         lam = np.full(state.n_robots, self.omega * t)
         lam_dot = np.full(state.n_robots, self.omega)
-        S, C = gait_vectors(lam, sc.gait.amplitude, self._phases)
+        S, C = gait_vectors(lam, float(sc.gait.amplitude), self._phases)
         zero, phi_o = self._zero, self._phi_o
         refs = gait_reference(S, C, lam_dot, zero, phi_o, zero, zero, zero)
         return ControlOutput(JointCommand(*refs, sc.gains.k_p, sc.gains.k_d),
