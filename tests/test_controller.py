@@ -325,17 +325,37 @@ def test_compiled_period_is_the_laws_assembled(paper_formation, mode):
     assert np.abs(out.signals["lambda_dot"]).min() > 1.0      # the loop did move
 
 
+def test_mismatched_lengths_raise_instead_of_reading_past_an_array(paper_single):
+    """Compiled loops do not check bounds: the wrappers refuse arrays of different lengths
+    (as the numpy laws' broadcasting did) rather than read or write past one."""
+    one, two = np.zeros(1), np.zeros(2)
+    with pytest.raises(ValueError):
+        los_heading(two, one, np.zeros(3), 2.0)
+    with pytest.raises(ValueError):
+        compensator_input(two, two, np.zeros(3), two, two, 0.1)
+    S, C = gait_vectors(two, 0.045, gait_phases(9, 0.7))
+    with pytest.raises(ValueError):
+        gait_reference(S, C, np.zeros(3), two, two, two, two, two)
+    with pytest.raises(ValueError):
+        FormationLaw(np.ones((3, 3)) - np.eye(3), [0.0, 1.0, 0.0], 0.2, 0.1).reference(two, two)
+    ctl = PaperController(paper_single)                  # one robot, 9 joints
+    with pytest.raises(ValueError, match="2 robots"):
+        ctl.step(0.0, _state(n_robots=2))
+    with pytest.raises(ValueError, match="5 joints"):
+        ctl.step(0.0, _state(k=5))
+
+
 def test_the_laws_are_the_compiled_kernels():
     """With numba, every law the tests above call runs as the compiled kernel the controller
     uses (no Python copy beside it); without numba, the same functions run as Python."""
     from snake_mj.control import filters, formation, gait, guidance, paper, speed
     from snake_mj.core import compiled
 
-    kernels = [gait.gait_vectors_at, gait.gait_reference_at, gait.gait_vectors,
-               gait.gait_reference, guidance.los_angle_at, guidance.los_heading_at,
-               guidance.static_compensator_at, guidance.los_heading,
+    kernels = [gait.gait_vectors_at, gait.gait_reference_at, gait._gait_vectors,
+               gait._gait_reference, guidance.los_angle_at, guidance.los_heading_at,
+               guidance.static_compensator_at, guidance._los_heading,
                guidance._static_compensator, speed.speed_terms_at, speed.compensator_input_at,
-               speed._speed_terms, speed.compensator_input, formation.g_at, formation.g_prime_at,
+               speed._speed_terms, speed._compensator_input, formation.g_at, formation.g_prime_at,
                formation.sync_error_at, formation.formation_reference_at, formation._reference,
                formation._g, filters.reference_accel_at, filters.reference_jerk_at,
                filters.reference_advance_at, filters.dirty_derivative_at,

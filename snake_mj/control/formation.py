@@ -76,8 +76,12 @@ def _g(x, a, derivative):
     return out
 
 
-def _flat(x) -> np.ndarray:
-    return np.ascontiguousarray(x, dtype=float).reshape(-1)
+def _flat(x, n: int | None = None) -> np.ndarray:
+    """``x`` as a contiguous float vector, of length ``n`` when given (else ValueError)."""
+    out = np.ascontiguousarray(x, dtype=float).reshape(-1)
+    if n is not None and out.shape[0] != n:
+        raise ValueError(f"expected {n} robots, got an array of shape {np.shape(x)}")
+    return out
 
 
 class FormationLaw:
@@ -89,10 +93,13 @@ class FormationLaw:
         self.v_d, self.a = float(v_d), float(a)
         # Γ of (55): the graph Laplacian. Σ_i γ_ji (x_j - x_i) = (Γ x)_j
         self.laplacian = np.diag(self.gamma.sum(1)) - self.gamma
+        if self.laplacian.shape != (len(self.offsets),) * 2:
+            raise ValueError(f"gamma {self.gamma.shape} and offsets {self.offsets.shape}: "
+                             "one row of gamma per robot")
 
     def sync_error(self, px: np.ndarray) -> np.ndarray:
         """Argument of g in (51) for every robot, (R,) [m]: Σ_i γ_ji ((p_x^j - p_x^i) - d_ji)."""
-        return _sync_error(self.laplacian, self.offsets, _flat(px))
+        return _sync_error(self.laplacian, self.offsets, _flat(px, len(self.offsets)))
 
     def g(self, x):
         x = np.asarray(x, dtype=float)
@@ -105,5 +112,7 @@ class FormationLaw:
     def reference(self, px: np.ndarray, px_dot: np.ndarray):
         """(v_t,ref, v̇_t,ref, sync_err), each (R,). v̇_t,ref differentiates (51) through
         ṗ_x (from the reduced state)."""
-        out = _reference(self.laplacian, self.offsets, self.v_d, self.a, _flat(px), _flat(px_dot))
+        n = len(self.offsets)
+        out = _reference(self.laplacian, self.offsets, self.v_d, self.a, _flat(px, n),
+                         _flat(px_dot, n))
         return out[0], out[1], out[2]

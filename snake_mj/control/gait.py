@@ -47,8 +47,7 @@ def gait_reference_at(s, c, lam_dot, lam_ddot, phi_o, phi_o_dot, phi_o_ddot, phi
 
 
 @njit
-def gait_vectors(lam, alpha, phases):
-    """S and C of (15), (21) (:func:`gait_vectors_at`), each (R, N-1) [m]; ``lam`` (R,)."""
+def _gait_vectors(lam, alpha, phases):
     n, k = lam.shape[0], phases.shape[0]
     S, C = np.empty((n, k)), np.empty((n, k))
     for r in range(n):
@@ -58,9 +57,7 @@ def gait_vectors(lam, alpha, phases):
 
 
 @njit
-def gait_reference(S, C, lam_dot, lam_ddot, phi_o, phi_o_dot, phi_o_ddot, phi_o_dddot):
-    """φ_ref (10) and its first three time derivatives (:func:`gait_reference_at`), each
-    (R, N-1); S, C (R, N-1), the others (R,)."""
+def _gait_reference(S, C, lam_dot, lam_ddot, phi_o, phi_o_dot, phi_o_ddot, phi_o_dddot):
     n, k = S.shape
     out = np.empty((4, n, k))
     for r in range(n):
@@ -69,3 +66,23 @@ def gait_reference(S, C, lam_dot, lam_ddot, phi_o, phi_o_dot, phi_o_ddot, phi_o_
                 S[r, i], C[r, i], lam_dot[r], lam_ddot[r], phi_o[r], phi_o_dot[r],
                 phi_o_ddot[r], phi_o_dddot[r])
     return out[0], out[1], out[2], out[3]
+
+
+def _rows(n: int, *xs) -> list[np.ndarray]:
+    """Each of ``xs`` as a contiguous float (n,) array (broadcast; a wrong length raises)."""
+    return [np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), (n,))) for x in xs]
+
+
+def gait_vectors(lam, alpha: float, phases):
+    """S and C of (15), (21) (:func:`gait_vectors_at`), each (R, N-1) [m]; ``lam`` (R,)."""
+    lam, phases = np.asarray(lam, dtype=float), np.asarray(phases, dtype=float)
+    return _gait_vectors(*_rows(lam.size, lam), float(alpha), *_rows(phases.size, phases))
+
+
+def gait_reference(S, C, lam_dot, lam_ddot, phi_o, phi_o_dot, phi_o_ddot, phi_o_dddot):
+    """φ_ref (10) and its first three time derivatives (:func:`gait_reference_at`), each
+    (R, N-1); S, C (R, N-1), the others (R,)."""
+    S, C = (np.ascontiguousarray(a) for a in np.broadcast_arrays(np.asarray(S, dtype=float),
+                                                                 np.asarray(C, dtype=float)))
+    return _gait_reference(S, C, *_rows(S.shape[0], lam_dot, lam_ddot, phi_o, phi_o_dot,
+                                        phi_o_ddot, phi_o_dddot))

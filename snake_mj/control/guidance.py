@@ -44,12 +44,7 @@ def static_compensator_at(theta_err, theta_ref_dot, theta_ref_ddot, vt, S_sum,
 
 
 @njit
-def los_heading(e, e_dot, e_ddot, look_ahead):
-    """θ_ref = -atan(e/Δ) (14) and its first two time derivatives (:func:`los_heading_at`).
-
-    With q = Δ² + e²:  θ̇_ref = -Δ ė / q,  θ̈_ref = -Δ ë / q + 2 Δ e ė² / q².
-    Returns (θ_ref, θ̇_ref, θ̈_ref), each (R,) [rad, rad/s, rad/s²].
-    """
+def _los_heading(e, e_dot, e_ddot, look_ahead):
     n = e.shape[0]
     th, thd, thdd = np.empty(n), np.empty(n), np.empty(n)
     for r in range(n):
@@ -69,6 +64,21 @@ def _static_compensator(theta_err, theta_ref_dot, theta_ref_ddot, vt, S_sum,
     return phi_o, guarded
 
 
+def _robots(*xs) -> list[np.ndarray]:
+    """The arrays ``xs`` broadcast to one (R,) shape, contiguous floats (a mismatch raises)."""
+    return [np.ascontiguousarray(a) for a in np.broadcast_arrays(
+        *(np.asarray(x, dtype=float).reshape(-1) for x in xs))]
+
+
+def los_heading(e, e_dot, e_ddot, look_ahead: float):
+    """θ_ref = -atan(e/Δ) (14) and its first two time derivatives (:func:`los_heading_at`).
+
+    With q = Δ² + e²:  θ̇_ref = -Δ ė / q,  θ̈_ref = -Δ ë / q + 2 Δ e ė² / q².
+    Returns (θ_ref, θ̇_ref, θ̈_ref), each (R,) [rad, rad/s, rad/s²].
+    """
+    return _los_heading(*_robots(e, e_dot, e_ddot), float(look_ahead))
+
+
 def static_compensator(theta_err, theta_ref_dot, theta_ref_ddot, vt, S_sum, *,
                        lambda1: float, lambda2: float, n_links: int, k_theta: float,
                        vt_min: float):
@@ -83,7 +93,6 @@ def static_compensator(theta_err, theta_ref_dot, theta_ref_ddot, vt, S_sum, *,
     stays finite and keeps the sign of a forward-moving snake. Returns (φ_o, guarded) where
     ``guarded`` is a boolean (R,) telling when the guard was active.
     """
-    arrays = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in
-                                   (theta_err, theta_ref_dot, theta_ref_ddot, vt, S_sum)))
-    return _static_compensator(*(np.ascontiguousarray(a) for a in arrays), float(lambda1),
-                               float(lambda2), float(n_links), float(k_theta), float(vt_min))
+    return _static_compensator(*_robots(theta_err, theta_ref_dot, theta_ref_ddot, vt, S_sum),
+                               float(lambda1), float(lambda2), float(n_links), float(k_theta),
+                               float(vt_min))

@@ -199,15 +199,15 @@ class PaperController:
             dt=self.dt, eps=mdl.eps, look_ahead=sc.guidance.look_ahead, alpha=sc.gait.amplitude,
             lambda1=mdl.lambda1, lambda2=mdl.lambda2, n_links=mdl.n, k_theta=g.k_theta,
             vt_min=sc.guidance.vt_min, m=mdl.m, c_t=mdl.c_t, c_p=mdl.c_p, k_z0=g.k_z0,
-            k_z1=g.k_z1, k_z2=g.k_z2, delta1_min=flt.delta1_min, v_d=law.v_d, a=law.a,
-            po_omega=flt.omega_n, po_damping=flt.damping,
-            th_omega=sc.guidance.derivative_filter_omega, th_damping=1.0)
-        po = reference_coefficients(flt.omega_n, flt.damping, self.dt)
-        th = (reference_coefficients(sc.guidance.derivative_filter_omega, 1.0, self.dt)
-              if self._filter_mode else (0.0,) * 6)
-        for prefix, coef in (("po", po), ("th", th)):
+            k_z1=g.k_z1, k_z2=g.k_z2, delta1_min=flt.delta1_min, v_d=law.v_d, a=law.a)
+        # the reference filters (19) of φ_o and θ_ref: (ω_n, ψ) and their ZOH coefficients
+        th_omega = sc.guidance.derivative_filter_omega
+        for prefix, omega, damping in (("po", flt.omega_n, flt.damping), ("th", th_omega, 1.0)):
+            coef = reference_coefficients(omega, damping, self.dt)
+            values.update({f"{prefix}_omega": omega, f"{prefix}_damping": damping})
             values.update(zip((f"{prefix}_{c}" for c in ("a00", "a01", "a10", "a11", "b0", "b1")),
                               coef))
+        # the dirty derivative of δ2 in (35)
         values["d2_gain"], values["d2_decay"] = dirty_coefficients(flt.delta2_tau, self.dt)
         self._p = np.array([float(values[name]) for name in PARAMS])
         self._A_Dbar = np.ascontiguousarray(mdl.A_Dbar, dtype=float)
@@ -240,6 +240,9 @@ class PaperController:
         """(signals (15, R), flags (2, R), command (4, R, N-1)) of one :func:`paper_step` on
         ``state`` that advances ``x``."""
         n, k = state.phi.shape
+        if n != self._y_path.shape[0] or k != self._phases_c.shape[0]:
+            raise ValueError(f"state for {n} robots with {k} joints; the scenario has "
+                             f"{self._y_path.shape[0]} robots with {self._phases_c.shape[0]}")
         sig = np.empty((len(SIGNALS), n))
         flags = np.empty((len(FLAGS), n), dtype=np.bool_)
         cmd = np.empty((4, n, k))

@@ -109,12 +109,18 @@ def speed_terms(*, pt, pt_ref, vt, vn, vt_ref, vt_ref_dot, phi_ref, C, phi_o_dot
 
 
 @njit
-def compensator_input(z1, delta1, lam_dot, delta2, delta2_dot, k_z2):
-    """u_λ of (35): -z1 δ1 + δ̇2 - k_z2 z2 with z2 = λ̇ - δ2. Returns (u_λ, z2) [rad/s²],
-    each (R,) (:func:`compensator_input_at`)."""
+def _compensator_input(z1, delta1, lam_dot, delta2, delta2_dot, k_z2):
     n = z1.shape[0]
     u, z2 = np.empty(n), np.empty(n)
     for r in range(n):
         u[r], z2[r] = compensator_input_at(z1[r], delta1[r], lam_dot[r], delta2[r],
                                            delta2_dot[r], k_z2)
     return u, z2
+
+
+def compensator_input(z1, delta1, lam_dot, delta2, delta2_dot, k_z2: float):
+    """u_λ of (35): -z1 δ1 + δ̇2 - k_z2 z2 with z2 = λ̇ - δ2. Returns (u_λ, z2) [rad/s²],
+    each (R,) (:func:`compensator_input_at`)."""
+    arrays = np.broadcast_arrays(*(np.asarray(x, dtype=float).reshape(-1)
+                                   for x in (z1, delta1, lam_dot, delta2, delta2_dot)))
+    return _compensator_input(*(np.ascontiguousarray(a) for a in arrays), float(k_z2))
