@@ -10,8 +10,7 @@ advances its internal states exactly under zero-order hold (λ̈ = u_λ held; th
 filters through their matrix exponentials; p_t,ref with v_t,ref held). All of it is one
 compiled call, :func:`paper_step`, which calls the laws' own kernels (``*_at`` in gait,
 guidance, speed, formation, filters) robot by robot; its parameters are packed once
-(:meth:`PaperController.reset`) and its state lives in one preallocated (8, R) array. Its
-numba cache key includes the laws' sources (:func:`_law_sources`).
+(:meth:`PaperController.reset`) and its state lives in one preallocated (8, R) array.
 
 Internal states, each (R,): λ [rad], λ̇ [rad/s], the φ_o filter (19), the δ2 derivative filter,
 p_t,ref [m] and, with ``guidance.reference_derivatives = "filter"``, the θ_ref filter.
@@ -19,9 +18,7 @@ p_t,ref [m] and, with ``guidance.reference_derivatives = "filter"``, the θ_ref 
 
 from __future__ import annotations
 
-import hashlib
 import math
-from pathlib import Path
 
 import numpy as np
 
@@ -29,7 +26,6 @@ from snake_mj.core.compiled import njit, warm
 from snake_mj.core.config import Scenario
 from snake_mj.core.simplified_model import SimplifiedModel
 from snake_mj.core.interface import JointCommand, ReducedState
-from snake_mj.control import filters, formation, gait, guidance, speed
 from snake_mj.control.base import ControlOutput
 from snake_mj.control.filters import (dirty_advance_at, dirty_coefficients, dirty_derivative_at,
                                       reference_accel_at, reference_advance_at,
@@ -63,112 +59,93 @@ PARAMS = ("dt", "eps", "look_ahead", "alpha", "lambda1", "lambda2", "n_links", "
 _FIELDS = ("phi", "v_phi", "theta", "v_theta", "px", "py", "vt", "vn", "pt")
 
 
-def _law_sources() -> str:
-    """Digest of the law modules whose kernels :func:`paper_step` calls. numba's on-disk cache
-    checks only the file that defines a kernel, so an edited law would otherwise keep running
-    its old compiled copy inside paper_step; the digest is part of paper_step's cache key."""
-    digest = hashlib.sha256()
-    for module in (filters, formation, gait, guidance, speed):
-        digest.update(Path(module.__file__).read_bytes())
-    return digest.hexdigest()
+@njit
+def paper_step(first, filter_mode, p, A_Dbar, laplacian, offsets, y_path, phases,
+               phi, v_phi, theta, v_theta, px, py, vt, vn, pt, vt_dot, vbar_n_dot,
+               x, sig, flags, cmd):
+    """One control period of :class:`PaperController` for every robot.
 
-
-def _compile_step(law_sources: str):
-    """:func:`paper_step`, compiled (and cached) once per version of the laws' sources."""
-
-    @njit
-    def paper_step(first, filter_mode, p, A_Dbar, laplacian, offsets, y_path, phases,
-                   phi, v_phi, theta, v_theta, px, py, vt, vn, pt, vt_dot, vbar_n_dot,
-                   x, sig, flags, cmd):
-        """One control period of :class:`PaperController` for every robot.
-
-        Evaluates the laws on the reduced state (phi ... pt), writes the signals ``sig`` (15, R)
-        and ``flags`` (2, R) (:data:`SIGNALS`, :data:`FLAGS`) and the command ``cmd`` (4, R, N-1)
-        = (φ_ref, φ̇_ref, φ̈_ref, φ⃛_ref), then advances the state ``x`` (8, R) (:data:`STATES`)
-        in place by one period. ``first``: the δ2 and θ_ref filters start at their first input.
-        ``filter_mode``: θ̇_ref, θ̈_ref from the θ_ref filter; otherwise from (14) through
-        ``vt_dot`` = v̇_t and ``vbar_n_dot`` = d v̄_n/dt of the simplified model (R,).
-        """
-        law_sources  # noqa: B018 - a closure variable: part of the cache key
-        n, k = theta.shape[0], phases.shape[0]
-        dt, eps, look_ahead, alpha = p[DT], p[EPS], p[LOOK_AHEAD], p[ALPHA]
-        cos_t, sin_t, px_dot = np.empty(n), np.empty(n), np.empty(n)
-        for r in range(n):
-            cos_t[r], sin_t[r] = math.cos(theta[r]), math.sin(theta[r])
-            px_dot[r] = vt[r] * cos_t[r] - vn[r] * sin_t[r]
-        S, C, phi_ref = np.empty(k), np.empty(k), np.empty(k)
-        for r in range(n):
-            c, s = cos_t[r], sin_t[r]
-            # heading reference (14), θ̇_ref, θ̈_ref
-            e = py[r] + eps * s - y_path[r]                 # p̄_y - y_path
-            if filter_mode:
-                theta_los = los_angle_at(e, look_ahead)
-                if first:
-                    x[TH_Y, r], x[TH_YD, r] = theta_los, 0.0
-                theta_ref, theta_ref_dot = x[TH_Y, r], x[TH_YD, r]
-                theta_ref_ddot = reference_accel_at(theta_ref, theta_ref_dot, theta_los, p[TH_W],
-                                                    p[TH_Z])
-            else:       # differentiate p̄_y through the simplified model on the reduced state
-                vbar_n = vn[r] + eps * v_theta[r]
-                e_dot = vt[r] * s + vbar_n * c
-                e_ddot = (vt_dot[r] * s + vbar_n_dot[r] * c
-                          + v_theta[r] * (vt[r] * c - vbar_n * s))
-                theta_ref, theta_ref_dot, theta_ref_ddot = los_heading_at(e, e_dot, e_ddot,
-                                                                          look_ahead)
-                theta_los = theta_ref
-            # gait (10) at the current λ, static compensator (17), its filter (19)
-            lam, lam_dot = x[LAM, r], x[LAM_DOT, r]
-            S_sum = 0.0
-            for i in range(k):
-                S[i], C[i] = gait_vectors_at(lam, alpha, phases[i])
-                S_sum += S[i]
-            phi_o_cmd, vt_guard = static_compensator_at(
-                theta[r] - theta_ref, theta_ref_dot, theta_ref_ddot, vt[r], S_sum, p[LAMBDA1],
-                p[LAMBDA2], p[N_LINKS], p[K_THETA], p[VT_MIN])
-            phi_o, phi_o_dot = x[PO_Y, r], x[PO_YD, r]
-            phi_o_ddot = reference_accel_at(phi_o, phi_o_dot, phi_o_cmd, p[PO_W], p[PO_Z])
-            # formation (51), speed (24)-(30), compensator (35) with the dirty derivative of δ2
-            vt_ref, vt_ref_dot, _ = formation_reference_at(r, laplacian, offsets, p[V_D], p[A],
-                                                           px, px_dot)
-            for i in range(k):
-                phi_ref[i] = S[i] + phi_o
-            pt_ref = x[PT_REF, r]
-            pt_err, vt_err, z1, delta1, delta2, delta1_guard = speed_terms_at(
-                phi_ref, C, A_Dbar, pt[r], pt_ref, vt[r], vn[r], vt_ref, vt_ref_dot, phi_o_dot,
-                p[M], p[N_LINKS], p[C_T], p[C_P], p[K_Z0], p[K_Z1], p[DELTA1_MIN])
+    Evaluates the laws on the reduced state (phi ... pt), writes the signals ``sig`` (15, R)
+    and ``flags`` (2, R) (:data:`SIGNALS`, :data:`FLAGS`) and the command ``cmd`` (4, R, N-1)
+    = (φ_ref, φ̇_ref, φ̈_ref, φ⃛_ref), then advances the state ``x`` (8, R) (:data:`STATES`)
+    in place by one period. ``first``: the δ2 and θ_ref filters start at their first input.
+    ``filter_mode``: θ̇_ref, θ̈_ref from the θ_ref filter; otherwise from (14) through
+    ``vt_dot`` = v̇_t and ``vbar_n_dot`` = d v̄_n/dt of the simplified model (R,).
+    """
+    n, k = theta.shape[0], phases.shape[0]
+    dt, eps, look_ahead, alpha = p[DT], p[EPS], p[LOOK_AHEAD], p[ALPHA]
+    cos_t, sin_t, px_dot = np.empty(n), np.empty(n), np.empty(n)
+    for r in range(n):
+        cos_t[r], sin_t[r] = math.cos(theta[r]), math.sin(theta[r])
+        px_dot[r] = vt[r] * cos_t[r] - vn[r] * sin_t[r]
+    S, C, phi_ref = np.empty(k), np.empty(k), np.empty(k)
+    for r in range(n):
+        c, s = cos_t[r], sin_t[r]
+        # heading reference (14), θ̇_ref, θ̈_ref
+        e = py[r] + eps * s - y_path[r]                 # p̄_y - y_path
+        if filter_mode:
+            theta_los = los_angle_at(e, look_ahead)
             if first:
-                x[D2_XF, r] = delta2
-            delta2_dot = dirty_derivative_at(delta2, x[D2_XF, r], p[D2_GAIN])
-            u_lam, z2 = compensator_input_at(z1, delta1, lam_dot, delta2, delta2_dot, p[K_Z2])
-            # the command: φ_ref (10) and its derivatives
-            phi_o_dddot = reference_jerk_at(phi_o_dot, phi_o_ddot, p[PO_W], p[PO_Z])
-            for i in range(k):
-                cmd[0, r, i], cmd[1, r, i], cmd[2, r, i], cmd[3, r, i] = gait_reference_at(
-                    S[i], C[i], lam_dot, u_lam, phi_o, phi_o_dot, phi_o_ddot, phi_o_dddot)
-            sig[THETA_REF, r], sig[THETA_REF_DOT, r], sig[THETA_LOS, r] = \
-                theta_ref, theta_ref_dot, theta_los
-            sig[VT_REF, r], sig[VT_REF_DOT, r], sig[PT_REF_S, r] = vt_ref, vt_ref_dot, pt_ref
-            sig[LAMBDA, r], sig[LAMBDA_DOT, r], sig[U_LAMBDA, r] = lam, lam_dot, u_lam
-            sig[PHI_O, r], sig[PHI_O_CMD, r] = phi_o, phi_o_cmd
-            sig[DELTA1, r], sig[DELTA2, r], sig[Z1, r], sig[Z2, r] = delta1, delta2, z1, z2
-            flags[0, r], flags[1, r] = vt_guard, delta1_guard
-            # advance the internal states over one period, inputs held
-            x[LAM, r] = lam + lam_dot * dt + 0.5 * u_lam * dt * dt
-            x[LAM_DOT, r] = lam_dot + u_lam * dt
-            x[PT_REF, r] = pt_ref + vt_ref * dt
-            x[PO_Y, r], x[PO_YD, r] = reference_advance_at(
-                phi_o, phi_o_dot, phi_o_cmd, p[PO_A00], p[PO_A01], p[PO_A10], p[PO_A11], p[PO_B0],
-                p[PO_B1])
-            x[D2_XF, r] = dirty_advance_at(delta2, x[D2_XF, r], p[D2_DECAY])
-            if filter_mode:
-                x[TH_Y, r], x[TH_YD, r] = reference_advance_at(
-                    theta_ref, theta_ref_dot, theta_los, p[TH_A00], p[TH_A01], p[TH_A10],
-                    p[TH_A11], p[TH_B0], p[TH_B1])
-
-    return paper_step
-
-
-paper_step = _compile_step(_law_sources())
+                x[TH_Y, r], x[TH_YD, r] = theta_los, 0.0
+            theta_ref, theta_ref_dot = x[TH_Y, r], x[TH_YD, r]
+            theta_ref_ddot = reference_accel_at(theta_ref, theta_ref_dot, theta_los, p[TH_W],
+                                                p[TH_Z])
+        else:       # differentiate p̄_y through the simplified model on the reduced state
+            vbar_n = vn[r] + eps * v_theta[r]
+            e_dot = vt[r] * s + vbar_n * c
+            e_ddot = (vt_dot[r] * s + vbar_n_dot[r] * c
+                      + v_theta[r] * (vt[r] * c - vbar_n * s))
+            theta_ref, theta_ref_dot, theta_ref_ddot = los_heading_at(e, e_dot, e_ddot,
+                                                                      look_ahead)
+            theta_los = theta_ref
+        # gait (10) at the current λ, static compensator (17), its filter (19)
+        lam, lam_dot = x[LAM, r], x[LAM_DOT, r]
+        S_sum = 0.0
+        for i in range(k):
+            S[i], C[i] = gait_vectors_at(lam, alpha, phases[i])
+            S_sum += S[i]
+        phi_o_cmd, vt_guard = static_compensator_at(
+            theta[r] - theta_ref, theta_ref_dot, theta_ref_ddot, vt[r], S_sum, p[LAMBDA1],
+            p[LAMBDA2], p[N_LINKS], p[K_THETA], p[VT_MIN])
+        phi_o, phi_o_dot = x[PO_Y, r], x[PO_YD, r]
+        phi_o_ddot = reference_accel_at(phi_o, phi_o_dot, phi_o_cmd, p[PO_W], p[PO_Z])
+        # formation (51), speed (24)-(30), compensator (35) with the dirty derivative of δ2
+        vt_ref, vt_ref_dot, _ = formation_reference_at(r, laplacian, offsets, p[V_D], p[A],
+                                                       px, px_dot)
+        for i in range(k):
+            phi_ref[i] = S[i] + phi_o
+        pt_ref = x[PT_REF, r]
+        pt_err, vt_err, z1, delta1, delta2, delta1_guard = speed_terms_at(
+            phi_ref, C, A_Dbar, pt[r], pt_ref, vt[r], vn[r], vt_ref, vt_ref_dot, phi_o_dot,
+            p[M], p[N_LINKS], p[C_T], p[C_P], p[K_Z0], p[K_Z1], p[DELTA1_MIN])
+        if first:
+            x[D2_XF, r] = delta2
+        delta2_dot = dirty_derivative_at(delta2, x[D2_XF, r], p[D2_GAIN])
+        u_lam, z2 = compensator_input_at(z1, delta1, lam_dot, delta2, delta2_dot, p[K_Z2])
+        # the command: φ_ref (10) and its derivatives
+        phi_o_dddot = reference_jerk_at(phi_o_dot, phi_o_ddot, p[PO_W], p[PO_Z])
+        for i in range(k):
+            cmd[0, r, i], cmd[1, r, i], cmd[2, r, i], cmd[3, r, i] = gait_reference_at(
+                S[i], C[i], lam_dot, u_lam, phi_o, phi_o_dot, phi_o_ddot, phi_o_dddot)
+        sig[THETA_REF, r], sig[THETA_REF_DOT, r], sig[THETA_LOS, r] = \
+            theta_ref, theta_ref_dot, theta_los
+        sig[VT_REF, r], sig[VT_REF_DOT, r], sig[PT_REF_S, r] = vt_ref, vt_ref_dot, pt_ref
+        sig[LAMBDA, r], sig[LAMBDA_DOT, r], sig[U_LAMBDA, r] = lam, lam_dot, u_lam
+        sig[PHI_O, r], sig[PHI_O_CMD, r] = phi_o, phi_o_cmd
+        sig[DELTA1, r], sig[DELTA2, r], sig[Z1, r], sig[Z2, r] = delta1, delta2, z1, z2
+        flags[0, r], flags[1, r] = vt_guard, delta1_guard
+        # advance the internal states over one period, inputs held
+        x[LAM, r] = lam + lam_dot * dt + 0.5 * u_lam * dt * dt
+        x[LAM_DOT, r] = lam_dot + u_lam * dt
+        x[PT_REF, r] = pt_ref + vt_ref * dt
+        x[PO_Y, r], x[PO_YD, r] = reference_advance_at(
+            phi_o, phi_o_dot, phi_o_cmd, p[PO_A00], p[PO_A01], p[PO_A10], p[PO_A11], p[PO_B0],
+            p[PO_B1])
+        x[D2_XF, r] = dirty_advance_at(delta2, x[D2_XF, r], p[D2_DECAY])
+        if filter_mode:
+            x[TH_Y, r], x[TH_YD, r] = reference_advance_at(
+                theta_ref, theta_ref_dot, theta_los, p[TH_A00], p[TH_A01], p[TH_A10],
+                p[TH_A11], p[TH_B0], p[TH_B1])
 
 
 class PaperController:

@@ -6,17 +6,64 @@ first use and cached on disk, so a machine compiles it once; without numba, or w
 ``SNAKE_MJ_NO_JIT=1`` in the environment, the very same function runs as Python (slowly),
 and :func:`status` says so (the CLI and the benchmarks report it). There is no second
 implementation to keep in step.
+
+numba's own cache checks only the file that defines a kernel, so a kernel calling an edited
+kernel of another module would keep running the old one. Kernels of this package are
+therefore cached under a stamp of every snake_mj module that defines kernels: any edit to
+one of them recompiles them all (:func:`_install_locators`).
 """
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import os
 import time
 from collections.abc import Callable
+from functools import lru_cache
+from pathlib import Path
 from typing import Any
 
 log = logging.getLogger(__name__)
+
+_compile_s: dict[str, float] = {}
+_PACKAGE = Path(__file__).resolve().parents[1]
+_CACHE = False
+"""Whether kernels are cached on disk (only with the package-wide stamp installed)."""
+
+
+@lru_cache(maxsize=None)
+def package_stamp() -> bytes:
+    """SHA-256 of every module of snake_mj that defines kernels (names and contents)."""
+    digest = hashlib.sha256()
+    for path in sorted(_PACKAGE.rglob("*.py")):
+        text = path.read_bytes()
+        if b"njit" in text:
+            digest.update(path.relative_to(_PACKAGE).as_posix().encode() + b"\0" + text)
+    return digest.digest()
+
+
+def _install_locators(caching) -> bool:
+    """Put cache locators for this package's files, stamped with :func:`package_stamp`, in
+    front of numba's own (user-provided dir, in-tree ``__pycache__``, user-wide dir)."""
+    class _PackageStamp:
+        def get_source_stamp(self):
+            return package_stamp()
+
+        @classmethod
+        def from_function(cls, py_func, py_file):
+            try:
+                Path(py_file).resolve().relative_to(_PACKAGE)
+            except (ValueError, OSError):
+                return None
+            return super().from_function(py_func, py_file)
+
+    bases = (caching.UserProvidedCacheLocator, caching.InTreeCacheLocator,
+             caching.UserWideCacheLocator)
+    ours = [type(f"SnakeMJ{b.__name__}", (_PackageStamp, b), {}) for b in bases]
+    caching.CacheImpl._locator_classes[:0] = ours
+    return True
+
 
 _DISABLED = os.environ.get("SNAKE_MJ_NO_JIT", "").strip() not in ("", "0")
 try:  # pragma: no cover - which branch runs depends on the machine
@@ -24,11 +71,14 @@ try:  # pragma: no cover - which branch runs depends on the machine
         raise ImportError("SNAKE_MJ_NO_JIT is set")
     import numba as _numba
     _REASON = None
+    try:
+        from numba.core import caching as _caching
+        _CACHE = _install_locators(_caching)
+    except Exception as exc:  # noqa: BLE001 - numba's private API moved: compile, do not cache
+        log.info("numba kernels are not cached (%s: %s)", type(exc).__name__, exc)
 except Exception as exc:  # noqa: BLE001 - any failure to get numba means: run as Python
     _numba = None
     _REASON = f"{type(exc).__name__}: {exc}"
-
-_compile_s: dict[str, float] = {}
 
 
 def enabled() -> bool:
@@ -44,11 +94,12 @@ def status() -> str:
 
 
 def njit(fn: Callable | None = None, **options: Any):
-    """``numba.njit(cache=True, **options)`` when numba is available, else ``fn`` itself."""
+    """``numba.njit(cache=True, **options)`` when numba is available (cached under the package
+    stamp; not cached when that cannot be installed), else ``fn`` itself."""
     def wrap(f: Callable) -> Callable:
         if _numba is None:
             return f
-        return _numba.njit(cache=True, **options)(f)
+        return _numba.njit(cache=_CACHE, **options)(f)
     return wrap(fn) if fn is not None else wrap
 
 

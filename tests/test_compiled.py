@@ -1,0 +1,52 @@
+"""Compiled kernels: cached per machine, and recompiled when any kernel module changes (numba's
+own cache would keep a kernel's stale copy of another module's edited kernel)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from snake_mj.core import compiled
+
+PACKAGE = Path(compiled.__file__).resolve().parents[1]
+
+
+def test_status_names_what_runs():
+    assert compiled.status().startswith("compiled kernels (numba ") == compiled.enabled()
+
+
+def test_the_stamp_covers_the_kernel_modules(tmp_path):
+    stamp = compiled.package_stamp()
+    assert isinstance(stamp, bytes) and len(stamp) == 32
+    assert b"njit" in (PACKAGE / "control" / "guidance.py").read_bytes()   # a stamped module
+
+
+@pytest.mark.skipif(not compiled.enabled(), reason="numba is not available")
+def test_an_edited_callee_recompiles_its_caller(tmp_path):
+    pkg = tmp_path / "snake_mj"
+    shutil.copytree(PACKAGE, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    callee, caller = pkg / "core" / "_callee.py", pkg / "core" / "_caller.py"
+    callee.write_text("from snake_mj.core.compiled import njit\n\n\n@njit\ndef f():\n"
+                      "    return 1.0\n")
+    caller.write_text("from snake_mj.core._callee import f\nfrom snake_mj.core.compiled import "
+                      "njit\n\n\n@njit\ndef g():\n    return f() + 1.0\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "SNAKE_MJ_NO_JIT")}
+    env["PYTHONPATH"] = str(tmp_path)
+    code = "from snake_mj.core._caller import g; print(g())"
+
+    def run() -> str:
+        done = subprocess.run([sys.executable, "-c", code], env=env, cwd=tmp_path,
+                              capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0, done.stderr
+        return done.stdout.strip()
+
+    assert run() == "2.0"
+    assert list((pkg / "core" / "__pycache__").glob("_caller.g-*.nbi")), "not cached in-tree"
+    assert run() == "2.0"                                    # from the cache
+    callee.write_text(callee.read_text().replace("return 1.0", "return 5.0"))
+    assert run() == "6.0"                                    # the caller saw the edit
