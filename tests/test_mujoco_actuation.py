@@ -68,30 +68,19 @@ def test_computed_torque_gives_mujocos_joint_accelerations_the_commanded_ones(n_
                         yaw_rate=rng.normal() * 0.5, qd=rng.normal(size=K))
     plant.sync()
     cmd = _command(rng, n_robots, K)
-    seen = []
-    law_accel = plant.law.accel
-
-    def spy(tau, q, qd):
-        out = law_accel(tau, q, qd)
-        seen.append(out.copy())
-        return out
-
-    plant.law.accel = spy
-    qacc = []
-    step2 = mujoco.mj_step2
-
-    def step2_spy(m, d):
-        step2(m, d)
-        qacc.append(d.qacc.reshape(n_robots, lay.nv_r)[:, lay.root_nv:].copy())
-
-    mujoco.mj_step2 = step2_spy
-    try:
-        plant.step(cmd, plant.scenario.simulation.dt)
-    finally:
-        mujoco.mj_step2 = step2
+    jm = plant.joint_map
+    first = jm.to_q(cmd.accel(0.0, jm.to_phi(plant._q), jm.to_phi(plant._qd)))
+    plant.record_steps()
+    plant.step(cmd, plant.scenario.simulation.dt)
+    steps = plant.steps
+    seen = steps["qacc_des"]
+    qacc = steps["qacc"].reshape(-1, n_robots, lay.nv_r)[:, :, lay.root_nv:]
     assert len(seen) == len(qacc) == plant.n_sub
+    assert np.allclose(seen[0], first, rtol=1e-12, atol=1e-12)     # the command's law
     for want, got in zip(seen, qacc):
+        assert np.abs(want).max() > 0.0
         assert np.allclose(got, want, rtol=1e-9, atol=1e-9)
+    assert np.array_equal(steps["torque"][-1], plant.torque)
     assert np.abs(plant.torque).max() > 0.0
 
 

@@ -32,33 +32,42 @@ def test_link_forces_equal_the_formula():
     m, d = p.model, p.data
     rt = p.scenario.robot
     vel = np.zeros(6)
-    for b in range(p.layout.body0, p.layout.body0 + 2 * p.layout.n_links):
+    force = p.friction.force.reshape(-1, 3)
+    for k, b in enumerate(range(p.layout.body0, p.layout.body0 + 2 * p.layout.n_links)):
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, b, vel, 0)   # at the link com
         angle = math.atan2(d.ximat[b][3], d.ximat[b][0])
         expected = link_force(rt.c_t, rt.c_n, angle, vel[3:5])
-        assert np.allclose(d.xfrc_applied[b][:2], expected, rtol=1e-12, atol=1e-14)
-        assert np.allclose(d.xfrc_applied[b][2:], 0.0)
+        assert np.allclose(force[k, :2], expected, rtol=1e-12, atol=1e-14)
+        assert np.allclose(force[k, 2:], 0.0)
         # along / across the link: -c_t v_t and -c_n v_n
         t = np.array([math.cos(angle), math.sin(angle)])
         n = np.array([-t[1], t[0]])
         assert expected @ t == pytest.approx(-rt.c_t * (vel[3:5] @ t))
         assert expected @ n == pytest.approx(-rt.c_n * (vel[3:5] @ n))
+    assert not d.xfrc_applied.any()                  # applied as generalised forces
 
 
 def test_generalised_forces_are_the_jacobian_transpose_of_the_link_forces():
+    """The backward pass gives Σ J_iᵀ f_i: against mj_jacBodyCom, and against what MuJoCo
+    itself makes of the same forces applied at the link centres (xfrc_applied)."""
     p = mujoco_plant(2)
     _random_motion(p, 2)
     m, d = p.model, p.data
-    d.qfrc_applied[:] = 0.0
     p.friction.apply()
-    mujoco.mj_fwdAcceleration(m, d)
-    applied = d.qfrc_smooth - d.qfrc_passive + d.qfrc_bias     # what xfrc_applied contributes
+    qfrc = p.friction.qfrc.copy()
+    assert np.array_equal(d.qfrc_applied, qfrc)
     jac = np.zeros((3, m.nv))
     expected = np.zeros(m.nv)
-    for b in range(p.layout.body0, p.layout.body0 + 2 * p.layout.n_links):
+    for k, b in enumerate(range(p.layout.body0, p.layout.body0 + 2 * p.layout.n_links)):
         mujoco.mj_jacBodyCom(m, d, jac, None, b)
-        expected += jac.T @ d.xfrc_applied[b][:3]
-    assert np.allclose(applied, expected, atol=1e-12)
+        expected += jac.T @ p.friction.force.reshape(-1, 3)[k]
+        d.xfrc_applied[b][:3] = p.friction.force.reshape(-1, 3)[k]
+    assert np.allclose(qfrc, expected, rtol=1e-12, atol=1e-12)
+    assert np.abs(qfrc).max() > 0.1
+    d.qfrc_applied[:] = 0.0
+    mujoco.mj_fwdAcceleration(m, d)
+    applied = d.qfrc_smooth - d.qfrc_passive + d.qfrc_bias     # what xfrc_applied contributes
+    assert np.allclose(applied, qfrc, rtol=1e-12, atol=1e-12)
 
 
 def test_translating_straight_snake_decelerates_by_the_law():
@@ -73,8 +82,7 @@ def test_translating_straight_snake_decelerates_by_the_law():
     p.set_robot(0, tail_xy=(0.0, 0.0), yaw=yaw, q=np.zeros(9),
                 v_tail=(v0 * math.cos(vdir), v0 * math.sin(vdir)))
     _stage1(m, d)
-    d.qfrc_applied[:] = 0.0
-    p.friction.apply()
+    p.friction.apply()                                 # into qfrc_applied
     mujoco.mj_fwdAcceleration(m, d)
     f = link_force(rt.c_t, rt.c_n, yaw, [v0 * math.cos(vdir), v0 * math.sin(vdir)])
     # root slides (in the body frame rotated by qpos0's yaw = 0 here), yaw and joints
@@ -84,7 +92,6 @@ def test_translating_straight_snake_decelerates_by_the_law():
     T = 1.0
     for _ in range(int(round(T / p.h))):
         _stage1(m, d)
-        d.qfrc_applied[:] = 0.0
         p.friction.apply()
         mujoco.mj_step2(m, d)
     _stage1(m, d)

@@ -139,18 +139,16 @@ def test_torque_limit_holds_and_the_plant_reports_mujocos_torque():
     limit = 0.5
     sc = _scenario(1, **{"mujoco.torque_limit": limit})
     plant = MujocoPlant(sc)
+    plant.record_steps()
     forces = []
-    step2 = mujoco.mj_step2
+    step = plant.step
 
-    def spy(m, d):
-        step2(m, d)
-        forces.append(d.actuator_force.copy())
+    def spy(command, dt):
+        step(command, dt)
+        forces.extend(plant.steps["torque"].reshape(-1, plant.torque.size).copy())
 
-    mujoco.mj_step2 = spy
-    try:
-        rec = simulate(sc, plant=plant, controller=OpenLoopGait(sc, omega=8.0), duration=1.0)
-    finally:
-        mujoco.mj_step2 = step2
+    plant.step = spy
+    rec = simulate(sc, plant=plant, controller=OpenLoopGait(sc, omega=8.0), duration=1.0)
     assert rec.meta["completed"]
     f = np.abs(np.array(forces))
     assert len(f) == round(1.0 / sc.mujoco.timestep)

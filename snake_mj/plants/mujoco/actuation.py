@@ -2,10 +2,10 @@
 
 Both turn the controller's :class:`~snake_mj.core.interface.JointCommand` into hinge torques
 every physics step, at τ = time into the control period, through the joint map
-q = JointMap(φ): :class:`ComputedTorque` writes ``qfrc_applied``, :class:`Servo` drives the
-servo scenes' actuators on a set point (:class:`JointLawSetPoint` or the reference), and
-:class:`JointLaw` evaluates the command's law per step. Equations and design notes:
-docs/mujoco_plant.md.
+q = JointMap(φ): the joint law (12) as a cubic in τ (:func:`law_coefficients`,
+:func:`law_accel_at`), the PFL (:func:`pfl_torque`, into ``qfrc_applied``), the servos'
+set point (:func:`servo_ctrl_at`, :func:`setpoint_step`). These kernels are what the compiled
+plant loop (kernel.py) runs; the classes hold their buffers. Equations: docs/mujoco_plant.md.
 """
 
 from __future__ import annotations
@@ -13,20 +13,62 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from snake_mj.core.compiled import njit
 from snake_mj.core.interface import JointCommand
 from snake_mj.core.joint_map import JointMap
+from snake_mj.plants.mujoco import capi
 from snake_mj.plants.mujoco.mjcf import Layout
 
-try:  # the gufunc behind np.linalg.solve, without its Python-level checks (4x faster here)
-    from numpy.linalg import _umath_linalg as _ul
+# rows of the coefficient array (11, R (N-1)): law P0..P3, q_ref Q0..Q3, q̇_ref D0..D2
+P0, Q0, D0 = 0, 4, 8
+N_COEF = 11
 
-    def _solve(a, b, out):
-        return _ul.solve(a, b, signature="dd->d", out=out)
-    _solve(np.eye(2)[None], np.ones((1, 2, 1)), np.zeros((1, 2, 1)))
-except Exception:  # pragma: no cover - other numpy layouts
-    def _solve(a, b, out):
-        out[...] = np.linalg.solve(a, b)
-        return out
+
+@njit
+def law_coefficients(s, c0, c1, c2, c3, k_p, k_d, coef):
+    """The joint law (12) of a command as cubics in τ, in joint angles (q = s φ): with
+    q_ref(τ) = c0 + c1 τ + c2 τ²/2 + c3 τ³/6 (c = s × the command's φ_ref and derivatives,
+    flat (R (N-1),)), law(τ, q, q̇) = P(τ) - k_d q̇ - k_p q and q̇_ref(τ) = D(τ); into ``coef``."""
+    for i in range(c0.shape[0]):
+        a0, a1, a2, a3 = s * c0[i], s * c1[i], s * c2[i], s * c3[i]
+        coef[P0, i] = a2 + k_d * a1 + k_p * a0
+        coef[P0 + 1, i] = a3 + k_d * a2 + k_p * a1
+        coef[P0 + 2, i] = 0.5 * (k_d * a3 + k_p * a2)
+        coef[P0 + 3, i] = k_p * a3 / 6.0
+        coef[Q0, i], coef[Q0 + 1, i], coef[Q0 + 2, i], coef[Q0 + 3, i] = a0, a1, 0.5 * a2, a3 / 6.0
+        coef[D0, i], coef[D0 + 1, i], coef[D0 + 2, i] = a1, a2, 0.5 * a3
+
+
+@njit
+def law_accel_at(coef, i, tau, tau2, tau3, k_p, k_d, q, qd):
+    """q̈_des of joint ``i`` (flat index) at τ (τ2 = τ², τ3 = τ³) for its angle q and rate q̇."""
+    p = coef[P0, i] + coef[P0 + 1, i] * tau + coef[P0 + 2, i] * tau2 + coef[P0 + 3, i] * tau3
+    return p - qd * k_d - q * k_p
+
+
+@njit
+def reference_at(coef, i, tau, tau2, tau3):
+    """(q_ref, q̇_ref) of joint ``i`` at τ."""
+    q = coef[Q0, i] + coef[Q0 + 1, i] * tau + coef[Q0 + 2, i] * tau2 + coef[Q0 + 3, i] * tau3
+    return q, coef[D0, i] + coef[D0 + 1, i] * tau + coef[D0 + 2, i] * tau2
+
+
+@njit
+def law_accel(coef, tau, k_p, k_d, q, qd, out):
+    """:func:`law_accel_at` for every joint (flat arrays)."""
+    tau2 = tau * tau
+    tau3 = tau2 * tau
+    for i in range(out.shape[0]):
+        out[i] = law_accel_at(coef, i, tau, tau2, tau3, k_p, k_d, q[i], qd[i])
+
+
+@njit
+def reference(coef, tau, q_ref, qd_ref):
+    """:func:`reference_at` for every joint (flat arrays)."""
+    tau2 = tau * tau
+    tau3 = tau2 * tau
+    for i in range(q_ref.shape[0]):
+        q_ref[i], qd_ref[i] = reference_at(coef, i, tau, tau2, tau3)
 
 
 class JointLaw:
@@ -34,95 +76,111 @@ class JointLaw:
 
     :meth:`set` takes the period's command; :meth:`accel` gives
     q̈_des = JointMap.to_q(command.accel(τ, JointMap.to_phi(q), JointMap.to_phi(q̇))),
-    :meth:`reference` gives (q_ref, q̇_ref) = JointMap.to_q(command.reference(τ)[:2]).
+    :meth:`reference` gives (q_ref, q̇_ref) = JointMap.to_q(command.reference(τ)[:2]). A
+    command of another type than JointCommand (which may override those methods) is
+    evaluated literally; ``literal`` says which.
     """
 
     def __init__(self, joint_map: JointMap, n_robots: int, n_joints: int):
         self.joint_map = joint_map
-        self._s = joint_map.sign / joint_map.length
-        shape = (n_robots, n_joints)
-        self._P = np.zeros((4, n_robots * n_joints))     # law: cubic in τ
-        self._Q = np.zeros((4, n_robots * n_joints))     # q_ref: cubic in τ
-        self._Qd = np.zeros((3, n_robots * n_joints))    # q̇_ref: quadratic in τ
-        self._out = np.zeros(shape)
-        self._ref = np.zeros(shape)
-        self._ref_dot = np.zeros(shape)
-        self._tmp = np.zeros(shape)
-        self._flat = self._out.reshape(-1)
-        self._pw = np.ones(4)                            # (1, τ, τ², τ³)
+        self.s = float(joint_map.sign / joint_map.length)
+        self.shape = (n_robots, n_joints)
+        self.coef = np.zeros((N_COEF, n_robots * n_joints))
         self.k_p = self.k_d = 0.0
-        self._command: JointCommand | None = None
-        self._literal = False
+        self.command: JointCommand | None = None
+        self.literal = False
 
-    def set(self, command: JointCommand) -> None:
-        self._command = command
-        self._literal = type(command) is not JointCommand
-        s = self._s
-        c0, c1, c2, c3 = (s * np.asarray(a, dtype=float).reshape(-1) for a in
-                          (command.phi_ref, command.phi_dot_ref, command.phi_ddot_ref,
-                           command.phi_dddot_ref))
-        kp, kd = float(command.k_p), float(command.k_d)
-        self.k_p, self.k_d = kp, kd
-        # q_ref(τ) = c0 + c1 τ + c2 τ²/2 + c3 τ³/6; law = q̈_ref + k_d q̇_ref + k_p q_ref - ...
-        P, Q, Qd = self._P, self._Q, self._Qd
-        P[0] = c2 + kd * c1 + kp * c0
-        P[1] = c3 + kd * c2 + kp * c1
-        P[2] = 0.5 * (kd * c3 + kp * c2)
-        P[3] = kp * c3 / 6.0
-        Q[0], Q[1], Q[2], Q[3] = c0, c1, 0.5 * c2, c3 / 6.0
-        Qd[0], Qd[1], Qd[2] = c1, c2, 0.5 * c3
+    def inputs(self, command: JointCommand) -> tuple:
+        """(c0, c1, c2, c3) of :func:`law_coefficients`: the command's φ_ref and derivatives
+        as flat float arrays (views where they already are)."""
+        n = self.coef.shape[1]
+        return tuple(np.ascontiguousarray(a, dtype=np.float64).reshape(n) for a in
+                     (command.phi_ref, command.phi_dot_ref, command.phi_ddot_ref,
+                      command.phi_dddot_ref))
 
-    def use_output(self, out: np.ndarray) -> None:
-        """Write :meth:`accel` into ``out`` (R, N-1) (e.g. the PFL's joint-acceleration slot)."""
-        self._out = out
-        self._flat = out.reshape(-1) if out.flags.c_contiguous else None
+    def set(self, command: JointCommand, *, coefficients: bool = True) -> None:
+        """Take the period's command (``coefficients=False``: the caller computes them)."""
+        self.command = command
+        self.literal = type(command) is not JointCommand
+        self.k_p, self.k_d = float(command.k_p), float(command.k_d)
+        if coefficients and not self.literal:
+            law_coefficients(self.s, *self.inputs(command), self.k_p, self.k_d, self.coef)
 
     def accel(self, tau: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """q̈_des (R, N-1) [rad/s²] (a buffer, overwritten by the next call)."""
-        out, tmp = self._out, self._tmp
-        if self._literal:
+        """q̈_des (R, N-1) [rad/s²]."""
+        if self.literal:
             jm = self.joint_map
-            out[:] = jm.to_q(self._command.accel(tau, jm.to_phi(q), jm.to_phi(qd)))
-            return out
-        pw = self._pw
-        pw[1], pw[2], pw[3] = tau, tau * tau, tau * tau * tau
-        if self._flat is not None:
-            np.dot(pw, self._P, out=self._flat)
-        else:
-            np.dot(pw, self._P, out=tmp.reshape(-1))
-            out[:] = tmp
-        np.multiply(qd, self.k_d, out=tmp)
-        out -= tmp
-        np.multiply(q, self.k_p, out=tmp)
-        out -= tmp
+            return np.asarray(jm.to_q(self.command.accel(tau, jm.to_phi(q), jm.to_phi(qd))),
+                              dtype=np.float64).reshape(self.shape)
+        out = np.empty(self.shape)
+        law_accel(self.coef, float(tau), self.k_p, self.k_d,
+                  np.ascontiguousarray(q, dtype=np.float64).reshape(-1),
+                  np.ascontiguousarray(qd, dtype=np.float64).reshape(-1), out.reshape(-1))
         return out
 
     def reference(self, tau: float) -> tuple[np.ndarray, np.ndarray]:
-        """(q_ref, q̇_ref), each (R, N-1) (buffers)."""
-        if self._literal:
-            ref, ref_dot, _ = self._command.reference(tau)
-            self._ref[:] = self.joint_map.to_q(ref)
-            self._ref_dot[:] = self.joint_map.to_q(ref_dot)
-        else:
-            pw = self._pw
-            pw[1], pw[2], pw[3] = tau, tau * tau, tau * tau * tau
-            np.dot(pw, self._Q, out=self._ref.reshape(-1))
-            np.dot(pw[:3], self._Qd, out=self._ref_dot.reshape(-1))
-        return self._ref, self._ref_dot
+        """(q_ref, q̇_ref), each (R, N-1)."""
+        if self.literal:
+            ref, ref_dot, _ = self.command.reference(tau)
+            jm = self.joint_map
+            return (np.asarray(jm.to_q(ref), dtype=np.float64).reshape(self.shape),
+                    np.asarray(jm.to_q(ref_dot), dtype=np.float64).reshape(self.shape))
+        q_ref, qd_ref = np.empty(self.shape), np.empty(self.shape)
+        reference(self.coef, float(tau), q_ref.reshape(-1), qd_ref.reshape(-1))
+        return q_ref, qd_ref
+
+
+@njit
+def pfl_torque(fn, m, d, M, idx, b, x, mx, lu, tau):
+    """Collocated PFL for R robots (block-diagonal mass matrix, one block per robot).
+
+    ``x`` (nv,) holds q̈_a,des in its hinge slots; per robot the root accelerations
+    q̈_u = M_uu⁻¹ (b_u - M_ua q̈_a) (Gaussian elimination, partial pivoting) go into its root
+    slots, then τ = (M x)_a - b_a (``mj_mulM``) into ``tau`` (R (N-1),). ``b`` (nv,): every
+    generalised force but τ; ``idx`` (R, nu, nv_r): where M[i, j] of the root rows of each
+    block lives in the sparse ``M``; ``lu`` (nu, nu + 1) scratch; ``fn``: :data:`capi.FN`.
+    """
+    n_robots, nu, nv_r = idx.shape
+    k = nv_r - nu
+    for r in range(n_robots):
+        o = r * nv_r
+        for i in range(nu):
+            s = 0.0
+            for j in range(k):
+                s += M[idx[r, i, nu + j]] * x[o + nu + j]
+            lu[i, nu] = b[o + i] - s
+            for j in range(nu):
+                lu[i, j] = M[idx[r, i, j]]
+        for c in range(nu):                   # forward elimination, partial pivoting
+            p = c
+            for i in range(c + 1, nu):
+                if abs(lu[i, c]) > abs(lu[p, c]):
+                    p = i
+            if p != c:
+                for j in range(c, nu + 1):
+                    lu[c, j], lu[p, j] = lu[p, j], lu[c, j]
+            for i in range(c + 1, nu):
+                f = lu[i, c] / lu[c, c]
+                for j in range(c + 1, nu + 1):
+                    lu[i, j] -= f * lu[c, j]
+        for i in range(nu - 1, -1, -1):       # back substitution
+            s = lu[i, nu]
+            for j in range(i + 1, nu):
+                s -= lu[i, j] * x[o + j]
+            x[o + i] = s / lu[i, i]
+    capi.call4(fn[capi.MUL_M], m, d, mx.ctypes.data, x.ctypes.data)
+    for r in range(n_robots):
+        for j in range(k):
+            a = r * nv_r + nu + j
+            tau[r * k + j] = mx[a] - b[a]
 
 
 class ComputedTorque:
-    """Collocated PFL for R robots (block-diagonal mass matrix, one block per robot).
-
-    Per physics step it gathers the root rows of each robot's mass-matrix block straight from
-    MuJoCo's sparse ``M`` (index map built once), solves the R small root systems in one
-    batched call and gets τ from ``mj_mulM``: six vectorised calls for all robots.
-    """
+    """Buffers of :func:`pfl_torque` for a scene (the sparse-M index map built once)."""
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, layout: Layout):
         self.model, self.data, self.layout = model, data, layout
         R, nv_r, nu = layout.n_robots, layout.nv_r, layout.root_nv
-        self._nu = nu
         # where M[i, j] lives in the sparse d.M, for the root rows of every robot block
         saved = data.M.copy()
         data.M[:] = np.arange(1, model.nM + 1)
@@ -131,50 +189,26 @@ class ComputedTorque:
         data.M[:] = saved
         rows = np.arange(R)[:, None, None] * nv_r + np.arange(nu)[None, :, None]
         cols = np.arange(R)[:, None, None] * nv_r + np.arange(nv_r)[None, None, :]
-        idx = full[rows, cols].astype(np.intp) - 1          # (R, nu, nv_r)
+        idx = full[rows, cols].astype(np.int64) - 1          # (R, nu, nv_r)
         if (idx < 0).any():  # a serial chain has no structural zeros in its block
             raise ValueError("unexpected sparsity in the mass matrix of a robot")
-        self._idx = idx
-        self._M = data.M
-        self._G = np.zeros((R, nu, nv_r))                   # [M_uu  M_ua] per robot
-        self._rhs = np.zeros((R, nu, 1))
-        self.x = np.zeros((R, nv_r))
-        """(q̈_u, q̈_a) per robot; ``qacc_a`` may be written into ``x[:, nu:]`` in place."""
-        self._xu = self.x[:, :nu, None]
-        self._xa = self.x[:, nu:]
-        self._x_flat = self.x.reshape(-1)
-        self._xa3 = self._xa[:, :, None]
-        self._G_uu, self._G_ua = self._G[:, :, :nu], self._G[:, :, nu:]
-        self._b_src = None
-        self._Mx = np.zeros(model.nv)
-        self._Mx_a = self._Mx.reshape(R, nv_r)[:, nu:]
-        self.tau = np.zeros((R, layout.n_joints))
-
-    @property
-    def qacc_a(self) -> np.ndarray:
-        """(R, N-1) view of the joint-acceleration slot of :attr:`x`."""
-        return self._xa
+        self.idx = idx
+        self.x = np.zeros(model.nv)
+        """(q̈_u, q̈_a) of every robot, in MuJoCo's dof order."""
+        self.mx = np.zeros(model.nv)
+        self.lu = np.zeros((nu, nu + 1))
+        self.tau = np.zeros(R * layout.n_joints)
+        self._xa = self.x.reshape(R, nv_r)[:, nu:]
 
     def torque(self, qacc_a: np.ndarray, qfrc_other: np.ndarray) -> np.ndarray:
         """Hinge torques (R, N-1) [N m] that give joint accelerations ``qacc_a`` (R, N-1)
-        [rad/s²] under the generalised forces ``qfrc_other`` (nv,) (every force but τ).
-
-        Needs the mass matrix of the current state (after the position stage). Returns a
-        buffer. ``qacc_a`` may be :attr:`qacc_a` itself (no copy then).
-        """
-        if qacc_a is not self._xa:
-            self._xa[:] = qacc_a
-        if qfrc_other is not self._b_src:               # views of b, cached per source array
-            b = qfrc_other.reshape(self.x.shape)
-            self._b_src, self._b_u, self._b_a = qfrc_other, b[:, :self._nu, None], b[:, self._nu:]
-        G, rhs = self._G, self._rhs
-        np.take(self._M, self._idx, out=G, mode="clip")
-        np.matmul(self._G_ua, self._xa3, out=rhs)
-        np.subtract(self._b_u, rhs, out=rhs)
-        _solve(self._G_uu, rhs, out=self._xu)           # q̈_u
-        mujoco.mj_mulM(self.model, self.data, self._Mx, self._x_flat)
-        np.subtract(self._Mx_a, self._b_a, out=self.tau)
-        return self.tau
+        [rad/s²] under the generalised forces ``qfrc_other`` (nv,) (every force but τ), on the
+        mass matrix of the current state (after the position stage)."""
+        self._xa[:] = qacc_a
+        pfl_torque(capi.FN, self.model._address, self.data._address, self.data.M, self.idx,
+                   np.ascontiguousarray(qfrc_other, dtype=np.float64), self.x, self.mx,
+                   self.lu, self.tau)
+        return self.tau.reshape(self._xa.shape).copy()
 
 
 def servo_torque(q, qd, q_ref, qd_ref, kp: float, kv: float, limit: float) -> np.ndarray:
@@ -182,6 +216,26 @@ def servo_torque(q, qd, q_ref, qd_ref, kp: float, kv: float, limit: float) -> np
     MuJoCo evaluates it in the servo scenes; tests compare the two)."""
     tau = kp * (np.asarray(q_ref) - q) + kv * (np.asarray(qd_ref) - qd)
     return np.clip(tau, -limit, limit)
+
+
+@njit
+def servo_ctrl_at(q_s, qd_s, ff):
+    """The servo input for set point (q_s, q̇_s): ctrl = q_s + (kv / kp) q̇_s, ``ff`` = kv / kp."""
+    return qd_s * ff + q_s
+
+
+@njit
+def servo_ctrl(q_s, qd_s, ff, ctrl):
+    """:func:`servo_ctrl_at` for every servo (flat arrays)."""
+    for i in range(ctrl.shape[0]):
+        ctrl[i] = servo_ctrl_at(q_s[i], qd_s[i], ff[i])
+
+
+@njit
+def setpoint_step(q_s, qd_s, acc, h):
+    """One physics step h of the set point under q̈_s = ``acc`` (semi-implicit Euler)."""
+    qd_s = qd_s + acc * h
+    return q_s + qd_s * h, qd_s
 
 
 class Servo:
@@ -194,6 +248,7 @@ class Servo:
 
     Attributes:
       kp, kv: (R, N-1) gains [N m/rad], [N m s/rad]; limit: (R, N-1) torque limit [N m].
+      ff: (R N - R,) kv / kp.
       ctrl: (R, N-1) view of ``data.ctrl``.
       torque: (R, N-1) view of ``data.actuator_force`` [N m].
     """
@@ -211,15 +266,16 @@ class Servo:
         if not np.allclose(model.actuator_biasprm[:, 1].reshape(R, K), -self.kp):
             raise ValueError("servo actuators: the position bias must be -kp (mjcf.add_servos)")
         self.limit = model.actuator_forcerange[:, 1].reshape(R, K).copy()
-        self._ff = self.kv / self.kp
+        self.ff = (self.kv / self.kp).reshape(-1)
         self.ctrl = data.ctrl.reshape(R, K)
         self.torque = data.actuator_force.reshape(R, K)
+        self._ctrl = data.ctrl
 
     def command(self, q_ref: np.ndarray, qd_ref: np.ndarray) -> None:
         """ctrl = q_ref + (kv / kp) q̇_ref: the actuator force is then
         clip(kp (q_ref - q) + kv (q̇_ref - q̇), ±limit)."""
-        np.multiply(qd_ref, self._ff, out=self.ctrl)
-        self.ctrl += q_ref
+        servo_ctrl(np.ascontiguousarray(q_ref, dtype=np.float64).reshape(-1),
+                   np.ascontiguousarray(qd_ref, dtype=np.float64).reshape(-1), self.ff, self._ctrl)
 
 
 class JointLawSetPoint:
@@ -227,25 +283,17 @@ class JointLawSetPoint:
     the joint law (12) commands, (q_s, q̇_s) with q̈_s = JointMap.to_q(ū(τ, φ_s, φ̇_s)).
 
     Started from the joints' own state (:meth:`start`, at reset), advanced by one physics step
-    per :meth:`advance` (semi-implicit Euler, like MuJoCo's). Its error to the reference then
-    obeys (13) exactly as the joints themselves do under computed torque, and the servo tracks
-    it. The set point is the plant's, not the controller's: the servo turns the command into
-    position and velocity set points, as an acceleration-level joint command is run on
-    position-controlled joints.
+    per physics step by the plant loop (:func:`setpoint_step`, semi-implicit Euler, like
+    MuJoCo's). Its error to the reference then obeys (13) exactly as the joints themselves do
+    under computed torque, and the servo tracks it. The set point is the plant's, not the
+    controller's: the servo turns the command into position and velocity set points, as an
+    acceleration-level joint command is run on position-controlled joints.
     """
 
     def __init__(self, n_robots: int, n_joints: int):
         self.q = np.zeros((n_robots, n_joints))
         self.qd = np.zeros((n_robots, n_joints))
-        self._dv = np.zeros((n_robots, n_joints))
 
     def start(self, q: np.ndarray, qd: np.ndarray) -> None:
         self.q[:] = q
         self.qd[:] = qd
-
-    def advance(self, law: JointLaw, tau: float, h: float) -> None:
-        """One step h of q̈_s = law(τ, q_s, q̇_s) (the law at τ into the control period)."""
-        np.multiply(law.accel(tau, self.q, self.qd), h, out=self._dv)
-        self.qd += self._dv
-        np.multiply(self.qd, h, out=self._dv)
-        self.q += self._dv

@@ -1,28 +1,12 @@
 """The reduced-state estimator: the simplified model's coordinates from MuJoCo's full state.
 
 Evaluated once per control step on the current ``mjData`` (position and velocity stages and
-sensors up to date: the plant runs them after every period), for every robot (leading axis R),
-with links numbered tail (1) to head (N). Link centre velocities and link axes come from the
-scene's per-link ``framelinvel`` / ``framexaxis`` sensors, positions from ``xipos``, angular
-rates from ``cvel``:
-
-- p = (p_x, p_y): mass-weighted mean of the link centres of mass [m].
-- θ: mean of the absolute link angles θ_i [rad]. θ_i is the angle of link i's axis (tail →
-  head) projected on the floor, counter-clockwise from +x. The links are chained (θ_{i+1} =
-  θ_i + wrap(θ_{i+1} - θ_i)) so the mean never straddles the ±π cut, and the mean is unwrapped
-  against the previous estimate (θ_k = θ_{k-1} + wrap(θ_raw - θ_{k-1})): θ is continuous over
-  any number of turns (the first estimate is unwrapped against the scenario's theta0).
-- v_θ: mean link angular velocity about +z [rad/s].
-- v_t, v_n: the centre-of-mass velocity (mass-weighted mean of the link centre velocities)
-  in the heading frame: v_t along (cos θ, sin θ) (towards the head), v_n along (-sin θ, cos θ)
-  [m/s].
-- φ, v_φ = JointMap.to_phi(q, q̇), q_i = θ_{i+1} - θ_i the hinge angles [m, m/s].
-- p_t: running integral of v_t (trapezoidal over the control period), 0 at reset [m].
-
-On a rotational snake these are not the simplified model's smooth states: with the paper's
-gait the mean link angle, v_θ and v_n sway at the gait frequency, where the simplified model
-(ēᵀφ ≡ 0 for (N-1)δ = 360°) has none. The estimator reports them as they are; README
-"Transfer" gives the sway amplitudes and what they do to the controller.
+sensors up to date), for every robot, links numbered tail (1) to head (N), by the compiled
+:func:`estimate` (which the plant loop runs at the end of every control period): p and the
+centre-of-mass velocity mass-weighted over the links, θ the mean chained link angle unwrapped
+against the previous estimate, v_θ the mean link angular rate, (v_t, v_n) in the heading
+frame, φ = JointMap.to_phi(q), p_t the trapezoidal integral of v_t. Definitions, and the gait
+sway these carry on a rotational snake: docs/mujoco_plant.md.
 """
 
 from __future__ import annotations
@@ -32,9 +16,13 @@ import math
 import mujoco
 import numpy as np
 
+from snake_mj.core.compiled import njit
 from snake_mj.core.interface import ReducedState
 from snake_mj.core.joint_map import JointMap
-from snake_mj.plants.mujoco.mjcf import Layout
+from snake_mj.plants.mujoco.mjcf import (L_AXIS, L_BODY0, L_N, L_NQ, L_NV, L_R, L_ROOT_NQ,
+                                         L_ROOT_NV, L_VEL, Layout)
+
+TWO_PI = 2.0 * math.pi
 
 
 def wrap(a):
@@ -42,82 +30,164 @@ def wrap(a):
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
 
 
+@njit
+def pairwise_sum(x, start, stride, n):
+    """Σ x[start + i stride], i < n, added in numpy's order (its pairwise summation), so the
+    sums equal numpy's ``sum`` bit for bit."""
+    if n < 8:
+        s = 0.0
+        for i in range(n):
+            s += x[start + i * stride]
+        return s
+    if n <= 128:
+        r0, r1, r2, r3 = x[start], x[start + stride], x[start + 2 * stride], x[start + 3 * stride]
+        r4, r5 = x[start + 4 * stride], x[start + 5 * stride]
+        r6, r7 = x[start + 6 * stride], x[start + 7 * stride]
+        i = 8
+        while i < n - n % 8:
+            o = start + i * stride
+            r0 += x[o]
+            r1 += x[o + stride]
+            r2 += x[o + 2 * stride]
+            r3 += x[o + 3 * stride]
+            r4 += x[o + 4 * stride]
+            r5 += x[o + 5 * stride]
+            r6 += x[o + 6 * stride]
+            r7 += x[o + 7 * stride]
+            i += 8
+        s = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            s += x[start + i * stride]
+            i += 1
+        return s
+    n2 = n // 2
+    n2 -= n2 % 8
+    return pairwise_sum(x, start, stride, n2) + pairwise_sum(x, start + n2 * stride, stride, n - n2)
+
+
+# estimator state (3 R + 2,): theta (R), p_t (R), v_t (R) of the last estimate, its time, and
+# whether there is one; outputs (2 R (N-1) + 7 R,): φ, v_φ, θ, v_θ, p_x, p_y, v_t, v_n, p_t
+S_T, S_HAS = 0, 1
+
+
+@njit
+def estimate(lay, s_phi, w, sensordata, xipos, cvel, qpos, qvel, time, state, angles, out):
+    """The reduced state of every robot at ``time`` [s] into ``out`` (see above), the chained
+    link angles into ``angles`` (R, N); advances ``state``. ``w`` (R, N): link mass fractions;
+    ``s_phi``: φ per q (JointMap); ``lay``: :meth:`.mjcf.Layout.packed`."""
+    R, N, body0 = lay[L_R], lay[L_N], lay[L_BODY0]
+    K = N - 1
+    vel, axis = lay[L_VEL], lay[L_AXIS]
+    inv_n = 1.0 / N
+    flat_angles = angles.reshape(-1)
+    flat_cvel = cvel.reshape(-1)
+    o_th, o_vth, o_px = 2 * R * K, 2 * R * K + R, 2 * R * K + 2 * R
+    o_py, o_vt, o_vn, o_pt = o_px + R, o_px + 2 * R, o_px + 3 * R, o_px + 4 * R
+    has, t_prev = state[3 * R + S_HAS], state[3 * R + S_T]
+    for r in range(R):
+        a = axis + 3 * r * N
+        a0 = math.atan2(sensordata[a + 1], sensordata[a])
+        prev, cum = a0, 0.0
+        angles[r, 0] = a0
+        for i in range(1, N):
+            ai = math.atan2(sensordata[a + 3 * i + 1], sensordata[a + 3 * i])
+            dd = ai - prev + math.pi
+            dd %= TWO_PI
+            cum += dd - math.pi                   # chained: the wrapped differences
+            angles[r, i] = cum + a0
+            prev = ai
+        raw = pairwise_sum(flat_angles, r * N, 1, N) * inv_n
+        ref = state[r]
+        theta = ref + ((raw - ref + math.pi) % TWO_PI - math.pi)
+        px = py = vx = vy = 0.0
+        for i in range(N):
+            b = body0 + r * N + i
+            v = vel + 3 * (r * N + i)
+            px += w[r, i] * xipos[b, 0]
+            py += w[r, i] * xipos[b, 1]
+            vx += w[r, i] * sensordata[v]
+            vy += w[r, i] * sensordata[v + 1]
+        c, s = math.cos(theta), math.sin(theta)
+        vt = c * vx + s * vy
+        vn = c * vy - s * vx
+        pt = state[R + r]
+        if has != 0.0:
+            pt = pt + 0.5 * (time - t_prev) * (state[2 * R + r] + vt)
+        state[r], state[R + r], state[2 * R + r] = theta, pt, vt
+        out[o_th + r], out[o_px + r], out[o_py + r] = theta, px, py
+        out[o_vt + r], out[o_vn + r], out[o_pt + r] = vt, vn, pt
+        out[o_vth + r] = pairwise_sum(flat_cvel, 6 * (body0 + r * N) + 2, 6, N) * inv_n
+        q0, v0 = r * lay[L_NQ] + lay[L_ROOT_NQ], r * lay[L_NV] + lay[L_ROOT_NV]
+        for j in range(K):
+            out[r * K + j] = s_phi * qpos[q0 + j]
+            out[R * K + r * K + j] = s_phi * qvel[v0 + j]
+    state[3 * R + S_T], state[3 * R + S_HAS] = time, 1.0
+
+
 class Estimator:
     """Reduced state of every robot from ``mjData`` (see the module docstring)."""
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, layout: Layout,
                  joint_map: JointMap):
-        self.layout, self.joint_map = layout, joint_map
+        self.layout, self.joint_map, self.data = layout, joint_map, data
         R, N = layout.n_robots, layout.n_links
         b = layout.bodies
         self._xipos = data.xipos[b].reshape(R, N, 3)
-        self._vel = layout.link_velocity(data)
-        self._axis = layout.link_axis(data)
-        self._cvel = data.cvel[b].reshape(R, N, 6)
         mass = model.body_mass[b].reshape(R, N)
-        self._w = (mass / mass.sum(-1, keepdims=True))[:, None, :]   # (R, 1, N)
+        self.weights = mass / mass.sum(-1, keepdims=True)
+        self.state = np.zeros(3 * R + 2)
+        self.angles = np.zeros((R, N))
         self._inv_n = 1.0 / N
-        self._angles = np.zeros((R, N))
-        self._q = data.qpos.reshape(R, layout.nq_r)[:, layout.root_nq:]
-        self._qd = data.qvel.reshape(R, layout.nv_r)[:, layout.root_nv:]
-        self.theta = np.zeros(R)
-        self.pt = np.zeros(R)
-        self._vt = np.zeros(R)
-        self._t = 0.0
+        self._lay = layout.packed()
+        self._s_phi = float(joint_map.length / joint_map.sign)
+        self._size = 2 * R * (N - 1) + 7 * R
 
-    # -- pieces ---------------------------------------------------------------------------------
+    @property
+    def theta(self) -> np.ndarray:
+        """(R,) the last heading (what the next estimate is unwrapped against) [rad]."""
+        return self.state[:self.layout.n_robots]
 
-    def link_angles(self) -> np.ndarray:
-        """(R, N) absolute link angles, chained from link 1 (link 1 in [-π, π])."""
-        ax = self._axis
-        a = np.arctan2(ax[:, :, 1], ax[:, :, 0])
-        d = a[:, 1:] - a[:, :-1]
-        d += np.pi
-        d %= 2.0 * np.pi
-        d -= np.pi                                   # wrapped differences
-        np.cumsum(d, axis=1, out=d)
-        d += a[:, :1]
-        a[:, 1:] = d
-        return a
+    @theta.setter
+    def theta(self, value) -> None:
+        self.state[:self.layout.n_robots] = value
 
-    def link_velocities(self) -> np.ndarray:
-        """(R, N, 3) linear velocities of the link centres of mass [m/s] (world frame)."""
-        return self._vel.copy()
+    @property
+    def pt(self) -> np.ndarray:
+        R = self.layout.n_robots
+        return self.state[R:2 * R]
 
-    def heading(self, reference: np.ndarray) -> np.ndarray:
-        """θ (R,) unwrapped against ``reference`` (R,); keeps the link angles for
-        :meth:`link_poses`."""
-        self._angles = self.link_angles()
-        raw = self._angles.sum(-1) * self._inv_n
-        return reference + wrap(raw - reference)
+    def args(self) -> tuple:
+        """The arguments of :func:`estimate` up to ``time`` (exclusive)."""
+        d = self.data
+        return (self._lay, self._s_phi, self.weights, d.sensordata, d.xipos, d.cvel, d.qpos,
+                d.qvel)
 
-    # -- the estimate ---------------------------------------------------------------------------
+    def new_output(self) -> np.ndarray:
+        """A fresh output buffer of :func:`estimate` (the state's arrays are views of it)."""
+        return np.empty(self._size)
+
+    def state_of(self, out: np.ndarray) -> ReducedState:
+        """The :class:`ReducedState` held in an output buffer of :func:`estimate`."""
+        R, K = self.layout.n_robots, self.layout.n_joints
+        rk = R * K
+        o = 2 * rk
+        return ReducedState(phi=out[:rk].reshape(R, K), v_phi=out[rk:o].reshape(R, K),
+                            theta=out[o:o + R], v_theta=out[o + R:o + 2 * R],
+                            px=out[o + 2 * R:o + 3 * R], py=out[o + 3 * R:o + 4 * R],
+                            vt=out[o + 4 * R:o + 5 * R], vn=out[o + 5 * R:o + 6 * R],
+                            pt=out[o + 6 * R:o + 7 * R])
 
     def reset(self, theta0: np.ndarray, time: float = 0.0) -> ReducedState:
         """Start a run: heading unwrapped against ``theta0``, p_t = 0."""
-        self.theta = np.asarray(theta0, dtype=float).copy()
-        self.pt = np.zeros_like(self.theta)
-        self._t = time
-        self._vt = None
+        self.state[:] = 0.0
+        self.theta = theta0
         return self.update(time)
 
     def update(self, time: float) -> ReducedState:
         """The reduced state at ``time`` [s] (advances the p_t integral from the last call)."""
-        theta = self.heading(self.theta)
-        w = self._w
-        p = np.matmul(w, self._xipos)[:, 0, :]       # (R, 3) mass-weighted centre
-        v = np.matmul(w, self._vel)[:, 0, :]
-        px, py, vx, vy = p[:, 0], p[:, 1], v[:, 0], v[:, 1]
-        c, s = np.cos(theta), np.sin(theta)
-        vt = c * vx + s * vy
-        vn = c * vy - s * vx
-        v_theta = self._cvel[:, :, 2].sum(-1) * self._inv_n
-        if self._vt is not None:
-            self.pt = self.pt + 0.5 * (time - self._t) * (self._vt + vt)
-        self._vt, self._t, self.theta = vt, time, theta
-        s_ = self.joint_map.length / self.joint_map.sign
-        return ReducedState(phi=s_ * self._q, v_phi=s_ * self._qd, theta=theta.copy(),
-                            v_theta=v_theta, px=px, py=py, vt=vt, vn=vn, pt=self.pt.copy())
+        out = self.new_output()
+        estimate(*self.args(), float(time), self.state, self.angles, out)
+        return self.state_of(out)
 
     def link_poses(self) -> np.ndarray:
         """(R, N, 3) link centre poses (x, y, absolute angle) at the last :meth:`update`,
@@ -125,7 +195,7 @@ class Estimator:
         their mean on θ's branch)."""
         out = np.empty(self._xipos.shape)
         out[:, :, :2] = self._xipos[:, :, :2]
-        ang = self._angles
+        ang = self.angles
         k = np.round((self.theta - ang.sum(-1) * self._inv_n) * (0.5 / math.pi))
         np.add(ang, (2.0 * math.pi) * k[:, None], out=out[:, :, 2])
         return out

@@ -320,6 +320,10 @@ def write_models(out_dir: str | Path, *, check: bool = False) -> list[str]:
 # ----------------------------------------------------------------------------------------------
 
 
+L_R, L_N, L_BODY0, L_VEL, L_AXIS, L_NQ, L_NV, L_ROOT_NQ, L_ROOT_NV = range(9)
+"""Positions in :meth:`Layout.packed`."""
+
+
 @dataclass(frozen=True)
 class Layout:
     """Where each robot lives in a compiled scene (as :func:`scene_spec` builds it).
@@ -395,6 +399,12 @@ class Layout:
                 raise ValueError(f"actuator {a} does not drive joint r{robot_ids[r]}_joint{i + 1}")
         return cls(n_r, n_links, root, body0, nq_r, nv_r, root_nq, root_nv, adr["vel"], adr["axis"],
                    int(model.nu))
+
+    def packed(self) -> np.ndarray:
+        """The integers of the layout as one int64 array, indexed by the ``L_*`` constants
+        (what the compiled kernels take)."""
+        return np.array([self.n_robots, self.n_links, self.body0, self.vel_adr, self.axis_adr,
+                         self.nq_r, self.nv_r, self.root_nq, self.root_nv], dtype=np.int64)
 
     def link_velocity(self, data: mujoco.MjData) -> np.ndarray:
         """(R, N, 3) view of the link centre velocity sensors (valid after mj_step1 / mj_forward)."""

@@ -1,9 +1,9 @@
 """The MuJoCo full-dynamics plant: N-link rotational snakes driven by the paper's controller.
 
-:class:`MujocoPlant` implements :class:`~snake_mj.plants.base.Plant`: per control period it
-runs ``dt / timestep`` split physics steps (friction, actuation, mj_step2), checks for
-divergence and hands the estimator's reduced state back. The physics step, divergence
-checks and design notes: docs/mujoco_plant.md.
+:class:`MujocoPlant` implements :class:`~snake_mj.plants.base.Plant`: per control period one
+call of the compiled loop (kernel.py) runs the ``dt / timestep`` physics steps (friction,
+actuation, checks, mj_step2) and the estimator; this class sets it up and raises what it
+reports. The physics step, divergence checks and design notes: docs/mujoco_plant.md.
 """
 
 from __future__ import annotations
@@ -13,13 +13,15 @@ import math
 import mujoco
 import numpy as np
 
+from snake_mj.core.compiled import warm
 from snake_mj.core.config import ConfigError, Scenario
 from snake_mj.core.interface import JointCommand, ReducedState
+from snake_mj.core.joint_map import JointMap
 from snake_mj.plants.base import PlantDiverged
+from snake_mj.plants.mujoco import capi, kernel
 from snake_mj.plants.mujoco.actuation import ComputedTorque, JointLaw, JointLawSetPoint, Servo
 from snake_mj.plants.mujoco.estimator import Estimator
 from snake_mj.plants.mujoco.friction import ViscousFriction
-from snake_mj.core.joint_map import JointMap
 from snake_mj.plants.mujoco.mjcf import Layout, SnakeGeometry, scene_spec, tail_pose
 
 _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
@@ -27,6 +29,10 @@ _BADCTRL = int(mujoco.mjtWarning.mjWARN_BADCTRL)
 _WARNINGS = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
              mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADCTRL,
              mujoco.mjtWarning.mjWARN_CONTACTFULL, mujoco.mjtWarning.mjWARN_CNSTRFULL)
+_MODES = {("computed_torque", "joint_law"): kernel.COMPUTED_TORQUE,
+          ("computed_torque", "reference"): kernel.COMPUTED_TORQUE,
+          ("servo", "joint_law"): kernel.SERVO_JOINT_LAW,
+          ("servo", "reference"): kernel.SERVO_REFERENCE}
 
 
 class MujocoPlant:
@@ -62,15 +68,10 @@ class MujocoPlant:
         self.n_sub = int(round(scenario.simulation.dt / self.h))
         self._q = d.qpos.reshape(R, lay.nq_r)[:, lay.root_nq:]
         self._qd = d.qvel.reshape(R, lay.nv_r)[:, lay.root_nv:]
-        self._tau_applied = d.qfrc_applied.reshape(R, lay.nv_r)[:, lay.root_nv:]
         self.friction = (ViscousFriction(m, d, lay, scenario.robot.c_t, scenario.robot.c_n)
                          if self.friction_model == "viscous" else None)
-        self._constraint_prev = np.zeros(m.nv)
-        self._other = np.zeros(m.nv)
         self.pfl = ComputedTorque(m, d, lay) if self.actuation == "computed_torque" else None
         self.law = JointLaw(self.joint_map, R, K)
-        if self.pfl is not None:
-            self.law.use_output(self.pfl.qacc_a)    # q̈_des straight into the PFL's vector
         self.servo = Servo(m, d, lay) if self.actuation == "servo" else None
         self.setpoint = (JointLawSetPoint(R, K)
                          if self.servo is not None and mj.servo_setpoint == "joint_law" else None)
@@ -79,11 +80,71 @@ class MujocoPlant:
         self.theta0 = np.array([math.radians(rb.theta0_deg) for rb in robots])
         self.torque = np.zeros((R, K))
         self.time = 0.0
-        self._warn_ids = np.array([int(w) for w in _WARNINGS])
+        self._warn_ids = np.array([int(w) for w in _WARNINGS], dtype=np.int64)
         self._warn_number = self.data.warning.number      # a live view of the counters
-        self._warn0 = np.zeros(len(_WARNINGS), dtype=int)
+        self._warn0 = np.zeros(len(_WARNINGS), dtype=np.int64)
         self._state: ReducedState | None = None
+        self._setup_kernel(_MODES[self.actuation, mj.servo_setpoint])
+        warm("mujoco plant", self._warm_up)
         self.reset()
+
+    def _setup_kernel(self, mode: int) -> None:
+        """The address table of :func:`.kernel.run_period`: mjData's arrays and the buffers."""
+        lay, m, d, K_ = self.layout, self.model, self.data, kernel
+        R, K, nv = lay.n_robots, lay.n_joints, m.nv
+        self._flags = np.zeros(6, dtype=np.int64)
+        self._flags[[K_.F_MODE, K_.F_VISCOUS, K_.F_BADQACC, K_.F_BADCTRL]] = (
+            mode, self.friction is not None, _BADQACC, _BADCTRL)
+        consts = np.zeros(5)
+        consts[K_.C_LIMIT], consts[K_.C_S_LAW] = self.max_torque, self.law.s
+        consts[K_.C_S_PHI] = self.joint_map.length / self.joint_map.sign
+        slots = {K_.T_FN: capi.FN, K_.T_M: m._address, K_.T_D: d._address, K_.T_FLAGS: self._flags,
+                 K_.T_CONSTS: consts, K_.T_LAY: lay.packed(), K_.T_QPOS: d.qpos, K_.T_QVEL: d.qvel,
+                 K_.T_APPLIED: d.qfrc_applied, K_.T_MASS: d.M, K_.T_PASSIVE: d.qfrc_passive,
+                 K_.T_BIAS: d.qfrc_bias, K_.T_CONSTRAINT: d.qfrc_constraint, K_.T_QACC: d.qacc,
+                 K_.T_SENSOR: d.sensordata, K_.T_CTRL: d.ctrl, K_.T_ACT: d.actuator_force,
+                 K_.T_XIPOS: d.xipos, K_.T_XANCHOR: d.xanchor, K_.T_XAXIS: d.xaxis,
+                 K_.T_CVEL: d.cvel, K_.T_WNUM: capi.warning_stats(d)}
+        fr = self.friction
+        if fr is not None:
+            consts[K_.C_CT], consts[K_.C_CN] = fr.c_t, fr.c_n
+        slots.update({K_.T_DOF_BODY: fr.dof_body, K_.T_DOF_KIND: fr.dof_kind,
+                      K_.T_FORCE: fr.force.reshape(-1, 3), K_.T_FQ: fr.qfrc} if fr is not None else
+                     {K_.T_DOF_BODY: np.zeros(0, np.int64), K_.T_DOF_KIND: np.zeros(0, np.int64),
+                      K_.T_FORCE: np.zeros((0, 3)), K_.T_FQ: np.zeros(nv)})
+        p = self.pfl
+        slots.update({K_.T_IDX: p.idx, K_.T_X: p.x, K_.T_MX: p.mx, K_.T_LU: p.lu} if p is not None else
+                     {K_.T_IDX: np.zeros((R, 1, 1), np.int64), K_.T_X: np.zeros(nv),
+                      K_.T_MX: np.zeros(nv), K_.T_LU: np.zeros((1, 2))})
+        sp, zero = self.setpoint, np.zeros(R * K)
+        self._tau = np.zeros(R * K)
+        self._constraint_prev = np.zeros(nv)
+        self._ext = np.zeros((2, R * K))
+        self._zero_cmd = (zero,) * 4
+        est = self.estimator
+        slots.update({
+            K_.T_EXT: self._ext, K_.T_B: np.zeros(nv),
+            K_.T_FF: self.servo.ff if self.servo is not None else zero,
+            K_.T_SPQ: sp.q.reshape(-1) if sp is not None else zero,
+            K_.T_SPQD: sp.qd.reshape(-1) if sp is not None else zero,
+            K_.T_COEF: self.law.coef, K_.T_TAU: self._tau, K_.T_CPREV: self._constraint_prev,
+            K_.T_TORQUE: self.torque.reshape(-1), K_.T_COUNT0: np.zeros(2, dtype=np.int64),
+            K_.T_WARN_IDS: self._warn_ids, K_.T_WARN0: self._warn0, K_.T_WEIGHTS: est.weights,
+            K_.T_EST_STATE: est.state, K_.T_ANGLES: est.angles})
+        assert sorted(slots) == list(range(K_.N_SLOTS))
+        self._arrays = [slots[i] for i in range(K_.N_SLOTS)]   # kept alive with the table
+        self._table = capi.table(self._arrays)
+        self._trace = np.zeros((1, 1))
+        self._trace_steps = 0
+
+    def _warm_up(self) -> None:
+        """Compile the kernels (or load them from numba's cache): one physics step at rest."""
+        self.reset()
+        z = np.zeros(self.torque.shape)
+        try:
+            self.step(JointCommand(z, z, z, z, 0.0, 0.0), self.h)
+        except PlantDiverged:
+            pass
 
     # -- state ----------------------------------------------------------------------------------
 
@@ -100,7 +161,7 @@ class MujocoPlant:
         self._constraint_prev[:] = 0.0
         self.torque[:] = 0.0
         self.time = 0.0
-        self._warn0 = d.warning.number[self._warn_ids].copy()
+        self._warn0[:] = d.warning.number[self._warn_ids]
         self._forward()
         if self.setpoint is not None:
             self.setpoint.start(self._q, self._qd)
@@ -162,59 +223,73 @@ class MujocoPlant:
         n = int(round(dt / self.h))
         if n < 1 or abs(n * self.h - dt) > 1e-9 * max(1.0, dt):
             raise ValueError(f"dt = {dt!r}: must be a positive multiple of mujoco.timestep = {self.h!r}")
-        m, d = self.model, self.data
-        q, qd = self._q, self._qd
-        fr, pfl, servo, law, sp = self.friction, self.pfl, self.servo, self.law, self.setpoint
-        qfrc_applied, tau_applied, smooth = d.qfrc_applied, self._tau_applied, d.qfrc_smooth
-        other = self._other
-        coulomb = fr is None
-        h, t0, limit = self.h, self.time, self.max_torque
-        limit2 = limit * limit
-        wnum = self._warn_number
-        badqacc0 = int(wnum[_BADQACC])
-        badctrl0 = int(wnum[_BADCTRL])
-        law.set(command)
-        tau = self.torque
-        for k in range(n):
-            tau_t = k * h
-            if k:
-                _stage1(m, d)      # (the first one ran at the end of the last period)
-            qfrc_applied.fill(0.0)
-            if fr is not None:
-                fr.apply()                                  # xfrc_applied
-            if pfl is not None:
-                mujoco.mj_fwdAcceleration(m, d)             # qfrc_smooth: every force but τ
-                if coulomb:
-                    np.add(smooth, self._constraint_prev, out=other)
-                    tau = pfl.torque(law.accel(tau_t, q, qd), other)
-                else:
-                    tau = pfl.torque(law.accel(tau_t, q, qd), smooth)
-                if not np.vdot(tau, tau) <= limit2:    # max |τ| <= ||τ||; NaN fails too
-                    if not np.abs(tau).max() <= limit:
-                        self._torque_diverged(t0 + tau_t, tau, limit)
-                tau_applied[:] = tau
-            elif sp is not None:                            # ctrl; MuJoCo computes τ in step2
-                servo.command(sp.q, sp.qd)
-                sp.advance(law, tau_t, h)
-            else:
-                q_ref, qd_ref = law.reference(tau_t)
-                servo.command(q_ref, qd_ref)
-            mujoco.mj_step2(m, d)
-            if servo is not None:
-                tau = servo.torque                          # actuator_force of this step
-                if not np.vdot(tau, tau) <= limit2:
-                    if not np.abs(tau).max() <= limit:
-                        self._torque_diverged(t0 + tau_t, tau, limit)
-            if wnum[_BADQACC] != badqacc0 or wnum[_BADCTRL] != badctrl0:   # at its step
-                self.time = t0 + tau_t
-                self._check()
-            if coulomb:
-                self._constraint_prev[:] = d.qfrc_constraint
-        self.torque[:] = tau
-        self.time = t0 + n * h
-        self._check()
-        self._forward()
-        self._state = self.estimator.update(self.time)
+        law, h, t0 = self.law, self.h, self.time
+        law.set(command, coefficients=False)       # the kernel computes them
+        literal = law.literal
+        self._flags[kernel.F_LITERAL] = literal
+        cmd = self._zero_cmd if literal else law.inputs(command)
+        t_end = t0 + n * h
+        out = self.estimator.new_output()
+        trace = self._trace_for(n)
+        k = 0
+        while True:
+            if literal:
+                self._literal_inputs(k * h)
+            status, k = kernel.run_period(self._table, k, k + 1 if literal else n, n, h, t_end,
+                                          law.k_p, law.k_d, *cmd, out, trace)
+            if status == kernel.OK:
+                if k < n:
+                    continue
+                break
+            if status == kernel.TORQUE:
+                self._torque_diverged(t0 + k * h, self._tau.reshape(self.torque.shape),
+                                      self.max_torque)
+            self.time = t0 + k * h
+            self._check()                              # raises
+            if status == kernel.CHECK:                 # (only where the sums round apart)
+                self._forward()
+                self._state = self.estimator.update(self.time)
+                return
+            k += 1
+        self.time = t_end
+        self._state = self.estimator.state_of(out)
+
+    def _literal_inputs(self, tau: float) -> None:
+        """``ext`` of the kernel for a command evaluated literally (not exactly a JointCommand)."""
+        law, ext = self.law, self._ext
+        if self.servo is None:
+            ext[0] = law.accel(tau, self._q, self._qd).reshape(-1)
+        elif self.setpoint is not None:
+            ext[0] = law.accel(tau, self.setpoint.q, self.setpoint.qd).reshape(-1)
+        else:
+            q_ref, qd_ref = law.reference(tau)
+            ext[0], ext[1] = q_ref.reshape(-1), qd_ref.reshape(-1)
+
+    def record_steps(self, on: bool = True) -> None:
+        """Keep every physics step's q̈_des (computed torque), hinge torque and MuJoCo qacc of
+        the last control period in :attr:`steps` (tests, diagnostics)."""
+        self._trace_steps = int(on)
+        self._trace = np.zeros((1, 1))
+
+    @property
+    def steps(self) -> dict[str, np.ndarray]:
+        """The last control period's physics steps (:meth:`record_steps`): ``qacc_des`` and
+        ``torque`` (n, R, N-1), ``qacc`` (n, nv); rows of steps that did not run are zero."""
+        R, K = self.torque.shape
+        tr = self._trace
+        return {"qacc_des": tr[:, :R * K].reshape(-1, R, K),
+                "torque": tr[:, R * K:2 * R * K].reshape(-1, R, K), "qacc": tr[:, 2 * R * K:]}
+
+    def _trace_for(self, n: int) -> np.ndarray:
+        self._flags[kernel.F_TRACE] = self._trace_steps
+        if not self._trace_steps:
+            return self._trace
+        width = 2 * self.torque.size + self.model.nv
+        if self._trace.shape != (n, width):
+            self._trace = np.zeros((n, width))
+        else:
+            self._trace[:] = 0.0
+        return self._trace
 
     def _torque_diverged(self, time: float, tau: np.ndarray, limit: float) -> None:
         self.time = time
@@ -243,11 +318,5 @@ class MujocoPlant:
 
 
 def _stage1(m: mujoco.MjModel, d: mujoco.MjData) -> None:
-    """What ``mj_step1`` computes, minus its state checks and energy (this plant checks qpos /
-    qvel itself each control period): position stage (kinematics, mass matrix, collisions),
-    position sensors, velocity stage (bias forces, com velocities), velocity sensors. The
-    Python binding of ``mj_step1`` costs about twice these calls here."""
-    mujoco.mj_fwdPosition(m, d)
-    mujoco.mj_sensorPos(m, d)
-    mujoco.mj_fwdVelocity(m, d)
-    mujoco.mj_sensorVel(m, d)
+    """The first stage of a physics step (:func:`.kernel.stage1`) on ``d``."""
+    kernel.stage1(capi.FN, m._address, d._address)

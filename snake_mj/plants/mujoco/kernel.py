@@ -1,0 +1,199 @@
+"""The compiled control period of the MuJoCo plant: all its physics steps in one call.
+
+:func:`run_period` is the loop :meth:`.plant.MujocoPlant.step` drives: per physics step the
+first stage (:func:`stage1`), the viscous friction (friction.py), the joint law, the PFL or the
+servo set point (actuation.py), the torque and warning checks, ``mj_step2``; after the last
+one the period's checks, the next step's first stage and the estimator (estimator.py). The
+MuJoCo calls go through capi.py by address. The step sequence: docs/mujoco_plant.md.
+"""
+
+from __future__ import annotations
+
+from snake_mj.core.compiled import njit
+from snake_mj.plants.mujoco import capi
+from snake_mj.plants.mujoco.actuation import (law_accel_at, law_coefficients, pfl_torque,
+                                              reference_at, servo_ctrl_at, setpoint_step)
+from snake_mj.plants.mujoco.estimator import estimate
+from snake_mj.plants.mujoco.friction import viscous_qfrc
+from snake_mj.plants.mujoco.mjcf import L_N, L_NQ, L_NV, L_R, L_ROOT_NQ, L_ROOT_NV
+
+# what run_period returns (with a step index)
+OK, TORQUE, WARNING, CHECK = 0, 1, 2, 3
+# actuation modes
+COMPUTED_TORQUE, SERVO_JOINT_LAW, SERVO_REFERENCE = 0, 1, 2
+# positions in `flags` (int64) and `consts` (float64)
+F_MODE, F_VISCOUS, F_LITERAL, F_TRACE, F_BADQACC, F_BADCTRL = range(6)
+C_LIMIT, C_CT, C_CN, C_S_LAW, C_S_PHI = range(5)
+# rows of the address table (capi.table) run_period takes: the arrays of _period
+(T_FN, T_M, T_D, T_FLAGS, T_CONSTS, T_LAY,
+ T_QPOS, T_QVEL, T_APPLIED, T_MASS, T_PASSIVE, T_BIAS, T_CONSTRAINT, T_QACC, T_SENSOR, T_CTRL,
+ T_ACT, T_XIPOS, T_XANCHOR, T_XAXIS, T_CVEL, T_WNUM,
+ T_EXT, T_DOF_BODY, T_DOF_KIND, T_FORCE, T_FQ, T_IDX, T_B, T_X, T_MX, T_LU, T_FF, T_SPQ, T_SPQD,
+ T_COEF, T_TAU, T_CPREV, T_TORQUE, T_COUNT0, T_WARN_IDS, T_WARN0, T_WEIGHTS, T_EST_STATE,
+ T_ANGLES) = range(45)
+N_SLOTS = 45
+
+
+@njit
+def stage1(fn, m, d):
+    """What ``mj_step1`` computes, minus its state checks and energy (the plant checks qpos /
+    qvel itself each control period): position stage (kinematics, mass matrix, collisions),
+    position sensors, velocity stage (bias and passive forces), velocity sensors."""
+    capi.call2(fn[capi.FWD_POSITION], m, d)
+    capi.call2(fn[capi.SENSOR_POS], m, d)
+    capi.call2(fn[capi.FWD_VELOCITY], m, d)
+    capi.call2(fn[capi.SENSOR_VEL], m, d)
+
+
+@njit
+def _torque_ok(tau, limit):
+    for i in range(tau.shape[0]):
+        if not abs(tau[i]) <= limit:          # NaN fails too
+            return False
+    return True
+
+
+@njit
+def run_period(tab, k0, k1, n, h, t_end, k_p, k_d, c0, c1, c2, c3, est_out, trace):
+    """:func:`_period` on the arrays of the address table ``tab`` (rows ``T_*``); ``c0..c3``
+    the command's φ_ref and derivatives (flat), ``est_out`` the estimator's output, ``trace``."""
+    f1, f2, i1 = capi.f64_1d, capi.f64_2d, capi.i64_1d
+    mjd = (f1(tab, T_QPOS), f1(tab, T_QVEL), f1(tab, T_APPLIED), f1(tab, T_MASS),
+           f1(tab, T_PASSIVE), f1(tab, T_BIAS), f1(tab, T_CONSTRAINT), f1(tab, T_QACC),
+           f1(tab, T_SENSOR), f1(tab, T_CTRL), f1(tab, T_ACT))
+    mjd2 = (f2(tab, T_XIPOS), f2(tab, T_XANCHOR), f2(tab, T_XAXIS), f2(tab, T_CVEL))
+    fric = (i1(tab, T_DOF_BODY), i1(tab, T_DOF_KIND), f2(tab, T_FORCE), f1(tab, T_FQ))
+    pfl = (capi.i64_3d(tab, T_IDX), f1(tab, T_B), f1(tab, T_X), f1(tab, T_MX), f2(tab, T_LU))
+    servo = (f1(tab, T_FF), f1(tab, T_SPQ), f1(tab, T_SPQD))
+    buf = (f2(tab, T_COEF), f1(tab, T_TAU), f1(tab, T_CPREV), f1(tab, T_TORQUE), i1(tab, T_COUNT0))
+    warn = (i1(tab, T_WARN_IDS), i1(tab, T_WARN0))
+    consts = f1(tab, T_CONSTS)
+    est = (f2(tab, T_WEIGHTS), f1(tab, T_EST_STATE), f2(tab, T_ANGLES), est_out, consts[C_S_PHI])
+    return _period(i1(tab, T_FN), tab[T_M, 0], tab[T_D, 0], k0, k1, n, h, t_end, k_p, k_d,
+                   i1(tab, T_FLAGS), consts, i1(tab, T_LAY), mjd, mjd2, capi.i32_2d(tab, T_WNUM)[:, 1],
+                   (c0, c1, c2, c3), f2(tab, T_EXT), fric, pfl, servo, buf, warn, est, trace)
+
+
+@njit
+def _period(fn, m, d, k0, k1, n, h, t_end, k_p, k_d, flags, consts, lay, mjd, mjd2, wnum,
+            cmd, ext, fric, pfl, servo, buf, warn, est, trace):
+    """Physics steps ``k0 .. k1 - 1`` of a control period of ``n`` steps of ``h`` [s].
+
+    Returns (status, step): (OK, k1) when they ran (and, if k1 == n, the period's checks
+    passed, the next first stage and the estimate at ``t_end`` into ``est`` are done);
+    (TORQUE, k) a hinge torque beyond ``consts[C_LIMIT]`` or non-finite at step k (computed
+    torque: before it is applied; servos: MuJoCo's actuator force of the step);
+    (WARNING, k) MuJoCo's bad-qacc / bad-ctrl counter moved in step k; (CHECK, n) a warning
+    counter beyond ``warn`` or a non-finite / huge qpos, qvel after the period (the caller
+    raises the matching PlantDiverged).
+
+    ``fn, m, d``: capi.FN and the addresses of mjModel, mjData; ``mjd``: (qpos, qvel,
+    qfrc_applied, M, qfrc_passive, qfrc_bias, qfrc_constraint, qacc, sensordata, ctrl,
+    actuator_force), ``mjd2``: (xipos, xanchor, xaxis, cvel), ``wnum``: the warning counters,
+    all mjData's own arrays. ``cmd``: the command's (φ_ref, φ̇_ref, φ̈_ref, φ⃛_ref), flat; a
+    ``literal`` command's law at step k0 is given in ``ext`` instead ((2, R (N-1)): q̈_des,
+    or (q_ref, q̇_ref) for the reference set point; then k1 = k0 + 1). ``fric``: (dof_body,
+    dof_kind, link forces, generalised forces), ``pfl``: (idx, b, x, mx, lu), ``servo``: (kv/kp,
+    q_s, q̇_s), ``buf``: (law coefficients, τ, the previous step's qfrc_constraint, the period's
+    torque out, bad-qacc / bad-ctrl counters at the period start), ``warn``: (warning ids,
+    their counts at reset), ``est``: (mass fractions, estimator state, link angles, output, φ
+    per q), ``trace``: (n, 2 R (N-1) + nv) q̈_des, τ, qacc per step when ``flags[F_TRACE]``.
+    """
+    qpos, qvel, applied, M, passive, bias, constraint, qacc, sensordata, ctrl, act = mjd
+    xipos, xanchor, xaxis, cvel = mjd2
+    dof_body, dof_kind, force, fq = fric
+    idx, b, x, mx, lu = pfl
+    ff, sp_q, sp_qd = servo
+    coef, tau, cprev, torque_out, count0 = buf
+    warn_ids, warn0 = warn
+    weights, est_state, angles, est_out, s_phi = est
+    R, K = lay[L_R], lay[L_N] - 1
+    nq_r, nv_r, rq, rv = lay[L_NQ], lay[L_NV], lay[L_ROOT_NQ], lay[L_ROOT_NV]
+    nv = R * nv_r
+    mode, viscous, literal = flags[F_MODE], flags[F_VISCOUS] != 0, flags[F_LITERAL] != 0
+    tracing = flags[F_TRACE] != 0
+    limit = consts[C_LIMIT]
+    badqacc, badctrl = flags[F_BADQACC], flags[F_BADCTRL]
+    if k0 == 0:
+        count0[0], count0[1] = wnum[badqacc], wnum[badctrl]
+        if not literal:
+            law_coefficients(consts[C_S_LAW], cmd[0], cmd[1], cmd[2], cmd[3], k_p, k_d, coef)
+    for k in range(k0, k1):
+        t1 = k * h
+        t2 = t1 * t1
+        t3 = t2 * t1
+        if k:
+            stage1(fn, m, d)                  # (the first one ran at the end of the last period)
+        if viscous:
+            viscous_qfrc(consts[C_CT], consts[C_CN], lay, dof_body, dof_kind, sensordata, xipos,
+                         xanchor, xaxis, force, fq)
+        for i in range(nv):
+            applied[i] = fq[i] if viscous else 0.0
+        if mode == COMPUTED_TORQUE:
+            for i in range(nv):               # every generalised force but τ (qfrc_smooth's sum)
+                b[i] = (passive[i] - bias[i]) + (fq[i] if viscous else cprev[i])
+            for r in range(R):
+                for j in range(K):
+                    i = r * K + j
+                    if literal:
+                        x[r * nv_r + rv + j] = ext[0, i]
+                    else:
+                        x[r * nv_r + rv + j] = law_accel_at(coef, i, t1, t2, t3, k_p, k_d,
+                                                            qpos[r * nq_r + rq + j],
+                                                            qvel[r * nv_r + rv + j])
+            pfl_torque(fn, m, d, M, idx, b, x, mx, lu, tau)
+            if not _torque_ok(tau, limit):
+                return TORQUE, k
+            for r in range(R):
+                for j in range(K):
+                    applied[r * nv_r + rv + j] += tau[r * K + j]
+        else:
+            for i in range(R * K):
+                if mode == SERVO_JOINT_LAW:
+                    qs, vs = sp_q[i], sp_qd[i]
+                    ctrl[i] = servo_ctrl_at(qs, vs, ff[i])
+                    acc = ext[0, i] if literal else law_accel_at(coef, i, t1, t2, t3, k_p, k_d, qs, vs)
+                    sp_q[i], sp_qd[i] = setpoint_step(qs, vs, acc, h)
+                else:
+                    if literal:
+                        qr, vr = ext[0, i], ext[1, i]
+                    else:
+                        qr, vr = reference_at(coef, i, t1, t2, t3)
+                    ctrl[i] = servo_ctrl_at(qr, vr, ff[i])
+        capi.call2(fn[capi.STEP2], m, d)
+        if mode != COMPUTED_TORQUE:
+            for i in range(R * K):
+                tau[i] = act[i]               # MuJoCo's (clamped) servo torque of this step
+            if not _torque_ok(tau, limit):
+                return TORQUE, k
+        if tracing:
+            for r in range(R):
+                for j in range(K):
+                    trace[k, r * K + j] = x[r * nv_r + rv + j] if mode == COMPUTED_TORQUE else 0.0
+            for i in range(R * K):
+                trace[k, R * K + i] = tau[i]
+            for i in range(nv):
+                trace[k, 2 * R * K + i] = qacc[i]
+        if not viscous:
+            for i in range(nv):
+                cprev[i] = constraint[i]
+        if wnum[badqacc] != count0[0] or wnum[badctrl] != count0[1]:
+            return WARNING, k                 # at its step
+    if k1 < n:
+        return OK, k1
+    for i in range(R * K):
+        torque_out[i] = tau[i]
+    for i in range(warn_ids.shape[0]):
+        if wnum[warn_ids[i]] > warn0[i]:
+            return CHECK, n
+    sq = sv = 0.0
+    for i in range(qpos.shape[0]):
+        sq += qpos[i] * qpos[i]
+    for i in range(nv):
+        sv += qvel[i] * qvel[i]
+    if not (sq < 1e20 and sv < 1e20):         # NaN, inf or beyond MuJoCo's 1e10 bound
+        return CHECK, n
+    stage1(fn, m, d)
+    estimate(lay, s_phi, weights, sensordata, xipos, cvel, qpos, qvel, t_end, est_state, angles,
+             est_out)
+    return OK, n
