@@ -27,10 +27,12 @@ N_COEF = 11
 @njit
 def law_coefficients(s, c0, c1, c2, c3, k_p, k_d, coef):
     """The joint law (12) of a command as cubics in τ, in joint angles (q = s φ): with
-    q_ref(τ) = c0 + c1 τ + c2 τ²/2 + c3 τ³/6 (c = s × the command's φ_ref and derivatives,
-    flat (R (N-1),)), law(τ, q, q̇) = P(τ) - k_d q̇ - k_p q and q̇_ref(τ) = D(τ); into ``coef``."""
-    for i in range(c0.shape[0]):
-        a0, a1, a2, a3 = s * c0[i], s * c1[i], s * c2[i], s * c3[i]
+    q_ref(τ) = a0 + a1 τ + a2 τ²/2 + a3 τ³/6 (a = s × the command's φ_ref and derivatives
+    ``c0 .. c3``, (R, N-1)), law(τ, q, q̇) = P(τ) - k_d q̇ - k_p q and q̇_ref(τ) = D(τ); into
+    ``coef`` (rows P0.., Q0.., D0..; one column per joint, robot-major)."""
+    f0, f1, f2, f3 = c0.reshape(-1), c1.reshape(-1), c2.reshape(-1), c3.reshape(-1)
+    for i in range(coef.shape[1]):
+        a0, a1, a2, a3 = s * f0[i], s * f1[i], s * f2[i], s * f3[i]
         coef[P0, i] = a2 + k_d * a1 + k_p * a0
         coef[P0 + 1, i] = a3 + k_d * a2 + k_p * a1
         coef[P0 + 2, i] = 0.5 * (k_d * a3 + k_p * a2)
@@ -91,12 +93,16 @@ class JointLaw:
         self.literal = False
 
     def inputs(self, command: JointCommand) -> tuple:
-        """(c0, c1, c2, c3) of :func:`law_coefficients`: the command's φ_ref and derivatives
-        as flat float arrays (views where they already are)."""
-        n = self.coef.shape[1]
-        return tuple(np.ascontiguousarray(a, dtype=np.float64).reshape(n) for a in
-                     (command.phi_ref, command.phi_dot_ref, command.phi_ddot_ref,
-                      command.phi_dddot_ref))
+        """(c0, c1, c2, c3) of :func:`law_coefficients`: the command's φ_ref and derivatives as
+        writeable C-contiguous float (R, N-1) arrays (the command's own where they are)."""
+        out = []
+        for a in (command.phi_ref, command.phi_dot_ref, command.phi_ddot_ref,
+                  command.phi_dddot_ref):
+            a = np.ascontiguousarray(a, dtype=np.float64)
+            if a.shape != self.shape:
+                a = a.reshape(self.shape)        # raises unless it has R (N-1) values
+            out.append(a if a.flags.writeable else a.copy())
+        return tuple(out)
 
     def set(self, command: JointCommand, *, coefficients: bool = True) -> None:
         """Take the period's command (``coefficients=False``: the caller computes them)."""

@@ -59,14 +59,22 @@ if compiled.enabled():
         return typer
 
     @intrinsic
-    def call2(typingctx, fn, a, b):
-        """``fn(a, b)``: a C ``void f(void*, void*)`` at address ``fn`` (integers)."""
+    def _call2(typingctx, fn, a, b):
         return _caller(2)(typingctx, fn, a, b)
 
     @intrinsic
-    def call4(typingctx, fn, a, b, c, e):
-        """``fn(a, b, c, e)``: a C ``void f(void*, void*, void*, void*)`` at address ``fn``."""
+    def _call4(typingctx, fn, a, b, c, e):
         return _caller(4)(typingctx, fn, a, b, c, e)
+
+    @compiled.njit
+    def call2(fn, a, b):
+        """``fn(a, b)``: a C ``void f(void*, void*)`` at address ``fn`` (integers)."""
+        _call2(fn, a, b)
+
+    @compiled.njit
+    def call4(fn, a, b, c, e):
+        """``fn(a, b, c, e)``: a C ``void f(void*, void*, void*, void*)`` at address ``fn``."""
+        _call4(fn, a, b, c, e)
 else:  # pragma: no cover - interpreted kernels
     _protos = {2: ctypes.CFUNCTYPE(None, *[ctypes.c_void_p] * 2),
                4: ctypes.CFUNCTYPE(None, *[ctypes.c_void_p] * 4)}
@@ -79,10 +87,10 @@ else:  # pragma: no cover - interpreted kernels
         return f
 
     def call2(fn, a, b):
-        _fn(fn, 2)(a, b)
+        _fn(fn, 2)(int(a), int(b))
 
     def call4(fn, a, b, c, e):
-        _fn(fn, 4)(a, b, c, e)
+        _fn(fn, 4)(int(a), int(b), int(c), int(e))
 
 
 # -- arrays by address ----------------------------------------------------------------------------

@@ -56,7 +56,7 @@ def _torque_ok(tau, limit):
 @njit
 def run_period(tab, k0, k1, n, h, t_end, k_p, k_d, c0, c1, c2, c3, est_out, trace):
     """:func:`_period` on the arrays of the address table ``tab`` (rows ``T_*``); ``c0..c3``
-    the command's φ_ref and derivatives (flat), ``est_out`` the estimator's output, ``trace``."""
+    the command's φ_ref and derivatives (R, N-1), ``est_out`` the estimator's output, ``trace``."""
     f1, f2, i1 = capi.f64_1d, capi.f64_2d, capi.i64_1d
     mjd = (f1(tab, T_QPOS), f1(tab, T_QVEL), f1(tab, T_APPLIED), f1(tab, T_MASS),
            f1(tab, T_PASSIVE), f1(tab, T_BIAS), f1(tab, T_CONSTRAINT), f1(tab, T_QACC),
@@ -90,7 +90,7 @@ def _period(fn, m, d, k0, k1, n, h, t_end, k_p, k_d, flags, consts, lay, mjd, mj
     ``fn, m, d``: capi.FN and the addresses of mjModel, mjData; ``mjd``: (qpos, qvel,
     qfrc_applied, M, qfrc_passive, qfrc_bias, qfrc_constraint, qacc, sensordata, ctrl,
     actuator_force), ``mjd2``: (xipos, xanchor, xaxis, cvel), ``wnum``: the warning counters,
-    all mjData's own arrays. ``cmd``: the command's (φ_ref, φ̇_ref, φ̈_ref, φ⃛_ref), flat; a
+    all mjData's own arrays. ``cmd``: the command's (φ_ref, φ̇_ref, φ̈_ref, φ⃛_ref); a
     ``literal`` command's law at step k0 is given in ``ext`` instead ((2, R (N-1)): q̈_des,
     or (q_ref, q̇_ref) for the reference set point; then k1 = k0 + 1). ``fric``: (dof_body,
     dof_kind, link forces, generalised forces), ``pfl``: (idx, b, x, mx, lu), ``servo``: (kv/kp,

@@ -120,7 +120,7 @@ class MujocoPlant:
         self._tau = np.zeros(R * K)
         self._constraint_prev = np.zeros(nv)
         self._ext = np.zeros((2, R * K))
-        self._zero_cmd = (zero,) * 4
+        self._zero_cmd = (np.zeros((R, K)),) * 4
         est = self.estimator
         slots.update({
             K_.T_EXT: self._ext, K_.T_B: np.zeros(nv),
