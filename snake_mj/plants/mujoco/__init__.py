@@ -2,10 +2,11 @@
 
 - mjcf.py: model generation (MjSpec) and the committed models in ``models/``
   (``snake-mj models --write models/``)
-- friction.py: the viscous ground friction law, applied as forces
+- kernel.py: the compiled control period (all its physics steps in one call)
+- capi.py: the MuJoCo C functions the compiled loop calls by address
+- friction.py: the viscous ground friction law, applied as generalised forces
 - actuation.py: computed torque (collocated PFL) and PD servos
 - estimator.py: the reduced state from the full MuJoCo state
-- joint_map.py: φ [m] <-> joint angles q [rad]
 
 ``MujocoPlant`` is imported on first use, so ``python -m snake_mj.plants.mujoco.mjcf`` runs
 without importing the plant first.

@@ -22,6 +22,7 @@ from snake_mj.plants.mujoco.mjcf import Layout
 # rows of the coefficient array (11, R (N-1)): law P0..P3, q_ref Q0..Q3, q̇_ref D0..D2
 P0, Q0, D0 = 0, 4, 8
 N_COEF = 11
+_F64 = np.dtype(np.float64)
 
 
 @njit
@@ -95,14 +96,12 @@ class JointLaw:
     def inputs(self, command: JointCommand) -> tuple:
         """(c0, c1, c2, c3) of :func:`law_coefficients`: the command's φ_ref and derivatives as
         writeable C-contiguous float (R, N-1) arrays (the command's own where they are)."""
-        out = []
-        for a in (command.phi_ref, command.phi_dot_ref, command.phi_ddot_ref,
-                  command.phi_dddot_ref):
-            a = np.ascontiguousarray(a, dtype=np.float64)
-            if a.shape != self.shape:
-                a = a.reshape(self.shape)        # raises unless it has R (N-1) values
-            out.append(a if a.flags.writeable else a.copy())
-        return tuple(out)
+        out = (command.phi_ref, command.phi_dot_ref, command.phi_ddot_ref, command.phi_dddot_ref)
+        for a in out:
+            if not (type(a) is np.ndarray and a.dtype is _F64 and a.shape == self.shape
+                    and a.flags.c_contiguous and a.flags.writeable):
+                return tuple(np.array(a, dtype=np.float64).reshape(self.shape) for a in out)
+        return out
 
     def set(self, command: JointCommand, *, coefficients: bool = True) -> None:
         """Take the period's command (``coefficients=False``: the caller computes them)."""

@@ -141,6 +141,7 @@ class Estimator:
         self._lay = layout.packed()
         self._s_phi = float(joint_map.length / joint_map.sign)
         self._size = 2 * R * (N - 1) + 7 * R
+        self._cut = (2 * R * (N - 1), (2, R, N - 1), (7, R))
 
     @property
     def theta(self) -> np.ndarray:
@@ -167,15 +168,10 @@ class Estimator:
         return np.empty(self._size)
 
     def state_of(self, out: np.ndarray) -> ReducedState:
-        """The :class:`ReducedState` held in an output buffer of :func:`estimate`."""
-        R, K = self.layout.n_robots, self.layout.n_joints
-        rk = R * K
-        o = 2 * rk
-        return ReducedState(phi=out[:rk].reshape(R, K), v_phi=out[rk:o].reshape(R, K),
-                            theta=out[o:o + R], v_theta=out[o + R:o + 2 * R],
-                            px=out[o + 2 * R:o + 3 * R], py=out[o + 3 * R:o + 4 * R],
-                            vt=out[o + 4 * R:o + 5 * R], vn=out[o + 5 * R:o + 6 * R],
-                            pt=out[o + 6 * R:o + 7 * R])
+        """The :class:`ReducedState` held in an output buffer of :func:`estimate` (views)."""
+        cut, joints, rest = self._cut
+        a, b = out[:cut].reshape(joints), out[cut:].reshape(rest)
+        return ReducedState(a[0], a[1], b[0], b[1], b[2], b[3], b[4], b[5], b[6])
 
     def reset(self, theta0: np.ndarray, time: float = 0.0) -> ReducedState:
         """Start a run: heading unwrapped against ``theta0``, p_t = 0."""

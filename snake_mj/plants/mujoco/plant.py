@@ -136,6 +136,7 @@ class MujocoPlant:
         self._table = capi.table(self._arrays)
         self._trace = np.zeros((1, 1))
         self._trace_steps = 0
+        self._dt, self._n = None, 0
 
     def _warm_up(self) -> None:
         """Compile the kernels (or load them from numba's cache): one physics step at rest."""
@@ -220,9 +221,13 @@ class MujocoPlant:
     # -- stepping -------------------------------------------------------------------------------
 
     def step(self, command: JointCommand, dt: float) -> None:
-        n = int(round(dt / self.h))
-        if n < 1 or abs(n * self.h - dt) > 1e-9 * max(1.0, dt):
-            raise ValueError(f"dt = {dt!r}: must be a positive multiple of mujoco.timestep = {self.h!r}")
+        if dt == self._dt:
+            n = self._n
+        else:
+            n = int(round(dt / self.h))
+            if n < 1 or abs(n * self.h - dt) > 1e-9 * max(1.0, dt):
+                raise ValueError(f"dt = {dt!r}: must be a positive multiple of mujoco.timestep = {self.h!r}")
+            self._dt, self._n = dt, n
         law, h, t0 = self.law, self.h, self.time
         law.set(command, coefficients=False)       # the kernel computes them
         literal = law.literal
