@@ -167,3 +167,30 @@ def test_closed_loop_is_repeatable_on_a_reused_plant():
     b = simulate(sc, plant=plant, controller=PaperController(sc), duration=0.3)
     for k in ("px", "vt", "phi", "theta", "pt"):
         assert np.array_equal(a[k], b[k])
+
+
+@pytest.mark.parametrize("friction_model", ["viscous", "coulomb"])
+def test_pfl_is_the_dense_root_solve(friction_model):
+    """pfl_torque (sparse M, elimination per robot, mj_mulM) against the dense formula
+    τ = M_au q̈_u + M_aa q̈_a - b_a with q̈_u = M_uu⁻¹ (b_u - M_ua q̈_a)."""
+    plant = MujocoPlant(scenario(3, **{"mujoco.friction": friction_model}))
+    lay, m, d = plant.layout, plant.model, plant.data
+    rng = np.random.default_rng(7)
+    for r in range(lay.n_robots):
+        plant.set_robot(r, tail_xy=rng.normal(size=2), yaw=rng.uniform(-3, 3),
+                        q=rng.uniform(-0.6, 0.6, lay.n_joints), qd=rng.normal(size=lay.n_joints))
+    plant.sync()
+    full = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, full)
+    b = rng.normal(size=m.nv)
+    qacc_a = rng.normal(size=plant.torque.shape) * 10.0
+    tau = plant.pfl.torque(qacc_a, b)
+    u = lay.root_nv
+    for r in range(lay.n_robots):
+        o = r * lay.nv_r
+        M = full[o:o + lay.nv_r, o:o + lay.nv_r]
+        bu, ba = b[o:o + u], b[o + u:o + lay.nv_r]
+        xu = np.linalg.solve(M[:u, :u], bu - M[:u, u:] @ qacc_a[r])
+        want = M[u:, :u] @ xu + M[u:, u:] @ qacc_a[r] - ba
+        np.testing.assert_allclose(tau[r], want, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(plant.pfl.x[o:o + u], xu, rtol=1e-10, atol=1e-10)

@@ -139,7 +139,8 @@ class Estimator:
         self.angles = np.zeros((R, N))
         self._inv_n = 1.0 / N
         self._lay = layout.packed()
-        self._s_phi = float(joint_map.length / joint_map.sign)
+        self.s_phi = float(joint_map.length / joint_map.sign)
+        """φ per q (the joint map's inverse)."""
         self._size = 2 * R * (N - 1) + 7 * R
         self._cut = (2 * R * (N - 1), (2, R, N - 1), (7, R))
 
@@ -160,7 +161,7 @@ class Estimator:
     def args(self) -> tuple:
         """The arguments of :func:`estimate` up to ``time`` (exclusive)."""
         d = self.data
-        return (self._lay, self._s_phi, self.weights, d.sensordata, d.xipos, d.cvel, d.qpos,
+        return (self._lay, self.s_phi, self.weights, d.sensordata, d.xipos, d.cvel, d.qpos,
                 d.qvel)
 
     def new_output(self) -> np.ndarray:

@@ -97,7 +97,7 @@ class MujocoPlant:
             mode, self.friction is not None, _BADQACC, _BADCTRL)
         consts = np.zeros(5)
         consts[K_.C_LIMIT], consts[K_.C_S_LAW] = self.max_torque, self.law.s
-        consts[K_.C_S_PHI] = self.joint_map.length / self.joint_map.sign
+        consts[K_.C_S_PHI] = self.estimator.s_phi
         slots = {K_.T_FN: capi.FN, K_.T_M: m._address, K_.T_D: d._address, K_.T_FLAGS: self._flags,
                  K_.T_CONSTS: consts, K_.T_LAY: lay.packed(), K_.T_QPOS: d.qpos, K_.T_QVEL: d.qvel,
                  K_.T_APPLIED: d.qfrc_applied, K_.T_MASS: d.M, K_.T_PASSIVE: d.qfrc_passive,
