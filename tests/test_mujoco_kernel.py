@@ -65,11 +65,11 @@ def test_address_table_aliases_its_arrays():
     d = MujocoPlant(scenario(1)).data
     a, b = np.zeros(5), np.arange(6, dtype=np.int64).reshape(1, 2, 3)
     tab = capi.table([a, b, capi.warning_stats(d), 1234])
-    capi.f64_1d(tab, 0)[3] = 7.0
+    capi.f64_1d(tab[0])[3] = 7.0
     assert a[3] == 7.0
-    assert capi.i64_3d(tab, 1)[0, 1, 2] == 5
+    assert capi.i64_3d(tab[1])[0, 1, 2] == 5
     assert tab[3, 0] == 1234
-    stats = capi.i32_2d(tab, 2)
+    stats = capi.i32_2d(tab[2])
     d.warning.number[2] += 3
     assert stats[2, 1] == d.warning.number[2] == 3
     for bad in (np.zeros(6)[::2], np.zeros(3, dtype=np.float32)):

@@ -106,7 +106,8 @@ def warning_stats(data: mujoco.MjData) -> np.ndarray:
     n = len(number)
     if number.ctypes.data != info.ctypes.data + 4 or number.strides != (8,):
         raise ImportError("unexpected mjWarningStat layout in these MuJoCo bindings")
-    return np.ctypeslib.as_array((ctypes.c_int32 * (2 * n)).from_address(info.ctypes.data)).reshape(n, 2)
+    block = (ctypes.c_int32 * (2 * n)).from_address(info.ctypes.data)
+    return np.ctypeslib.as_array(block).reshape(n, 2)
 
 
 def table(arrays: list[np.ndarray]) -> np.ndarray:
@@ -140,44 +141,46 @@ if compiled.enabled():
 
     _f64, _i64, _i32 = (_pointer_to(t) for t in (types.float64, types.int64, types.int32))
 
+    # each takes one row of the table (a row, not an index: numba would compile one copy
+    # per constant index)
     @compiled.njit
-    def f64_1d(tab, i):
-        return carray(_f64(tab[i, 0]), (tab[i, 1],))
+    def f64_1d(row):
+        return carray(_f64(row[0]), (row[1],))
 
     @compiled.njit
-    def f64_2d(tab, i):
-        return carray(_f64(tab[i, 0]), (tab[i, 1], tab[i, 2]))
+    def f64_2d(row):
+        return carray(_f64(row[0]), (row[1], row[2]))
 
     @compiled.njit
-    def i64_1d(tab, i):
-        return carray(_i64(tab[i, 0]), (tab[i, 1],))
+    def i64_1d(row):
+        return carray(_i64(row[0]), (row[1],))
 
     @compiled.njit
-    def i64_3d(tab, i):
-        return carray(_i64(tab[i, 0]), (tab[i, 1], tab[i, 2], tab[i, 3]))
+    def i64_3d(row):
+        return carray(_i64(row[0]), (row[1], row[2], row[3]))
 
     @compiled.njit
-    def i32_2d(tab, i):
-        return carray(_i32(tab[i, 0]), (tab[i, 1], tab[i, 2]))
+    def i32_2d(row):
+        return carray(_i32(row[0]), (row[1], row[2]))
 else:  # pragma: no cover - interpreted kernels
-    def _view(ctype, tab, i, ndim):
-        shape = tuple(int(s) for s in tab[i, 1:1 + ndim])
+    def _view(ctype, row, ndim):
+        shape = tuple(int(s) for s in row[1:1 + ndim])
         n = int(np.prod(shape))
         if n == 0:
             return np.zeros(shape, dtype=ctype)
-        return np.ctypeslib.as_array((ctype * n).from_address(int(tab[i, 0]))).reshape(shape)
+        return np.ctypeslib.as_array((ctype * n).from_address(int(row[0]))).reshape(shape)
 
-    def f64_1d(tab, i):
-        return _view(ctypes.c_double, tab, i, 1)
+    def f64_1d(row):
+        return _view(ctypes.c_double, row, 1)
 
-    def f64_2d(tab, i):
-        return _view(ctypes.c_double, tab, i, 2)
+    def f64_2d(row):
+        return _view(ctypes.c_double, row, 2)
 
-    def i64_1d(tab, i):
-        return _view(ctypes.c_int64, tab, i, 1)
+    def i64_1d(row):
+        return _view(ctypes.c_int64, row, 1)
 
-    def i64_3d(tab, i):
-        return _view(ctypes.c_int64, tab, i, 3)
+    def i64_3d(row):
+        return _view(ctypes.c_int64, row, 3)
 
-    def i32_2d(tab, i):
-        return _view(ctypes.c_int32, tab, i, 2)
+    def i32_2d(row):
+        return _view(ctypes.c_int32, row, 2)

@@ -31,38 +31,35 @@ def wrap(a):
 
 
 @njit
-def pairwise_sum(x, start, stride, n):
-    """Σ x[start + i stride], i < n, added in numpy's order (its pairwise summation), so the
-    sums equal numpy's ``sum`` bit for bit."""
+def pairwise_sum(x, n):
+    """Σ x[:n] added in numpy's order (its pairwise summation), so that the sums equal
+    numpy's ``sum`` bit for bit."""
     if n < 8:
         s = 0.0
         for i in range(n):
-            s += x[start + i * stride]
+            s += x[i]
         return s
     if n <= 128:
-        r0, r1, r2, r3 = x[start], x[start + stride], x[start + 2 * stride], x[start + 3 * stride]
-        r4, r5 = x[start + 4 * stride], x[start + 5 * stride]
-        r6, r7 = x[start + 6 * stride], x[start + 7 * stride]
+        r0, r1, r2, r3, r4, r5, r6, r7 = x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7]
         i = 8
         while i < n - n % 8:
-            o = start + i * stride
-            r0 += x[o]
-            r1 += x[o + stride]
-            r2 += x[o + 2 * stride]
-            r3 += x[o + 3 * stride]
-            r4 += x[o + 4 * stride]
-            r5 += x[o + 5 * stride]
-            r6 += x[o + 6 * stride]
-            r7 += x[o + 7 * stride]
+            r0 += x[i]
+            r1 += x[i + 1]
+            r2 += x[i + 2]
+            r3 += x[i + 3]
+            r4 += x[i + 4]
+            r5 += x[i + 5]
+            r6 += x[i + 6]
+            r7 += x[i + 7]
             i += 8
         s = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
         while i < n:
-            s += x[start + i * stride]
+            s += x[i]
             i += 1
         return s
     n2 = n // 2
     n2 -= n2 % 8
-    return pairwise_sum(x, start, stride, n2) + pairwise_sum(x, start + n2 * stride, stride, n - n2)
+    return pairwise_sum(x, n2) + pairwise_sum(x[n2:], n - n2)
 
 
 # estimator state (3 R + 2,): theta (R), p_t (R), v_t (R) of the last estimate, its time, and
@@ -79,8 +76,7 @@ def estimate(lay, s_phi, w, sensordata, xipos, cvel, qpos, qvel, time, state, an
     K = N - 1
     vel, axis = lay[L_VEL], lay[L_AXIS]
     inv_n = 1.0 / N
-    flat_angles = angles.reshape(-1)
-    flat_cvel = cvel.reshape(-1)
+    tmp = np.empty(N)
     o_th, o_vth, o_px = 2 * R * K, 2 * R * K + R, 2 * R * K + 2 * R
     o_py, o_vt, o_vn, o_pt = o_px + R, o_px + 2 * R, o_px + 3 * R, o_px + 4 * R
     has, t_prev = state[3 * R + S_HAS], state[3 * R + S_T]
@@ -96,7 +92,7 @@ def estimate(lay, s_phi, w, sensordata, xipos, cvel, qpos, qvel, time, state, an
             cum += dd - math.pi                   # chained: the wrapped differences
             angles[r, i] = cum + a0
             prev = ai
-        raw = pairwise_sum(flat_angles, r * N, 1, N) * inv_n
+        raw = pairwise_sum(angles[r], N) * inv_n
         ref = state[r]
         theta = ref + ((raw - ref + math.pi) % TWO_PI - math.pi)
         px = py = vx = vy = 0.0
@@ -116,7 +112,9 @@ def estimate(lay, s_phi, w, sensordata, xipos, cvel, qpos, qvel, time, state, an
         state[r], state[R + r], state[2 * R + r] = theta, pt, vt
         out[o_th + r], out[o_px + r], out[o_py + r] = theta, px, py
         out[o_vt + r], out[o_vn + r], out[o_pt + r] = vt, vn, pt
-        out[o_vth + r] = pairwise_sum(flat_cvel, 6 * (body0 + r * N) + 2, 6, N) * inv_n
+        for i in range(N):
+            tmp[i] = cvel[body0 + r * N + i, 2]
+        out[o_vth + r] = pairwise_sum(tmp, N) * inv_n
         q0, v0 = r * lay[L_NQ] + lay[L_ROOT_NQ], r * lay[L_NV] + lay[L_ROOT_NV]
         for j in range(K):
             out[r * K + j] = s_phi * qpos[q0 + j]

@@ -24,7 +24,7 @@ COMPUTED_TORQUE, SERVO_JOINT_LAW, SERVO_REFERENCE = 0, 1, 2
 # positions in `flags` (int64) and `consts` (float64)
 F_MODE, F_VISCOUS, F_LITERAL, F_TRACE, F_BADQACC, F_BADCTRL = range(6)
 C_LIMIT, C_CT, C_CN, C_S_LAW, C_S_PHI = range(5)
-# rows of the address table (capi.table) run_period takes: the arrays of _period
+# rows of the address table (capi.table) run_period takes
 (T_FN, T_M, T_D, T_FLAGS, T_CONSTS, T_LAY,
  T_QPOS, T_QVEL, T_APPLIED, T_MASS, T_PASSIVE, T_BIAS, T_CONSTRAINT, T_QACC, T_SENSOR, T_CTRL,
  T_ACT, T_XIPOS, T_XANCHOR, T_XAXIS, T_CVEL, T_WNUM,
@@ -55,58 +55,44 @@ def _torque_ok(tau, limit):
 
 @njit
 def run_period(tab, k0, k1, n, h, t_end, k_p, k_d, c0, c1, c2, c3, est_out, trace):
-    """:func:`_period` on the arrays of the address table ``tab`` (rows ``T_*``); ``c0..c3``
-    the command's φ_ref and derivatives (R, N-1), ``est_out`` the estimator's output, ``trace``."""
-    f1, f2, i1 = capi.f64_1d, capi.f64_2d, capi.i64_1d
-    mjd = (f1(tab, T_QPOS), f1(tab, T_QVEL), f1(tab, T_APPLIED), f1(tab, T_MASS),
-           f1(tab, T_PASSIVE), f1(tab, T_BIAS), f1(tab, T_CONSTRAINT), f1(tab, T_QACC),
-           f1(tab, T_SENSOR), f1(tab, T_CTRL), f1(tab, T_ACT))
-    mjd2 = (f2(tab, T_XIPOS), f2(tab, T_XANCHOR), f2(tab, T_XAXIS), f2(tab, T_CVEL))
-    fric = (i1(tab, T_DOF_BODY), i1(tab, T_DOF_KIND), f2(tab, T_FORCE), f1(tab, T_FQ))
-    pfl = (capi.i64_3d(tab, T_IDX), f1(tab, T_B), f1(tab, T_X), f1(tab, T_MX), f2(tab, T_LU))
-    servo = (f1(tab, T_FF), f1(tab, T_SPQ), f1(tab, T_SPQD))
-    buf = (f2(tab, T_COEF), f1(tab, T_TAU), f1(tab, T_CPREV), f1(tab, T_TORQUE), i1(tab, T_COUNT0))
-    warn = (i1(tab, T_WARN_IDS), i1(tab, T_WARN0))
-    consts = f1(tab, T_CONSTS)
-    est = (f2(tab, T_WEIGHTS), f1(tab, T_EST_STATE), f2(tab, T_ANGLES), est_out, consts[C_S_PHI])
-    return _period(i1(tab, T_FN), tab[T_M, 0], tab[T_D, 0], k0, k1, n, h, t_end, k_p, k_d,
-                   i1(tab, T_FLAGS), consts, i1(tab, T_LAY), mjd, mjd2, capi.i32_2d(tab, T_WNUM)[:, 1],
-                   (c0, c1, c2, c3), f2(tab, T_EXT), fric, pfl, servo, buf, warn, est, trace)
-
-
-@njit
-def _period(fn, m, d, k0, k1, n, h, t_end, k_p, k_d, flags, consts, lay, mjd, mjd2, wnum,
-            cmd, ext, fric, pfl, servo, buf, warn, est, trace):
     """Physics steps ``k0 .. k1 - 1`` of a control period of ``n`` steps of ``h`` [s].
 
     Returns (status, step): (OK, k1) when they ran (and, if k1 == n, the period's checks
-    passed, the next first stage and the estimate at ``t_end`` into ``est`` are done);
+    passed, the next first stage and the estimate at ``t_end`` into ``est_out`` are done);
     (TORQUE, k) a hinge torque beyond ``consts[C_LIMIT]`` or non-finite at step k (computed
     torque: before it is applied; servos: MuJoCo's actuator force of the step);
     (WARNING, k) MuJoCo's bad-qacc / bad-ctrl counter moved in step k; (CHECK, n) a warning
-    counter beyond ``warn`` or a non-finite / huge qpos, qvel after the period (the caller
-    raises the matching PlantDiverged).
+    counter beyond its count at reset or a non-finite / huge qpos, qvel after the period (the
+    caller raises the matching PlantDiverged).
 
-    ``fn, m, d``: capi.FN and the addresses of mjModel, mjData; ``mjd``: (qpos, qvel,
-    qfrc_applied, M, qfrc_passive, qfrc_bias, qfrc_constraint, qacc, sensordata, ctrl,
-    actuator_force), ``mjd2``: (xipos, xanchor, xaxis, cvel), ``wnum``: the warning counters,
-    all mjData's own arrays. ``cmd``: the command's (φ_ref, φ̇_ref, φ̈_ref, φ⃛_ref); a
-    ``literal`` command's law at step k0 is given in ``ext`` instead ((2, R (N-1)): q̈_des,
-    or (q_ref, q̇_ref) for the reference set point; then k1 = k0 + 1). ``fric``: (dof_body,
-    dof_kind, link forces, generalised forces), ``pfl``: (idx, b, x, mx, lu), ``servo``: (kv/kp,
-    q_s, q̇_s), ``buf``: (law coefficients, τ, the previous step's qfrc_constraint, the period's
-    torque out, bad-qacc / bad-ctrl counters at the period start), ``warn``: (warning ids,
-    their counts at reset), ``est``: (mass fractions, estimator state, link angles, output, φ
-    per q), ``trace``: (n, 2 R (N-1) + nv) q̈_des, τ, qacc per step when ``flags[F_TRACE]``.
+    ``tab``: the address table (rows ``T_*``: capi.FN, the mjModel / mjData addresses,
+    mjData's own arrays, the plant's buffers). ``c0 .. c3``: the command's φ_ref, φ̇_ref, φ̈_ref,
+    φ⃛_ref (R, N-1); a literal command's law at step k0 is given in the ``T_EXT`` buffer instead
+    ((2, R (N-1)): q̈_des, or (q_ref, q̇_ref) for the reference set point; then k1 = k0 + 1).
+    ``est_out``: the estimator's output; ``trace``: (n, 2 R (N-1) + nv) q̈_des, τ, qacc per
+    step when ``flags[F_TRACE]``.
     """
-    qpos, qvel, applied, M, passive, bias, constraint, qacc, sensordata, ctrl, act = mjd
-    xipos, xanchor, xaxis, cvel = mjd2
-    dof_body, dof_kind, force, fq = fric
-    idx, b, x, mx, lu = pfl
-    ff, sp_q, sp_qd = servo
-    coef, tau, cprev, torque_out, count0 = buf
-    warn_ids, warn0 = warn
-    weights, est_state, angles, est_out, s_phi = est
+    f1, f2, i1 = capi.f64_1d, capi.f64_2d, capi.i64_1d
+    fn, m, d = i1(tab[T_FN]), tab[T_M, 0], tab[T_D, 0]
+    flags, consts, lay = i1(tab[T_FLAGS]), f1(tab[T_CONSTS]), i1(tab[T_LAY])
+    qpos, qvel, applied, M = f1(tab[T_QPOS]), f1(tab[T_QVEL]), f1(tab[T_APPLIED]), f1(tab[T_MASS])
+    passive, bias, constraint = f1(tab[T_PASSIVE]), f1(tab[T_BIAS]), f1(tab[T_CONSTRAINT])
+    qacc, sensordata = f1(tab[T_QACC]), f1(tab[T_SENSOR])
+    ctrl, act = f1(tab[T_CTRL]), f1(tab[T_ACT])
+    xipos, xanchor = f2(tab[T_XIPOS]), f2(tab[T_XANCHOR])
+    xaxis, cvel = f2(tab[T_XAXIS]), f2(tab[T_CVEL])
+    wnum = capi.i32_2d(tab[T_WNUM])[:, 1]          # the counters of (lastinfo, number)
+    ext = f2(tab[T_EXT])
+    dof_body, dof_kind = i1(tab[T_DOF_BODY]), i1(tab[T_DOF_KIND])
+    force, fq = f2(tab[T_FORCE]), f1(tab[T_FQ])
+    idx, b, x = capi.i64_3d(tab[T_IDX]), f1(tab[T_B]), f1(tab[T_X])
+    mx, lu = f1(tab[T_MX]), f2(tab[T_LU])
+    ff, sp_q, sp_qd = f1(tab[T_FF]), f1(tab[T_SPQ]), f1(tab[T_SPQD])
+    coef, tau, cprev = f2(tab[T_COEF]), f1(tab[T_TAU]), f1(tab[T_CPREV])
+    torque_out, count0 = f1(tab[T_TORQUE]), i1(tab[T_COUNT0])
+    warn_ids, warn0 = i1(tab[T_WARN_IDS]), i1(tab[T_WARN0])
+    weights, est_state, angles = f2(tab[T_WEIGHTS]), f1(tab[T_EST_STATE]), f2(tab[T_ANGLES])
+    s_phi = consts[C_S_PHI]
     R, K = lay[L_R], lay[L_N] - 1
     nq_r, nv_r, rq, rv = lay[L_NQ], lay[L_NV], lay[L_ROOT_NQ], lay[L_ROOT_NV]
     nv = R * nv_r
@@ -117,7 +103,7 @@ def _period(fn, m, d, k0, k1, n, h, t_end, k_p, k_d, flags, consts, lay, mjd, mj
     if k0 == 0:
         count0[0], count0[1] = wnum[badqacc], wnum[badctrl]
         if not literal:
-            law_coefficients(consts[C_S_LAW], cmd[0], cmd[1], cmd[2], cmd[3], k_p, k_d, coef)
+            law_coefficients(consts[C_S_LAW], c0, c1, c2, c3, k_p, k_d, coef)
     for k in range(k0, k1):
         t1 = k * h
         t2 = t1 * t1
@@ -152,7 +138,8 @@ def _period(fn, m, d, k0, k1, n, h, t_end, k_p, k_d, flags, consts, lay, mjd, mj
                 if mode == SERVO_JOINT_LAW:
                     qs, vs = sp_q[i], sp_qd[i]
                     ctrl[i] = servo_ctrl_at(qs, vs, ff[i])
-                    acc = ext[0, i] if literal else law_accel_at(coef, i, t1, t2, t3, k_p, k_d, qs, vs)
+                    acc = (ext[0, i] if literal else
+                           law_accel_at(coef, i, t1, t2, t3, k_p, k_d, qs, vs))
                     sp_q[i], sp_qd[i] = setpoint_step(qs, vs, acc, h)
                 else:
                     if literal:
