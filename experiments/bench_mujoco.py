@@ -3,9 +3,10 @@
     python experiments/bench_mujoco.py                    # R = 1, 3, 8, 32, 64; Coulomb, servo at R = 3
     python experiments/bench_mujoco.py --robots 3 --rounds 9 --duration 2
 
-Columns, each in CPU time (``time.process_time``) per physics step, the minimum over
-``--rounds`` interleaved rounds (every case and column once per round, so the machine's load
-hits them alike):
+Columns, each in CPU time of the calling thread (``time.thread_time``: MuJoCo and the loop are
+single-threaded; OpenBLAS's idle helper threads, which spin after the controller's numpy
+calls, are left out) per physics step, the minimum over ``--rounds`` interleaved rounds (every
+case and column once per round, so the machine's load hits them alike):
 
 - closed: ``simulate`` with the scenario's controller (the paper's), recorder included;
 - plant: the plant's ``step`` + ``state`` under a fixed command (the controller's first);
@@ -79,9 +80,9 @@ class Case:
 
     def closed(self) -> float:
         ctrl = make_controller(self.sc)
-        t0 = time.process_time()
+        t0 = time.thread_time()
         rec = simulate(self.sc, plant=self.plant, controller=ctrl, duration=self.duration)
-        t = time.process_time() - t0
+        t = time.thread_time() - t0
         if not rec.meta["completed"]:
             raise RuntimeError(f"{self.label}: closed loop failed: {rec.meta['failure']}")
         return t / self.n_phys
@@ -89,11 +90,11 @@ class Case:
     def plant_only(self) -> float:
         plant, cmd, dt = self.plant, self.command, self.sc.simulation.dt
         plant.reset()
-        t0 = time.process_time()
+        t0 = time.thread_time()
         for _ in range(self.n_ctrl):
             plant.step(cmd, dt)
             plant.state()
-        return (time.process_time() - t0) / self.n_phys
+        return (time.thread_time() - t0) / self.n_phys
 
     def _bare(self, applied) -> float:
         m, d = self.plant.model, self.bare
@@ -101,10 +102,10 @@ class Case:
         d.qpos[:], d.qvel[:] = self.qpos0, self.qvel0
         d.qfrc_applied[:] = applied
         step = mujoco.mj_step
-        t0 = time.process_time()
+        t0 = time.thread_time()
         for _ in range(self.n_phys):
             step(m, d)
-        return (time.process_time() - t0) / self.n_phys
+        return (time.thread_time() - t0) / self.n_phys
 
     def bare_step(self) -> float:
         return self._bare(0.0)
