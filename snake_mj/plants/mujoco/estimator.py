@@ -68,6 +68,23 @@ S_T, S_HAS = 0, 1
 
 
 @njit
+def link_poses_into(xipos, angles, theta, out):
+    """Link centre poses (R, N, 3) into ``out``: x, y of ``xipos`` (R, N, 3) [m] and the chained
+    link ``angles`` (R, N) [rad] shifted by the multiple of 2π that puts their mean on the branch
+    of the heading ``theta`` (R,)."""
+    n_robots, n_links = angles.shape
+    for r in range(n_robots):
+        mean = 0.0
+        for i in range(n_links):
+            mean += angles[r, i]
+        k = np.round((theta[r] - mean / n_links) * (0.5 / math.pi))
+        for i in range(n_links):
+            out[r, i, 0] = xipos[r, i, 0]
+            out[r, i, 1] = xipos[r, i, 1]
+            out[r, i, 2] = angles[r, i] + (2.0 * math.pi) * k
+
+
+@njit
 def estimate(lay, s_phi, w, sensordata, xipos, cvel, qpos, qvel, time, state, angles, out):
     """The reduced state of every robot at ``time`` [s] into ``out`` (see above), the chained
     link angles into ``angles`` (R, N); advances ``state``. ``w`` (R, N): link mass fractions;
@@ -135,7 +152,6 @@ class Estimator:
         self.weights = mass / mass.sum(-1, keepdims=True)
         self.state = np.zeros(3 * R + 2)
         self.angles = np.zeros((R, N))
-        self._inv_n = 1.0 / N
         self._lay = layout.packed()
         self.s_phi = float(joint_map.length / joint_map.sign)
         """φ per q (the joint map's inverse)."""
@@ -189,8 +205,5 @@ class Estimator:
         angles continuous around θ (the chained angles shifted by the multiple of 2π that puts
         their mean on θ's branch)."""
         out = np.empty(self._xipos.shape)
-        out[:, :, :2] = self._xipos[:, :, :2]
-        ang = self.angles
-        k = np.round((self.theta - ang.sum(-1) * self._inv_n) * (0.5 / math.pi))
-        np.add(ang, (2.0 * math.pi) * k[:, None], out=out[:, :, 2])
+        link_poses_into(self._xipos, self.angles, self.theta, out)
         return out
