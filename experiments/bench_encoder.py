@@ -32,6 +32,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from benchlib import load_average  # noqa: E402
 from snake_mj.presentation.video import select_gl_backend
 
 select_gl_backend()  # before mujoco is first imported
@@ -48,13 +49,6 @@ from snake_mj.simulation.runner import simulate  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 FPS = 30
-
-
-def _load() -> str:
-    try:
-        return " ".join(Path("/proc/loadavg").read_text().split()[:3])
-    except OSError:
-        return "n/a"
 
 
 def _cpu(children_only: bool) -> float:
@@ -89,7 +83,7 @@ def main() -> None:
     args = ap.parse_args()
     width, height = (int(v) for v in args.size.split("x"))
     enc_kw = dict(width=width, height=height, crf=args.crf, preset=args.preset)
-    print(f"load average before: {_load()} ({os.cpu_count()} CPUs)")
+    print(f"load average before: {load_average()} ({os.cpu_count()} CPUs)")
     mediapy.set_ffmpeg(ffmpeg_exe())
     sc = config.load(HERE / "paper_formation.toml")
     record = simulate(sc, plant="simplified", duration=(args.frames - 1) / FPS)
@@ -129,7 +123,7 @@ def main() -> None:
                   f"  {med(r[2] for r in runs) / 1e6:6.2f} MB"
                   f"  [runs: {', '.join(f'{r[0]:.2f}' for r in runs)}]")
         print(f"{what:15s} mediapy / own: {row['mediapy'] / row['own']:.2f}")
-    print(f"load average after: {_load()}")
+    print(f"load average after: {load_average()}")
 
 
 if __name__ == "__main__":

@@ -31,6 +31,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from benchlib import load_average  # noqa: E402
 from snake_mj.presentation.video import select_gl_backend
 
 select_gl_backend()  # before mujoco is first imported
@@ -39,13 +40,6 @@ from snake_mj.core import config  # noqa: E402
 from snake_mj.simulation.runner import simulate  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
-
-
-def _load() -> str:
-    try:
-        return " ".join(Path("/proc/loadavg").read_text().split()[:3])
-    except OSError:
-        return "n/a"
 
 
 def _cpu() -> float:
@@ -74,7 +68,7 @@ def main() -> None:
                     help="skip the reference write_video after the run")
     args = ap.parse_args()
     sc = config.load(args.config).replace(**{"simulation.duration": args.duration})
-    print(f"load average before: {_load()} ({os.cpu_count()} CPUs)")
+    print(f"load average before: {load_average()} ({os.cpu_count()} CPUs)")
 
     t0 = time.perf_counter()
     from snake_mj.presentation.rrd import write_rrd
@@ -132,7 +126,7 @@ def main() -> None:
         f"{k} {v:.2f}" if isinstance(v, float) else f"{k} {v}" for k, v in last.items()))
     if post is not None:
         print(f"  (video after the run     : {share(*post)})")
-    print(f"load average after: {_load()}")
+    print(f"load average after: {load_average()}")
 
 
 if __name__ == "__main__":

@@ -28,6 +28,7 @@ import time
 import timeit
 from pathlib import Path
 
+from benchlib import load_average  # noqa: E402
 from snake_mj.presentation.video import select_gl_backend
 
 select_gl_backend()  # before mujoco is first imported
@@ -42,13 +43,6 @@ from snake_mj.simulation.runner import simulate  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 FPS = 30
-
-
-def _load() -> str:
-    try:
-        return " ".join(Path("/proc/loadavg").read_text().split()[:3])
-    except OSError:
-        return "n/a"
 
 
 def _draw(record, n: int, **kw) -> tuple[float, float]:
@@ -76,7 +70,7 @@ def main() -> None:
     if args.draw_only:  # the child of the LP_NUM_THREADS comparison
         print(json.dumps(_draw(record, args.frames, **kw)))
         return
-    print(f"load average before: {_load()} ({os.cpu_count()} CPUs)")
+    print(f"load average before: {load_average()} ({os.cpu_count()} CPUs)")
     print(f"{args.frames} frames {width}x{height}, per frame (wall / cpu):")
     plain = _draw(record, args.frames, **kw)
     for name, extra in (("plain", None), ("shadows", {"shadows": True}),
@@ -103,7 +97,7 @@ def main() -> None:
         n = 200_000
         t = timeit.timeit(lambda: stream(seen[1]), number=n) / n
     print(f"observer, a sample that makes no frame: {1e9 * t:.0f} ns (incl. the lambda call)")
-    print(f"load average after: {_load()}")
+    print(f"load average after: {load_average()}")
 
 
 if __name__ == "__main__":

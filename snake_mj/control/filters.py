@@ -106,18 +106,14 @@ def _advance(y, y_dot, r, a00, a01, a10, a11, b0, b1):
 
 
 @njit
-def _derivative(x, x_f, gain):
+def _dirty_rows(x, x_f, c, advance):
+    """Per element: the filter's next state (``advance``, c = decay) or its output (c = gain)."""
     out = np.empty(x.shape[0])
     for k in range(x.shape[0]):
-        out[k] = dirty_derivative_at(x[k], x_f[k], gain)
-    return out
-
-
-@njit
-def _dirty_advance(x, x_f, decay):
-    out = np.empty(x.shape[0])
-    for k in range(x.shape[0]):
-        out[k] = dirty_advance_at(x[k], x_f[k], decay)
+        if advance:
+            out[k] = dirty_advance_at(x[k], x_f[k], c)
+        else:
+            out[k] = dirty_derivative_at(x[k], x_f[k], c)
     return out
 
 
@@ -173,7 +169,7 @@ class DirtyDerivative:
         self.x_f = np.array(x0, dtype=float)
 
     def derivative(self, x: np.ndarray) -> np.ndarray:
-        return _derivative(_vec(x, self.x_f.size), self.x_f, self._gain)
+        return _dirty_rows(_vec(x, self.x_f.size), self.x_f, self._gain, False)
 
     def advance(self, x: np.ndarray) -> None:
-        self.x_f = _dirty_advance(_vec(x, self.x_f.size), self.x_f, self._decay)
+        self.x_f = _dirty_rows(_vec(x, self.x_f.size), self.x_f, self._decay, True)
