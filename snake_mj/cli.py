@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import os
 import re
 import signal
 import sys
@@ -386,11 +387,29 @@ _SIGNALS = ("SIGTERM", "SIGHUP")
 """Termination signals handled like Ctrl-C: the run stops and what ran is written."""
 
 
+def _deferred_while_compiling(signum: int) -> bool:
+    """A signal that comes while numba compiles a kernel is delivered again once it is done:
+    an exception raised inside the compiler is swallowed by one of llvmlite's callbacks."""
+    from snake_mj.core import compiled
+    if not compiled.compiling():
+        return False
+    compiled.after_compile(lambda: os.kill(os.getpid(), signum))
+    return True
+
+
 def _on_signal(signum, frame):
+    if _deferred_while_compiling(signum):
+        return
     from snake_mj.simulation.runner import Interrupted
     for name in _SIGNALS:  # once: the clean-up that follows is not interrupted again
         signal.signal(getattr(signal, name), signal.SIG_IGN)
     raise Interrupted(signal.Signals(signum).name)
+
+
+def _on_sigint(signum, frame):
+    if _deferred_while_compiling(signum):
+        return
+    raise KeyboardInterrupt
 
 
 def main(argv: list[str] | None = None, *, restore_signals: bool = True) -> int:
@@ -402,6 +421,8 @@ def main(argv: list[str] | None = None, *, restore_signals: bool = True) -> int:
     if threading.current_thread() is threading.main_thread():
         for name in _SIGNALS:
             handlers[name] = signal.signal(getattr(signal, name), _on_signal)
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            handlers["SIGINT"] = signal.signal(signal.SIGINT, _on_sigint)
     log_handler = _StderrHandler()
     library_log = logging.getLogger("snake_mj")
     library_log.addHandler(log_handler)

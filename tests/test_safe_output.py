@@ -454,3 +454,44 @@ def test_a_signal_that_changes_shape_is_left_out_and_fails_the_run(earlier, tmp_
     assert m["completed"] is False and "phi_o changed shape" in m["failure"]
     rec = RunRecord.load(out / "timeseries.npz")
     assert "phi_o" not in rec.signals and len(rec.t) == 101
+
+
+def test_a_signal_during_compilation_is_delivered_once_it_is_done():
+    """An exception raised inside numba's compiler is swallowed by a callback of llvmlite, so
+    the CLI's handlers send a signal that comes while a kernel compiles again afterwards."""
+    compiler_lock = pytest.importorskip("numba.core.compiler_lock").global_compiler_lock
+    got = []
+    old = signal.signal(signal.SIGUSR1, lambda signum, frame: got.append(signum))
+    try:
+        with compiler_lock:                   # as while a kernel compiles on this thread
+            assert cli._deferred_while_compiling(signal.SIGUSR1)
+            time.sleep(0.2)
+            assert got == []                  # held back while compiling
+        deadline = time.time() + 5
+        while not got and time.time() < deadline:
+            time.sleep(0.01)
+        assert got == [signal.SIGUSR1]
+        assert not cli._deferred_while_compiling(signal.SIGUSR1)   # not compiling now
+    finally:
+        signal.signal(signal.SIGUSR1, old)
+
+
+@pytest.mark.slow
+def test_sigterm_while_the_kernels_compile_ends_the_run_cleanly(tmp_path):
+    """A fresh numba cache: the signal comes during compilation and still ends the run as
+    SIGTERM does, with no traceback."""
+    pytest.importorskip("numba")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"),
+               PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    proc = subprocess.Popen([sys.executable, "-m", "snake_mj.cli", "run", str(TRIANGLE),
+                             "--plant", "mujoco", "--duration", "2", "--out", str(tmp_path / "o"),
+                             "--no-video", "--no-figures", "--no-rrd", "--quiet"],
+                            cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60               # the first kernels are in: the rest compile now
+    while not list((tmp_path / "numba").rglob("*.nbi")) and time.time() < deadline:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1, err
+    assert "Traceback" not in err and "SIGTERM" in err, err

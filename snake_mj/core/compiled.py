@@ -18,6 +18,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import os
+import threading
 import time
 from collections.abc import Callable
 from functools import lru_cache
@@ -114,6 +115,28 @@ def warm(name: str, fn: Callable[[], Any]) -> float:
     if _numba is None:
         log.debug("%s: %s", name, status())
     return _compile_s[name]
+
+
+def compiling() -> bool:
+    """True while this thread is inside numba's compiler (a signal handler asks this: an
+    exception raised there lands in a ctypes callback of llvmlite, which swallows it)."""
+    if _numba is None:
+        return False
+    from numba.core.compiler_lock import global_compiler_lock
+    return global_compiler_lock.is_locked()
+
+
+def after_compile(fn: Callable[[], Any]) -> None:
+    """Call ``fn`` from a helper thread once the compiler is free (e.g. to deliver a signal
+    again, so that its handler runs outside the compiler)."""
+    from numba.core.compiler_lock import global_compiler_lock
+
+    def wait() -> None:
+        with global_compiler_lock:
+            pass
+        fn()
+
+    threading.Thread(target=wait, name="snake_mj-after-compile", daemon=True).start()
 
 
 def compile_times() -> dict[str, float]:
