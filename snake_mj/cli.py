@@ -24,6 +24,7 @@ from snake_mj.core import config as cfg
 from snake_mj.plants import PLANTS
 from snake_mj.presentation.figures.style import FIGURE_FORMATS
 from snake_mj.presentation.video import select_gl_backend
+from snake_mj.presentation.video.cameras import CAMERAS
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -150,7 +151,7 @@ def _add_output_flags(p: argparse.ArgumentParser) -> None:
                        ("figures", "the figures")):
         p.add_argument(f"--{name}", action=argparse.BooleanOptionalAction, default=True,
                        help=f"write {what} (default: yes)")
-    p.add_argument("--camera", choices=("track", "top"), default="track",
+    p.add_argument("--camera", choices=CAMERAS, default="track",
                    help="video camera: 'track' follows the formation, 'top' is fixed")
     p.add_argument("--fps", type=_positive("--fps", MAX_FPS), default=30.0,
                    help=f"video frame rate [1/s], at most {MAX_FPS:g}")

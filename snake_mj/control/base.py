@@ -19,7 +19,6 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from snake_mj.core.config import Scenario
 from snake_mj.core.interface import JointCommand, ReducedState
 
 

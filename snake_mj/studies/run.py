@@ -21,13 +21,12 @@ from snake_mj.core import config as cfg
 from snake_mj.core.output_dir import ERROR_LOG, OutputDir, write_json, write_text
 from snake_mj.presentation.figures import FIGURE_FORMATS, run_figure_files
 from snake_mj.presentation.progress import progress_bar
+from snake_mj.presentation.video.cameras import CAMERAS
 from snake_mj.simulation.record import RunRecord
 from snake_mj.simulation.runner import RunFailed, make_controller, simulate
 
 log = logging.getLogger(__name__)
 
-CAMERAS = ("track", "top")
-"""Video cameras (snake_mj.presentation.video.CAMERAS)."""
 MAX_FPS = 240.0
 """Upper bound of the video frame rate [1/s]."""
 MAX_FRAMES = 200_000
