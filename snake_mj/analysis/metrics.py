@@ -73,6 +73,9 @@ def compute_metrics(record: RunRecord) -> dict[str, Any]:
         "realtime_factor": _f(duration / wall) if wall > 0 else None,
         "completed": bool(record.meta.get("completed", True)),
         "failure": record.meta.get("failure"),
+        "failure_time_s": (round(float(record.meta["failure_time_s"]), 9)
+                           if "failure_time_s" in record.meta else None),
+        "failure_signal": record.meta.get("failure_signal"),
         "controller": record.meta.get("controller"),
         "robots": robots,
         "formation": {"max_abs_sync_err_final": _f(max(sync_final)) if sync_final else None},

@@ -227,7 +227,8 @@ class Sample(NamedTuple):
 def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
              controller: Controller | None = None, duration: float | None = None,
              progress: Callable[[float, float], None] | None = None,
-             observers: Iterable[Callable[[Sample], None]] = ()) -> RunRecord:
+             observers: Iterable[Callable[[Sample], None]] = (),
+             link_poses: bool = True) -> RunRecord:
     """Run ``scenario`` in closed loop and return the record.
 
     Args:
@@ -241,6 +242,9 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
         :class:`snake_mj.presentation.video.VideoStream`); keep them quick. An exception from one
         propagates (the plant is closed first); a KeyboardInterrupt ends the run as Ctrl-C
         does.
+      link_poses: record the links' poses where the plant has links (MuJoCo; what videos and
+        recordings draw). Off, the record has every other signal and the same metrics
+        (sweeps turn it off: it is about a fifth of a MuJoCo run's time).
 
     Raises:
       RunFailed: the plant diverged, the controller produced non-finite values, the
@@ -253,8 +257,8 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
     dt = scenario.simulation.dt
     duration = scenario.simulation.duration if duration is None else duration
     n_steps = int(round(duration / dt))
-    check_record_size(scenario, n_steps, links=plant == "mujoco" if isinstance(plant, str)
-                      else hasattr(plant, "link_poses"))
+    check_record_size(scenario, n_steps, links=link_poses and (
+        plant == "mujoco" if isinstance(plant, str) else hasattr(plant, "link_poses")))
     if isinstance(plant, str):
         plant = make_plant(scenario, plant)
     controller = controller if controller is not None else make_controller(scenario)
@@ -262,9 +266,10 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
     observers = tuple(observers)
     rec = _Recorder()
     # plants with real links (MuJoCo) report their poses, (R, N, 3) = (x, y, angle)
-    link_poses = getattr(plant, "link_poses", None)
+    poses = getattr(plant, "link_poses", None) if link_poses else None
     name = f"{type(controller).__module__}:{type(controller).__qualname__}"
     failure = trace = None
+    where: tuple[float, str] | None = None   # (time [s], signal) of a failure
     wall0 = _time.perf_counter()
     next_report = 1.0
     t = 0.0
@@ -282,7 +287,7 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
                 signal = f"reduced state {bad}" if bad else "controller joint command"
                 raise PlantDiverged(t, signal, "non-finite value")
             if k % every == 0 or k == n_steps:
-                extra = {"link_pose": link_poses()} if link_poses else {}
+                extra = {"link_pose": poses()} if poses else {}
                 row = rec.k
                 rec.add(t, state, out, u_bar, extra)
                 if observers:
@@ -297,13 +302,14 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
                 progress(t + dt, _time.perf_counter() - wall0)
                 next_report += 1.0
     except PlantDiverged as exc:
-        failure = str(exc)
+        failure, where = str(exc), (exc.time, exc.signal)
     except KeyboardInterrupt as exc:
-        failure = f"interrupted ({str(exc) or 'SIGINT'}) at t = {t:.3f} s"
+        failure, where = f"interrupted ({str(exc) or 'SIGINT'}) at t = {t:.3f} s", (t, "interrupted")
     except ConfigError:
         raise
     except Exception as exc:  # noqa: BLE001 - a failed run, with what ran
         failure = f"{type(exc).__name__} at t = {t:.3f} s: {exc}"
+        where = (t, f"exception ({type(exc).__name__})")
         trace = traceback.format_exc()
     finally:
         plant.close()
@@ -312,10 +318,13 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
     if ragged and failure is None:
         failure = (f"controller signals {', '.join(ragged)} changed shape during the run "
                    "(left out of the record)")
+        where = (t, "controller signals")
     t = np.array(rec.times[:rec.k], dtype=float)
     if rec.k:
         signals.update(derive(scenario, signals))
     meta = {"wall_s": wall, "completed": failure is None, "failure": failure, "controller": name}
+    if where is not None:
+        meta["failure_time_s"], meta["failure_signal"] = float(where[0]), where[1]
     if trace is not None:
         meta["traceback"] = trace
     record = RunRecord(scenario, plant.name, t, signals, meta)

@@ -1,0 +1,147 @@
+"""One sweep point on one plant -> one table row: the function every worker runs.
+
+:class:`Task` carries what a worker needs (the resolved scenario as TOML text, so it pickles
+small and means the same on any machine); :func:`run_task` simulates it and returns the row:
+the axis values, ``status`` / ``completed`` / ``failure`` / ``failure_time_s`` /
+``failure_signal``, the flattened metrics.json, ``wall_s`` and provenance. The same task
+gives the same row on any worker, except ``wall_s`` and ``worker`` (a run is deterministic).
+:func:`task_key` names a row: a hash of the code version, the plant, the resolved scenario
+and the convergence setting.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import socket
+import time
+import tomllib
+import traceback
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+from snake_mj.analysis.metrics import compute_metrics, flatten
+from snake_mj.core import config as cfg
+
+NONDETERMINISTIC = ("wall_s", "realtime_factor", "worker", "half_step_wall_s")
+"""Columns that differ between runs of the same task (timings, where it ran)."""
+STATUSES = ("completed", "failed", "error")
+"""``completed``: ran its whole duration; ``failed``: the run stopped (divergence, a guard;
+a result); ``error``: the worker could not produce a result (it crashed or raised outside
+the run). Only ``error`` rows are run again by ``--resume``."""
+
+
+@lru_cache(maxsize=None)
+def code_version() -> str:
+    """``<package version>+<12 hex digits of a hash of every snake_mj source file>``."""
+    import snake_mj
+    root = Path(snake_mj.__file__).resolve().parent
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
+    return f"{snake_mj.__version__}+{digest.hexdigest()[:12]}"
+
+
+@dataclass(frozen=True)
+class Task:
+    """Point ``point`` of a sweep on ``plant``.
+
+    ``scenario_toml``: the resolved scenario; ``values``: the axis values (by key);
+    ``convergence``: also run at half the physics step and estimate each metric's step error
+    (MuJoCo only); ``key``: :func:`task_key` of the rest.
+    """
+
+    point: int
+    plant: str
+    scenario_toml: str
+    values: tuple[tuple[str, Any], ...]
+    convergence: bool = False
+    key: str = ""
+
+    @classmethod
+    def make(cls, point: int, plant: str, scenario: cfg.Scenario, values: dict[str, Any],
+             convergence: bool = False) -> "Task":
+        text = cfg.dumps_toml(scenario)
+        conv = convergence and plant == "mujoco"
+        return cls(point, plant, text, tuple(values.items()), conv, task_key(plant, text, conv))
+
+
+def task_key(plant: str, scenario_toml: str, convergence: bool) -> str:
+    """20 hex digits naming a row: code version, plant, resolved scenario, convergence."""
+    h = hashlib.sha256("\0".join((code_version(), plant, scenario_toml, str(convergence))).encode())
+    return h.hexdigest()[:20]
+
+
+def _scenario(task: Task) -> cfg.Scenario:
+    return cfg.from_dict(tomllib.loads(task.scenario_toml))
+
+
+def _simulate(sc: cfg.Scenario, plant: str) -> tuple[dict[str, Any], Any]:
+    from snake_mj.simulation.runner import RunFailed, simulate
+    try:
+        record = simulate(sc, plant=plant, link_poses=False)
+    except RunFailed as exc:
+        record = exc.record
+    return compute_metrics(record), record
+
+
+def run_task(task: Task) -> dict[str, Any]:
+    """Simulate ``task`` and return its row (never raises for a failed run; an exception
+    outside the run gives an ``error`` row with the message)."""
+    row = base_row(task)
+    try:
+        sc = _scenario(task)
+        metrics, record = _simulate(sc, task.plant)
+        row.update(metrics_columns(metrics))
+        row["v_d"] = sc.formation.v_d
+        if task.convergence:
+            half = sc.replace(**{"mujoco.timestep": sc.mujoco.timestep / 2})
+            t0 = time.perf_counter()
+            m_half, _ = _simulate(half, task.plant)
+            row["half_step_wall_s"] = time.perf_counter() - t0
+            row["half_step_completed"] = bool(m_half["completed"])
+            row.update(step_errors(flatten(metrics), flatten(m_half)))
+    except Exception as exc:  # noqa: BLE001 - the sweep goes on; the row says what happened
+        row.update(error_columns(f"{type(exc).__name__}: {exc}", traceback.format_exc()))
+    return row
+
+
+def base_row(task: Task) -> dict[str, Any]:
+    """The columns every row has before it runs: point, key, plant, axis values, provenance."""
+    row: dict[str, Any] = {"point": task.point, "key": task.key, "plant": task.plant}
+    row.update({f"axis.{k}": v for k, v in task.values})
+    row.update({"code_version": code_version(), "worker": f"{socket.gethostname()}:{os.getpid()}"})
+    return row
+
+
+def metrics_columns(metrics: dict[str, Any]) -> dict[str, Any]:
+    """The metrics.json contract as row columns (robot and formation metrics flattened)."""
+    completed = bool(metrics["completed"])
+    cols = {"status": "completed" if completed else "failed", "completed": completed,
+            "failure": metrics["failure"], "failure_time_s": metrics.get("failure_time_s"),
+            "failure_signal": metrics.get("failure_signal"),
+            "duration_s": metrics["duration_s"], "wall_s": metrics["wall_s"],
+            "realtime_factor": metrics["realtime_factor"], "error": None}
+    cols.update(flatten(metrics))
+    return cols
+
+
+def error_columns(message: str, trace: str | None = None) -> dict[str, Any]:
+    """The columns of a point the worker could not run (or crashed on)."""
+    return {"status": "error", "completed": False, "failure": message, "failure_time_s": None,
+            "failure_signal": "worker", "error": trace or message}
+
+
+def step_errors(full: dict[str, float | None], half: dict[str, float | None]) -> dict[str, float | None]:
+    """Richardson estimate of each metric's physics-step error at the sweep's step h:
+    ``m(h) - m*`` with ``m* = 2 m(h/2) - m(h)`` (first order: the error halves with the step,
+    measured in docs/sweeps.md), i.e. ``2 (m(h) - m(h/2))``, as ``step_error.<metric>``."""
+    out: dict[str, float | None] = {}
+    for k, v in full.items():
+        w = half.get(k)
+        ok = v is not None and w is not None and math.isfinite(v) and math.isfinite(w)
+        out[f"step_error.{k}"] = 2.0 * (v - w) if ok else None
+    return out
