@@ -53,6 +53,18 @@ def _positive(name: str, high: float = math.inf):
     return conv
 
 
+def _count(name: str, high: int):
+    def conv(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} = {text!r}: expected an integer") from None
+        if not 1 <= v <= high:
+            raise argparse.ArgumentTypeError(f"{name} = {text!r}: allowed range is [1, {high}]")
+        return v
+    return conv
+
+
 def _finite(name: str):
     def conv(text: str) -> float:
         try:
@@ -124,6 +136,27 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--quiet", action="store_true")
     _add_figure_format(tr)
     _add_force(tr)
+
+    sw = sub.add_parser("sweep", help="run every point of a sweep file on its plants: the "
+                        "table (Parquet, CSV) and the envelope report")
+    sw.add_argument("sweep", type=Path, help="sweep TOML file (docs/sweeps.md)")
+    sw.add_argument("--out", type=Path, help="output directory (default out/<sweep>-sweep)")
+    sw.add_argument("--workers", type=_count("--workers", 1024),
+                    help="local worker processes (default: the machine's cores); with --ray "
+                    "local, the local Ray instance's CPUs")
+    sw.add_argument("--ray", metavar="ADDRESS",
+                    help="run on Ray: a cluster address, 'auto' (the cluster `ray start` runs "
+                    "here or RAY_ADDRESS names) or 'local' (a fresh local instance)")
+    sw.add_argument("--resume", action="store_true",
+                    help="continue the sweep in --out: run only the points without a row")
+    sw.add_argument("--convergence", action="store_true",
+                    help="run each MuJoCo point at half the physics step too: Richardson "
+                    "estimates of each metric's step error (step_error.* columns)")
+    sw.add_argument("--replot", action="store_true",
+                    help="redraw the report from --out's table; simulate nothing")
+    sw.add_argument("--quiet", action="store_true")
+    _add_figure_format(sw)
+    _add_force(sw)
 
     md = sub.add_parser("models", help="regenerate or check the committed MJCF files (models/)")
     mg = md.add_mutually_exclusive_group(required=True)
@@ -354,6 +387,39 @@ def cmd_figures(args) -> int:
     return code
 
 
+def cmd_sweep(args) -> int:
+    from snake_mj.studies.sweep import spec as sweep_spec
+    from snake_mj.studies.sweep.engine import replot, run_sweep
+
+    if args.replot and args.out is not None:   # the table is all it needs
+        spec, out = None, args.out
+    else:
+        spec = sweep_spec.load_sweep(args.sweep)
+        out = args.out if args.out is not None else Path("out") / f"{safe_name(spec.name)}-sweep"
+    if args.replot:
+        for path in replot(out, figure_format=args.figure_format):
+            if not args.quiet:
+                print(path)
+        return EXIT_OK
+    try:
+        result = run_sweep(spec, out=out, workers=args.workers, ray=args.ray, resume=args.resume,
+                           convergence=args.convergence, force=args.force,
+                           figure_format=args.figure_format, progress=not args.quiet)
+    except KeyboardInterrupt as exc:
+        print(f"snake-mj: sweep interrupted ({str(exc) or 'SIGINT'}); the finished points are "
+              f"in {out}/rows and its table; continue with --resume", file=sys.stderr)
+        return EXIT_FAILED
+    if not args.quiet:
+        counts = ", ".join(f"{n} {k}" for k, n in sorted(result.counts.items()))
+        print(f"sweep {spec.name}: {result.ran} runs now, {result.skipped} already done; {counts}")
+        print(f"wrote {result.out}/ (sweep.parquet, sweep.csv, sweep.json, envelope.md)")
+    errors = result.counts.get("error", 0)
+    if errors:
+        print(f"snake-mj: {errors} runs could not be done (status error; see the table's error "
+              "column); --resume runs them again", file=sys.stderr)
+    return EXIT_FAILED if errors else EXIT_OK
+
+
 def cmd_models(args) -> int:
     from snake_mj.plants.mujoco.mjcf import write_models
 
@@ -368,7 +434,7 @@ def cmd_models(args) -> int:
 
 
 COMMANDS = {"regress": cmd_regress, "run": cmd_run, "demo": cmd_demo, "gait": cmd_gait, "transfer": cmd_transfer,
-            "figures": cmd_figures, "models": cmd_models}
+            "figures": cmd_figures, "models": cmd_models, "sweep": cmd_sweep}
 
 
 class _StderrHandler(logging.Handler):

@@ -93,3 +93,14 @@ class SignalShapeChanges(_Wrap):
             phi_o = np.repeat(out.signals["phi_o"][:, None], state.phi.shape[1], axis=1)
             return replace(out, signals={**out.signals, "phi_o": phi_o})
         return out
+
+
+class KillsWorker(_Wrap):
+    """Ends its process at RAISE_AT without a word (a segfault, the OOM killer), for the
+    sweep's crashed-worker test."""
+
+    def step(self, t, state):
+        if t >= RAISE_AT:
+            import os
+            os._exit(3)
+        return super().step(t, state)

@@ -1,0 +1,155 @@
+"""Running a sweep: plan the tasks, skip the finished ones, run the rest, write the table.
+
+:func:`run_sweep` is what ``snake-mj sweep`` does. Every point is resolved and validated
+first (a bad point is a ConfigError before anything runs); each (point, plant) becomes a
+:class:`~.task.Task` keyed by its hash. Rows go to ``<out>/rows/`` the moment they finish
+(studies.sweep.table), so a killed sweep keeps them and ``resume=True`` runs only the
+missing ones (and those whose worker crashed). At the end (and after an interruption) the
+plan's rows, in plan order, become ``sweep.parquet`` / ``sweep.csv`` and the envelope report,
+written through :class:`~snake_mj.core.output_dir.OutputDir` (a user's files are never
+replaced); ``sweep.json`` records the sweep, the code version and the plan.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from snake_mj.core import config as cfg
+from snake_mj.core.output_dir import OutputDir, write_json
+from snake_mj.studies.sweep import spec as sweep_spec
+from snake_mj.studies.sweep.executors import LocalExecutor, RayExecutor
+from snake_mj.studies.sweep.report import planned_report_files, write_report
+from snake_mj.studies.sweep.table import ROWS, RowStore, write_tables
+from snake_mj.studies.sweep.task import Task, code_version
+
+log = logging.getLogger(__name__)
+
+TABLES = ("sweep.parquet", "sweep.csv", "sweep.json")
+
+
+@dataclass
+class SweepResult:
+    """What :func:`run_sweep` did: the plan's ``rows`` found or made (plan order), how many
+    ran now (``ran``), were already there (``skipped``), whether it ``finished`` (every task
+    has a row; False after an interruption), the output directory and files written."""
+
+    rows: list[dict[str, Any]]
+    ran: int
+    skipped: int
+    finished: bool
+    out: Path
+    files: list[Path] = field(default_factory=list)
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Rows per status (completed, failed, error)."""
+        out: dict[str, int] = {}
+        for r in self.rows:
+            out[r["status"]] = out.get(r["status"], 0) + 1
+        return out
+
+
+def plan(spec: sweep_spec.SweepSpec, *, convergence: bool = False) -> list[Task]:
+    """Every task of the sweep, in order (point by point, each plant in ``spec.plants``)."""
+    return [Task.make(p.index, plant, p.scenario, p.values, convergence)
+            for p in sweep_spec.points(spec) for plant in spec.plants]
+
+
+def run_sweep(spec: sweep_spec.SweepSpec, *, out: str | Path, workers: int | None = None,
+              ray: str | None = None, resume: bool = False, convergence: bool = False,
+              force: bool = False, figure_format: str = "png", progress: bool = False) -> SweepResult:
+    """Run ``spec`` into ``out`` (module docstring).
+
+    ``workers``: local processes (default: the machine's cores), or Ray's CPUs with
+    ``ray="local"``; ``ray``: a Ray address, ``"auto"`` or ``"local"`` (default: no Ray);
+    ``resume``: continue the sweep already in ``out`` (without it, rows already there are an
+    error: nothing of an earlier sweep is replaced silently); ``convergence``: each MuJoCo
+    point also runs at half the physics step (``step_error.*`` columns).
+    """
+    out = Path(out)
+    tasks = plan(spec, convergence=convergence)
+    executor = (RayExecutor(ray, num_cpus=workers) if ray is not None else LocalExecutor(workers))
+    files = [*TABLES, *planned_report_files(sweep_spec.to_dict(spec), figure_format)]
+    out_dir = OutputDir(out, planned=files, force=force)   # refuses a user's files now
+    store = RowStore(out / ROWS, create=False)
+    wanted = {t.key for t in tasks}
+    on_disk = store.keys() & wanted
+    if on_disk and not resume:
+        raise cfg.ConfigError(f"--out {out}: holds {len(on_disk)} rows of this sweep already; "
+                              "pass --resume to continue it (or choose another --out)")
+    done = store.read(on_disk)
+    for key in [k for k, r in done.items() if r.get("status") == "error"]:
+        done.pop(key)   # the worker crashed there: run it again
+    todo = [t for t in tasks if t.key not in done]
+    store = RowStore(out / ROWS, name=spec.name)
+    log.info("sweep %s: %d tasks, %d done, %d to run on %s", spec.name, len(tasks), len(done),
+             len(todo), executor.description)
+    finished = False
+    ran = 0
+    bar = _bar(len(todo), progress)
+    try:
+        def on_row(row: dict[str, Any]) -> None:
+            nonlocal ran
+            store.write(row)
+            done[row["key"]] = row
+            ran += 1
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix_str(f"{row['plant']} point {row['point']}: {row['status']}",
+                                    refresh=False)
+        executor.run(todo, on_row)
+        finished = True
+    finally:
+        if bar is not None:
+            bar.close()
+        rows = [done[t.key] for t in tasks if t.key in done]
+        paths = _write(spec, rows, tasks, out_dir, figure_format, convergence, finished)
+    return SweepResult(rows, ran, len(tasks) - len(todo), finished, out, paths)
+
+
+def _write(spec, rows, tasks, out_dir: OutputDir, fmt: str, convergence: bool,
+           finished: bool) -> list[Path]:
+    """The tables, sweep.json and the report of the rows there are."""
+    with out_dir as stage:
+        write_tables(rows, stage / "sweep.parquet", stage / "sweep.csv")
+        info = sweep_spec.to_dict(spec)
+        info.update({"code_version": code_version(), "convergence": convergence,
+                     "finished": finished, "tasks": len(tasks), "rows": len(rows),
+                     "plan": [{"point": t.point, "plant": t.plant, "key": t.key} for t in tasks]})
+        write_json(info, stage / "sweep.json")
+        written = [*TABLES, *write_report(rows, info, stage, fmt=fmt)]
+        return out_dir.commit(written, completed=finished)
+
+
+def replot(out: str | Path, *, figure_format: str = "png") -> list[Path]:
+    """Redraw the report of the sweep in ``out`` from its table alone (no simulation)."""
+    import json
+
+    from snake_mj.studies.sweep.table import read_table
+    out = Path(out)
+    try:
+        info = json.loads((out / "sweep.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise cfg.ConfigError(f"--out {out}: no readable sweep.json ({exc})") from None
+    rows = read_table(out / "sweep.parquet")
+    files = planned_report_files(info, figure_format)
+    out_dir = OutputDir(out, planned=files)
+    with out_dir as stage:
+        written = write_report(rows, info, stage, fmt=figure_format)
+        return out_dir.commit(written, keep=[f for f in TABLES if (out / f).exists()])
+
+
+def _bar(total: int, enabled: bool):
+    if not (enabled and total and sys.stderr.isatty()):
+        return None
+    from tqdm import tqdm
+    return tqdm(total=total, unit="run", leave=False, smoothing=0.1)
+
+
+def elapsed(t0: float) -> float:
+    return time.perf_counter() - t0

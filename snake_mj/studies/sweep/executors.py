@@ -1,0 +1,181 @@
+"""Where sweep tasks run: local worker processes, or a Ray cluster. The same task either way.
+
+Both executors take an iterable of :class:`~.task.Task` and call ``on_row(row)`` in the
+calling thread as each finishes, in completion order. A worker that dies mid-task (a
+segfault, the OOM killer) or a task that raises gives an ``error`` row naming what happened;
+the sweep goes on. Ctrl-C / SIGTERM in the caller stop every worker at once (the tasks in
+flight are lost and run again by ``--resume``).
+
+:class:`LocalExecutor` keeps ``workers`` spawned processes, each running one task at a time
+(a process imports snake_mj and loads the compiled kernels once, then serves many tasks).
+:class:`RayExecutor` submits :func:`~.task.run_task` as a Ray task (one CPU, no retries),
+at most twice the cluster's CPUs in flight. Ray is optional (``pip install -e ".[ray]"``).
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+import os
+import signal
+from collections.abc import Callable, Iterable, Iterator
+from multiprocessing.connection import wait
+from typing import Any
+
+from snake_mj.core import config as cfg
+from snake_mj.studies.sweep.task import Task, base_row, code_version, error_columns, run_task
+
+log = logging.getLogger(__name__)
+
+OnRow = Callable[[dict[str, Any]], None]
+
+
+def _crash_row(task: Task, message: str) -> dict[str, Any]:
+    row = base_row(task)
+    row["worker"] = None
+    row.update(error_columns(message))
+    return row
+
+
+def _serve(conn) -> None:
+    """A worker process: run the tasks the parent sends until it sends None or goes away."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)   # the parent decides when to stop
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    while True:
+        try:
+            task = conn.recv()
+        except (EOFError, OSError):
+            return
+        if task is None:
+            return
+        conn.send(run_task(task))
+
+
+class LocalExecutor:
+    """``workers`` local processes (``spawn``ed: nothing of the parent's state is inherited)."""
+
+    def __init__(self, workers: int | None = None):
+        n = workers if workers is not None else (os.cpu_count() or 1)
+        if not isinstance(n, int) or n < 1 or n > 1024:
+            raise cfg.ConfigError(f"--workers = {workers!r}: allowed range is [1, 1024]")
+        self.workers = n
+        self.description = f"{n} local worker process{'es' if n > 1 else ''}"
+
+    def run(self, tasks: Iterable[Task], on_row: OnRow) -> None:
+        ctx = mp.get_context("spawn")
+        queue: Iterator[Task] = iter(tasks)
+        busy: dict[Any, tuple[Any, Any, Task]] = {}   # conn -> (process, conn, task)
+        idle: list[tuple[Any, Any]] = []
+
+        def start():
+            parent, child = ctx.Pipe()
+            proc = ctx.Process(target=_serve, args=(child,), daemon=True, name="snake_mj-sweep")
+            proc.start()
+            child.close()
+            return proc, parent
+
+        def feed(worker) -> bool:
+            task = next(queue, None)
+            if task is None:
+                idle.append(worker)
+                return False
+            worker[1].send(task)
+            busy[worker[1]] = (*worker, task)
+            return True
+
+        try:
+            for _ in range(self.workers):
+                if not feed(start()):
+                    break
+            while busy:
+                sentinels = {proc.sentinel: conn for proc, conn, _ in busy.values()}
+                for ready in wait([*busy, *sentinels]):
+                    conn = sentinels.get(ready, ready)
+                    if conn not in busy:
+                        continue  # its result and its exit came together: handled already
+                    proc, _, task = busy.pop(conn)
+                    try:
+                        row = conn.recv() if conn.poll() else None
+                    except (EOFError, OSError):
+                        row = None
+                    if row is None:   # it died without an answer
+                        proc.join(1.0)
+                        on_row(_crash_row(task, f"worker process died (exit code {proc.exitcode}) "
+                                                "while running this point"))
+                        conn.close()
+                        feed(start())
+                    else:
+                        on_row(row)
+                        feed((proc, conn))
+        finally:
+            for proc, conn, _ in busy.values():
+                proc.terminate()
+            for proc, conn in idle:
+                try:
+                    conn.send(None)
+                except (OSError, ValueError):
+                    proc.terminate()
+            for proc, conn, _ in busy.values():
+                proc.join(5.0)
+            for proc, conn in idle:
+                proc.join(5.0)
+                if proc.is_alive():
+                    proc.terminate()
+
+
+class RayExecutor:
+    """Ray tasks on the cluster at ``address`` (``"auto"``: the one ``ray start`` runs here or
+    ``RAY_ADDRESS`` names; ``"local"``: a fresh local instance with ``num_cpus`` CPUs)."""
+
+    def __init__(self, address: str, *, num_cpus: int | None = None):
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            raise cfg.ConfigError('--ray: Ray is not installed; pip install -e ".[ray]"') from None
+        self.address, self.num_cpus = address, num_cpus
+        self.description = f"Ray at {address}"
+
+    def run(self, tasks: Iterable[Task], on_row: OnRow) -> None:
+        import ray
+        started = not ray.is_initialized()
+        if started:
+            if self.address == "local":
+                ray.init(num_cpus=self.num_cpus, include_dashboard=False, log_to_driver=False)
+            else:
+                ray.init(address=self.address, log_to_driver=False)
+        try:
+            remote = ray.remote(num_cpus=1, max_retries=0)(run_task)
+            limit = 2 * max(1, int(ray.cluster_resources().get("CPU", 1)))
+            queue, pending = iter(tasks), {}
+            version = code_version()
+
+            def submit() -> None:
+                while len(pending) < limit:
+                    task = next(queue, None)
+                    if task is None:
+                        return
+                    pending[remote.remote(task)] = task
+
+            submit()
+            while pending:
+                done, _ = ray.wait(list(pending), num_returns=1)
+                for ref in done:
+                    task = pending.pop(ref)
+                    try:
+                        row = ray.get(ref)
+                    except Exception as exc:  # noqa: BLE001 - a crashed worker, a lost node
+                        row = _crash_row(task, f"Ray task failed: {type(exc).__name__}: "
+                                               f"{str(exc).splitlines()[0] if str(exc) else ''}")
+                    if row.get("code_version") not in (None, version):
+                        row = _crash_row(task, f"the Ray worker runs snake_mj {row['code_version']}, "
+                                               f"this sweep {version}: install the same code on "
+                                               "every node")
+                    on_row(row)
+                submit()
+        except BaseException:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            raise
+        finally:
+            if started:
+                ray.shutdown()

@@ -1,0 +1,151 @@
+"""The sweep table on disk: rows streamed as points finish, consolidated into Parquet and CSV.
+
+Each finished (point, plant) is written at once as its own one-row Parquet file,
+``rows/<key>.parquet`` (under a temporary name, then renamed: a killed sweep leaves whole
+rows only), so the ``rows/`` directory is at every moment a Parquet dataset of every
+finished point, and ``--resume`` knows what is done by the file names. :func:`write_tables`
+gathers the rows of a plan, in plan order, into ``sweep.parquet`` and ``sweep.csv``
+(spreadsheets); :func:`read_table` reads either back as a list of row dictionaries. Column
+order: point, plant, axis columns, status and failure, timings, metrics, step errors.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import logging
+import math
+import os
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from snake_mj.core import config as cfg
+from snake_mj.core.output_dir import write_text
+
+log = logging.getLogger(__name__)
+
+ROWS = "rows"
+MARK = ".snake_mj-sweep"
+"""File in ``rows/`` that marks the directory as a sweep's (never a user's)."""
+_LEAD = ("point", "plant", "status", "completed", "failure_time_s", "failure_signal", "failure",
+         "v_d", "duration_s", "wall_s", "realtime_factor", "half_step_completed",
+         "half_step_wall_s", "key", "code_version", "worker", "error")
+
+
+class RowStore:
+    """The ``rows/`` directory of a sweep: one Parquet file per finished row."""
+
+    def __init__(self, directory: str | Path, *, create: bool = True, name: str = ""):
+        self.path = Path(directory)
+        if self.path.exists() and not (self.path / MARK).is_file():
+            raise cfg.ConfigError(f"--out: {self.path} exists and is not a snake_mj sweep's rows "
+                                  "directory; choose another --out")
+        if create:
+            self.path.mkdir(parents=True, exist_ok=True)
+            if not (self.path / MARK).exists():
+                write_text(self.path / MARK, f"rows of snake_mj sweep {name}\n")
+
+    def write(self, row: dict[str, Any]) -> None:
+        """Write one row (named by its ``key``) atomically."""
+        final = self.path / f"{row['key']}.parquet"
+        tmp = self.path / f".{row['key']}.{os.getpid()}.tmp"
+        pq.write_table(to_arrow([row]), tmp)
+        os.replace(tmp, final)
+
+    def keys(self) -> set[str]:
+        """Keys of the rows on disk."""
+        return {p.stem for p in self.path.glob("*.parquet")} if self.path.is_dir() else set()
+
+    def read(self, keys: Iterable[str] | None = None) -> dict[str, dict[str, Any]]:
+        """The rows on disk (only ``keys`` when given), by key; an unreadable file is skipped
+        with a warning (its point counts as missing)."""
+        want = self.keys() if keys is None else set(keys) & self.keys()
+        rows = {}
+        for key in sorted(want):
+            try:
+                rows[key] = pq.read_table(self.path / f"{key}.parquet").to_pylist()[0]
+            except Exception as exc:  # noqa: BLE001 - a damaged row is run again
+                log.warning("sweep row %s is unreadable (%s); it will be run again", key, exc)
+        return rows
+
+    def discard(self, key: str) -> None:
+        """Remove one row of this sweep (an ``error`` row being run again)."""
+        (self.path / f"{key}.parquet").unlink(missing_ok=True)
+
+
+def ordered_columns(rows: list[dict[str, Any]]) -> list[str]:
+    """Every column of ``rows`` in the table's order."""
+    seen: dict[str, None] = {}
+    for r in rows:
+        seen.update(dict.fromkeys(r))
+    cols = list(seen)
+
+    def rank(c: str) -> tuple:
+        if c in _LEAD[:2]:
+            return (0, _LEAD.index(c), "")
+        if c.startswith("axis."):
+            return (1, 0, "")  # in the order the axes were declared (stable sort keeps it)
+        if c in _LEAD:
+            return (2, _LEAD.index(c), "")
+        if c.startswith("step_error."):
+            return (4, 0, c)
+        return (3, 0, c)
+    return sorted(cols, key=rank)
+
+
+def _clean(v: Any) -> Any:
+    return None if isinstance(v, float) and not math.isfinite(v) else v
+
+
+def to_arrow(rows: list[dict[str, Any]]) -> pa.Table:
+    """``rows`` as an Arrow table (missing cells null; NaN stored as null)."""
+    cols = ordered_columns(rows)
+    arrays = []
+    for c in cols:
+        values = [_clean(r.get(c)) for r in rows]
+        if any(isinstance(v, float) for v in values):  # ints and floats mixed: all floats
+            values = [float(v) if isinstance(v, int) and not isinstance(v, bool) else v
+                      for v in values]
+        try:
+            arrays.append(pa.array(values))
+        except (pa.ArrowInvalid, pa.ArrowTypeError):  # mixed kinds: keep them as text
+            arrays.append(pa.array([None if v is None else str(v) for v in values]))
+    return pa.table(arrays, names=cols) if cols else pa.table({})
+
+
+def write_tables(rows: list[dict[str, Any]], parquet: Path, csv_path: Path) -> None:
+    """``rows`` (in order) to ``parquet`` and ``csv_path`` (each written whole, then renamed)."""
+    table = to_arrow(rows)
+    tmp = parquet.with_name(f".{parquet.name}.{os.getpid()}.tmp")
+    pq.write_table(table, tmp)
+    os.replace(tmp, parquet)
+    cols = table.column_names
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(cols)
+    for r in table.to_pylist():
+        writer.writerow(["" if r[c] is None else _csv(r[c]) for c in cols])
+    write_text(csv_path, buf.getvalue())
+
+
+def _csv(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def read_table(path: str | Path) -> list[dict[str, Any]]:
+    """A sweep table (``sweep.parquet``) as a list of rows."""
+    path = Path(path)
+    try:
+        return pq.read_table(path).to_pylist()
+    except FileNotFoundError:
+        raise cfg.ConfigError(f"{path}: no sweep table there") from None
+    except Exception as exc:  # noqa: BLE001 - not a Parquet file
+        raise cfg.ConfigError(f"{path}: cannot read the sweep table ({exc})") from None

@@ -1,0 +1,192 @@
+"""The sweep engine (snake_mj.studies.sweep): rows stream to disk, a killed sweep resumes to
+the same table without running a point twice, the same rows from 1 worker, 2 workers and
+Ray, a crashed worker costs only its point, users' files are safe, bad points are exit 2."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from snake_mj.cli import main
+from snake_mj.studies.sweep import spec as sweep_spec
+from snake_mj.studies.sweep.engine import run_sweep
+from snake_mj.studies.sweep.table import read_table
+from snake_mj.studies.sweep.task import NONDETERMINISTIC
+
+TESTS = Path(__file__).resolve().parent
+FORMATION = TESTS.parent / "experiments" / "paper_formation.toml"
+
+
+def write_sweep(tmp_path: Path, body: str, name: str = "s") -> Path:
+    path = tmp_path / f"{name}.toml"
+    path.write_text(f'scenario = "{FORMATION}"\n' + textwrap.dedent(body), encoding="utf-8")
+    return path
+
+
+def comparable(rows):
+    return [{k: v for k, v in r.items() if k not in NONDETERMINISTIC} for r in rows]
+
+
+SMALL = """
+    duration = 2.0
+    plants = ["simplified", "mujoco"]
+    [[axis]]
+    key = "robot.n_links"
+    values = [6, 10]
+    [[axis]]
+    key = "formation.v_d"
+    values = [0.15, 0.2]
+"""
+
+
+@pytest.fixture(scope="module")
+def small_reference(tmp_path_factory):
+    """The small sweep, uninterrupted, on one local worker."""
+    tmp = tmp_path_factory.mktemp("ref")
+    spec = sweep_spec.load_sweep(write_sweep(tmp, SMALL))
+    return run_sweep(spec, out=tmp / "out", workers=1)
+
+
+def test_rows_cover_the_plan_in_order(small_reference):
+    rows = small_reference.rows
+    assert [(r["point"], r["plant"]) for r in rows] == [
+        (p, plant) for p in range(4) for plant in ("simplified", "mujoco")]
+    assert small_reference.finished and small_reference.ran == 8
+    on_disk = read_table(small_reference.out / "sweep.parquet")
+    assert comparable(on_disk) == comparable(rows)
+    csv_lines = (small_reference.out / "sweep.csv").read_text().splitlines()
+    assert len(csv_lines) == 9 and csv_lines[0].startswith("point,plant,axis.robot.n_links")
+    # N = 6 diverges on MuJoCo at start-up (docs/sweeps.md); the row says when and why
+    r = rows[1]
+    assert r["axis.robot.n_links"] == 6 and r["status"] == "failed"
+    assert 0.1 < r["failure_time_s"] < 2.0 and r["failure_signal"] == "joint torque"
+    assert all(r["status"] == "completed" for r in rows if r["plant"] == "simplified")
+
+
+def test_same_rows_with_two_workers(small_reference, tmp_path):
+    spec = sweep_spec.load_sweep(write_sweep(tmp_path, SMALL))
+    two = run_sweep(spec, out=tmp_path / "out", workers=2)
+    assert comparable(two.rows) == comparable(small_reference.rows)
+    workers = {r["worker"] for r in two.rows}
+    assert len(workers) == 2   # both worked
+
+
+@pytest.mark.slow
+def test_same_rows_on_ray(small_reference, tmp_path):
+    pytest.importorskip("ray")
+    spec = sweep_spec.load_sweep(write_sweep(tmp_path, SMALL))
+    on_ray = run_sweep(spec, out=tmp_path / "out", workers=2, ray="local")
+    assert comparable(on_ray.rows) == comparable(small_reference.rows)
+
+
+def test_rows_already_there_need_resume(small_reference, tmp_path):
+    path = write_sweep(tmp_path, SMALL)
+    out = tmp_path / "out"
+    assert main([ "sweep", str(path), "--out", str(out), "--quiet", "--workers", "1"]) == 0
+    before = {p.name: p.stat().st_mtime_ns for p in (out / "rows").glob("*.parquet")}
+    assert main(["sweep", str(path), "--out", str(out), "--quiet"]) == 2
+    assert main(["sweep", str(path), "--out", str(out), "--quiet", "--resume"]) == 0
+    after = {p.name: p.stat().st_mtime_ns for p in (out / "rows").glob("*.parquet")}
+    assert after == before   # nothing ran again
+    assert comparable(read_table(out / "sweep.parquet")) == comparable(small_reference.rows)
+
+
+@pytest.mark.slow
+def test_killed_sweep_resumes_to_the_same_table(tmp_path):
+    body = """
+        duration = 3.0
+        plants = ["mujoco"]
+        [[axis]]
+        key = "formation.v_d"
+        range = {start = 0.15, stop = 0.25, num = 12}
+    """
+    path = write_sweep(tmp_path, body)
+    ref = run_sweep(sweep_spec.load_sweep(path), out=tmp_path / "ref", workers=2)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "snake_mj.cli", "sweep", str(path), "--out",
+                             str(out), "--workers", "2", "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while len(list((out / "rows").glob("*.parquet"))) < 3:
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1, err
+    assert "--resume" in err
+    kept = {p.name: p.stat().st_mtime_ns for p in (out / "rows").glob("*.parquet")}
+    assert 3 <= len(kept) < 12
+    partial = read_table(out / "sweep.parquet")
+    assert len(partial) == len(kept)   # the table holds every finished point
+    res = subprocess.run([sys.executable, "-m", "snake_mj.cli", "sweep", str(path), "--out",
+                          str(out), "--workers", "2", "--resume"], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert f"{12 - len(kept)} runs now, {len(kept)} already done" in res.stdout
+    after = {p.name: p.stat().st_mtime_ns for p in (out / "rows").glob("*.parquet")}
+    assert {k: after[k] for k in kept} == kept   # no finished point ran twice
+    assert comparable(read_table(out / "sweep.parquet")) == comparable(ref.rows)
+
+
+def test_a_crashed_worker_costs_only_its_point(tmp_path, monkeypatch):
+    monkeypatch.syspath_prepend(str(TESTS))   # spawned workers get the parent's sys.path
+    body = """
+        duration = 1.0
+        plants = ["simplified"]
+        [[axis]]
+        key = "controller"
+        values = ["snake_mj.control.paper:PaperController", "badcontrollers:KillsWorker",
+                  "snake_mj.control.paper:PaperController"]
+    """
+    spec = sweep_spec.load_sweep(write_sweep(tmp_path, body))
+    res = run_sweep(spec, out=tmp_path / "out", workers=1)
+    assert [r["status"] for r in res.rows] == ["completed", "error", "completed"]
+    assert "worker process died (exit code 3)" in res.rows[1]["failure"]
+    # --resume runs the crashed point again (it has no result), and only that one
+    again = run_sweep(spec, out=tmp_path / "out", workers=1, resume=True)
+    assert again.ran == 1 and again.skipped == 2
+
+
+def test_a_bad_point_is_exit_2_before_anything_runs(tmp_path, capsys):
+    body = """
+        [[axis]]
+        key = "robot.n_links"
+        values = [8, 1]
+    """
+    out = tmp_path / "out"
+    assert main(["sweep", str(write_sweep(tmp_path, body)), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "sweep point 1 (robot.n_links=1)" in err and "allowed range is [2, 1000]" in err
+    assert not out.exists()
+
+
+def test_users_files_are_safe(tmp_path, capsys):
+    path = write_sweep(tmp_path, SMALL.replace('["simplified", "mujoco"]', '["simplified"]'))
+    out = tmp_path / "out"
+    (out / "rows").mkdir(parents=True)
+    (out / "rows" / "mine.txt").write_text("mine")
+    assert main(["sweep", str(path), "--out", str(out), "--quiet"]) == 2
+    assert "not a snake_mj sweep's rows directory" in capsys.readouterr().err
+    (out / "rows" / "mine.txt").unlink()
+    (out / "rows").rmdir()
+    (out / "sweep.csv").write_text("my spreadsheet")
+    assert main(["sweep", str(path), "--out", str(out), "--quiet"]) == 2
+    assert (out / "sweep.csv").read_text() == "my spreadsheet"
+    assert not (out / "rows").exists()
+
+
+def test_replot_needs_no_simulation(small_reference, tmp_path, monkeypatch):
+    import shutil
+    out = tmp_path / "copy"
+    shutil.copytree(small_reference.out, out)
+    import snake_mj.studies.sweep.task as task
+    monkeypatch.setattr(task, "run_task", None)   # any simulation would fail
+    (out / "envelope.md").unlink()
+    assert main(["sweep", "unused.toml", "--out", str(out), "--replot", "--quiet"]) == 0
+    assert (out / "envelope.md").read_text().startswith("# Sweep")
