@@ -147,10 +147,12 @@ def test_a_crashed_worker_costs_only_its_point(tmp_path, monkeypatch):
     spec = sweep_spec.load_sweep(write_sweep(tmp_path, body))
     res = run_sweep(spec, out=tmp_path / "out", workers=1)
     assert [r["status"] for r in res.rows] == ["completed", "error", "completed"]
+    assert res.ran == 2   # points 0 and 2 are the same run
     assert "worker process died (exit code 3)" in res.rows[1]["failure"]
     # --resume runs the crashed point again (it has no result), and only that one
     again = run_sweep(spec, out=tmp_path / "out", workers=1, resume=True)
-    assert again.ran == 1 and again.skipped == 2
+    assert again.ran == 1 and again.skipped == 1
+    assert [r["status"] for r in again.rows] == ["completed", "error", "completed"]
 
 
 def test_a_bad_point_is_exit_2_before_anything_runs(tmp_path, capsys):
@@ -190,3 +192,24 @@ def test_replot_needs_no_simulation(small_reference, tmp_path, monkeypatch):
     (out / "envelope.md").unlink()
     assert main(["sweep", "unused.toml", "--out", str(out), "--replot", "--quiet"]) == 0
     assert (out / "envelope.md").read_text().startswith("# Sweep")
+
+
+def test_points_differing_only_in_mujoco_settings_share_the_simplified_run(tmp_path):
+    body = """
+        duration = 1.0
+        [[axis]]
+        key = "mujoco.timestep"
+        values = [0.001, 0.0005]
+    """
+    res = run_sweep(sweep_spec.load_sweep(write_sweep(tmp_path, body)), out=tmp_path / "out",
+                    workers=1)
+    assert res.ran == 3   # two MuJoCo runs, one simplified run for both points
+    simp = [r for r in res.rows if r["plant"] == "simplified"]
+    mj = [r for r in res.rows if r["plant"] == "mujoco"]
+    assert [r["axis.mujoco.timestep"] for r in simp] == [0.001, 0.0005]
+    assert [r["point"] for r in simp] == [0, 1]
+    same = comparable(simp)
+    assert {k: v for k, v in same[0].items() if k not in ("point", "axis.mujoco.timestep")} == \
+        {k: v for k, v in same[1].items() if k not in ("point", "axis.mujoco.timestep")}
+    assert mj[0]["key"] != mj[1]["key"]
+    assert mj[0]["robot1.final.px"] != mj[1]["robot1.final.px"]

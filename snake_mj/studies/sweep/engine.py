@@ -34,9 +34,10 @@ TABLES = ("sweep.parquet", "sweep.csv", "sweep.json")
 
 @dataclass
 class SweepResult:
-    """What :func:`run_sweep` did: the plan's ``rows`` found or made (plan order), how many
-    ran now (``ran``), were already there (``skipped``), whether it ``finished`` (every task
-    has a row; False after an interruption), the output directory and files written."""
+    """What :func:`run_sweep` did: the plan's ``rows`` found or made (plan order, one per
+    point and plant), how many runs ran now (``ran``) and were already there (``skipped``;
+    points that share a run count once), whether it ``finished`` (every task has a row;
+    False after an interruption), the output directory and files written."""
 
     rows: list[dict[str, Any]]
     ran: int
@@ -85,10 +86,10 @@ def run_sweep(spec: sweep_spec.SweepSpec, *, out: str | Path, workers: int | Non
     done = store.read(on_disk)
     for key in [k for k, r in done.items() if r.get("status") == "error"]:
         done.pop(key)   # the worker crashed there: run it again
-    todo = [t for t in tasks if t.key not in done]
+    todo = list({t.key: t for t in reversed(tasks) if t.key not in done}.values())[::-1]
     store = RowStore(out / ROWS, name=spec.name)
-    log.info("sweep %s: %d tasks, %d done, %d to run on %s", spec.name, len(tasks), len(done),
-             len(todo), executor.description)
+    log.info("sweep %s: %d tasks (%d runs), %d runs done, %d to run on %s", spec.name,
+             len(tasks), len(wanted), len(done), len(todo), executor.description)
     finished = False
     ran = 0
     bar = _bar(len(todo), progress)
@@ -107,9 +108,9 @@ def run_sweep(spec: sweep_spec.SweepSpec, *, out: str | Path, workers: int | Non
     finally:
         if bar is not None:
             bar.close()
-        rows = [done[t.key] for t in tasks if t.key in done]
+        rows = [t.as_row_of(done[t.key]) for t in tasks if t.key in done]
         paths = _write(spec, rows, tasks, out_dir, figure_format, convergence, finished)
-    return SweepResult(rows, ran, len(tasks) - len(todo), finished, out, paths)
+    return SweepResult(rows, ran, len(wanted) - len(todo), finished, out, paths)
 
 
 def _write(spec, rows, tasks, out_dir: OutputDir, fmt: str, convergence: bool,

@@ -66,7 +66,25 @@ class Task:
              convergence: bool = False) -> "Task":
         text = cfg.dumps_toml(scenario)
         conv = convergence and plant == "mujoco"
-        return cls(point, plant, text, tuple(values.items()), conv, task_key(plant, text, conv))
+        return cls(point, plant, text, tuple(values.items()), conv,
+                   task_key(plant, cfg.dumps_toml(run_identity(scenario, plant)), conv))
+
+    def as_row_of(self, row: dict[str, Any]) -> dict[str, Any]:
+        """``row`` (the result of a task with this one's key) with this task's point and axis
+        values: points whose runs are the same share one run."""
+        out = {k: v for k, v in row.items() if not k.startswith("axis.")}
+        out["point"] = self.point
+        out.update({f"axis.{k}": v for k, v in self.values})
+        return out
+
+
+def run_identity(scenario: cfg.Scenario, plant: str) -> cfg.Scenario:
+    """The part of ``scenario`` a run on ``plant`` depends on: the simplified plant and
+    snake_mj's own controllers never read the ``[mujoco]`` table, so there it is reset to
+    its defaults (sweep points that differ only in it share one simplified run)."""
+    if plant == "simplified" and scenario.controller.startswith("snake_mj."):
+        return scenario.replace(mujoco=cfg.MujocoConfig())
+    return scenario
 
 
 def task_key(plant: str, scenario_toml: str, convergence: bool) -> str:
