@@ -152,6 +152,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--convergence", action="store_true",
                     help="run each MuJoCo point at half the physics step too: Richardson "
                     "estimates of each metric's step error (step_error.* columns)")
+    sw.add_argument("--quick", action="store_true",
+                    help="the sweep file's [quick] variant (fewer points, shorter runs)")
     sw.add_argument("--replot", action="store_true",
                     help="redraw the report from --out's table; simulate nothing")
     sw.add_argument("--quiet", action="store_true")
@@ -394,7 +396,7 @@ def cmd_sweep(args) -> int:
     if args.replot and args.out is not None:   # the table is all it needs
         spec, out = None, args.out
     else:
-        spec = sweep_spec.load_sweep(args.sweep)
+        spec = sweep_spec.load_sweep(args.sweep, quick=args.quick)
         out = args.out if args.out is not None else Path("out") / f"{safe_name(spec.name)}-sweep"
     if args.replot:
         for path in replot(out, figure_format=args.figure_format):

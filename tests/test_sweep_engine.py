@@ -213,3 +213,26 @@ def test_points_differing_only_in_mujoco_settings_share_the_simplified_run(tmp_p
         {k: v for k, v in same[1].items() if k not in ("point", "axis.mujoco.timestep")}
     assert mj[0]["key"] != mj[1]["key"]
     assert mj[0]["robot1.final.px"] != mj[1]["robot1.final.px"]
+
+
+def test_quick_variant(tmp_path):
+    body = """
+        name = "big"
+        duration = 60.0
+        [[axis]]
+        key = "robot.n_links"
+        range = {start = 4, stop = 16, step = 1}
+        [[axis]]
+        key = "formation.v_d"
+        values = [0.1, 0.2, 0.3]
+        [quick]
+        duration = 5.0
+        plants = ["simplified"]
+        axis = {"robot.n_links" = [8, 10]}
+    """
+    path = write_sweep(tmp_path, body)
+    full, quick = sweep_spec.load_sweep(path), sweep_spec.load_sweep(path, quick=True)
+    assert sweep_spec.count(full) == 39 and sweep_spec.count(quick) == 6
+    assert quick.name == "big-quick" and quick.plants == ("simplified",)
+    assert quick.base.simulation.duration == 5.0 and full.base.simulation.duration == 60.0
+    assert main(["sweep", str(write_sweep(tmp_path, SMALL, "noquick")), "--quick"]) == 2

@@ -114,20 +114,55 @@ def _fmt(v: Any) -> str:
 # Reading a sweep file
 # --------------------------------------------------------------------------------------------
 
-_TOP_KEYS = {"name", "scenario", "plants", "duration", "set", "design", "axis", "criteria"}
+_TOP_KEYS = {"name", "scenario", "plants", "duration", "set", "design", "axis", "criteria", "quick"}
+_QUICK_KEYS = {"duration", "plants", "design", "axis"}
 _AXIS_KEYS = {"key", "values", "range", "low", "high", "log", "scale_of", "group"}
 
 
-def load_sweep(path: str | Path) -> SweepSpec:
-    """Read and check the sweep file at ``path`` (its ``scenario`` is relative to it)."""
+def load_sweep(path: str | Path, *, quick: bool = False) -> SweepSpec:
+    """Read and check the sweep file at ``path`` (its ``scenario`` is relative to it);
+    ``quick``: apply its ``[quick]`` table (a smaller variant of the same sweep)."""
     path = Path(path)
     data = cfg.read_toml(path, "sweep file")
-    return from_dict(data, root=path.parent, name=path.stem, source=path)
+    return from_dict(data, root=path.parent, name=path.stem, source=path, quick=quick)
+
+
+def _apply_quick(data: dict[str, Any]) -> dict[str, Any]:
+    """The sweep with its ``[quick]`` table applied: ``duration``, ``plants`` and ``design``
+    replaced, and ``axis = {"<key>" = [values]}`` replacing those axes' values."""
+    quick = data.get("quick")
+    if not isinstance(quick, dict):
+        raise ConfigError("--quick: the sweep file has no [quick] table")
+    unknown = sorted(set(quick) - _QUICK_KEYS)
+    if unknown:
+        raise ConfigError(f"sweep.quick.{unknown[0]}: unknown key (allowed keys: "
+                          f"{', '.join(sorted(_QUICK_KEYS))})")
+    data = {**copy.deepcopy(data), **{k: v for k, v in quick.items() if k != "axis"}}
+    changes = quick.get("axis", {})
+    if not isinstance(changes, dict):
+        raise ConfigError(f"sweep.quick.axis = {changes!r}: expected a table of key = [values]")
+    axes = {a.get("key"): a for a in data.get("axis", []) if isinstance(a, dict)}
+    for key, values in changes.items():
+        if key not in axes:
+            raise ConfigError(f"sweep.quick.axis: {key!r} is not an axis of the sweep")
+        if not isinstance(values, list):
+            raise ConfigError(f"sweep.quick.axis.{key} = {values!r}: expected a list of values")
+        for k in ("range", "low", "high", "log"):
+            axes[key].pop(k, None)
+        axes[key]["values"] = values
+    name = data.get("name")
+    if isinstance(name, str):
+        data["name"] = f"{name}-quick"
+    return data
 
 
 def from_dict(data: dict[str, Any], *, root: Path = Path("."), name: str = "sweep",
-              source: Path | None = None) -> SweepSpec:
+              source: Path | None = None, quick: bool = False) -> SweepSpec:
     """A :class:`SweepSpec` from the sweep file's tables (see :func:`load_sweep`)."""
+    if quick:
+        data = _apply_quick(data)
+        name = f"{name}-quick"
+    data = {k: v for k, v in data.items() if k != "quick"}
     unknown = sorted(set(data) - _TOP_KEYS)
     if unknown:
         raise ConfigError(f"sweep.{unknown[0]}: unknown key (allowed keys: {', '.join(sorted(_TOP_KEYS))})")
