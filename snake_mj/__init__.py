@@ -6,6 +6,8 @@ The public API::
     sc = snake_mj.load("experiments/paper_formation.toml")      # a validated Scenario
     record = snake_mj.simulate(sc, plant="mujoco")                # arrays of one run
     result = snake_mj.run(sc, out="out/x", plant="mujoco")        # the run with every file
+    sweep = snake_mj.load_sweep("experiments/sweeps/transfer_envelope.toml", quick=True)
+    table = snake_mj.run_sweep(sweep, out="out/envelope").rows     # one row per point and plant
 
 Layers, each importing only from those before it (docs/architecture.md): ``core`` →
 ``control``, ``plants`` → ``simulation`` → ``analysis`` → ``presentation`` → ``studies`` →
@@ -23,7 +25,7 @@ except _metadata.PackageNotFoundError:  # pragma: no cover - a source tree that 
     __version__ = "0+unknown"
 
 __all__ = ["ConfigError", "OutputOptions", "RunFailed", "RunRecord", "RunResult", "Scenario",
-           "__version__", "load", "run", "simulate"]
+           "__version__", "load", "load_sweep", "run", "run_sweep", "simulate"]
 
 _EXPORTS = {
     "ConfigError": "snake_mj.core.config", "Scenario": "snake_mj.core.config",
@@ -31,6 +33,7 @@ _EXPORTS = {
     "RunFailed": "snake_mj.simulation.runner", "simulate": "snake_mj.simulation.runner",
     "OutputOptions": "snake_mj.studies.run", "RunResult": "snake_mj.studies.run",
     "run": "snake_mj.studies.run",
+    "load_sweep": "snake_mj.studies.sweep.spec", "run_sweep": "snake_mj.studies.sweep.engine",
 }
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -38,6 +41,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from snake_mj.simulation.record import RunRecord
     from snake_mj.simulation.runner import RunFailed, simulate
     from snake_mj.studies.run import OutputOptions, RunResult, run
+    from snake_mj.studies.sweep.engine import run_sweep
+    from snake_mj.studies.sweep.spec import load_sweep
 
 
 def __getattr__(name: str) -> Any:

@@ -4,7 +4,6 @@ Ray, a crashed worker costs only its point, users' files are safe, bad points ar
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import logging
 import sys
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -150,7 +149,3 @@ def _bar(total: int, enabled: bool):
         return None
     from tqdm import tqdm
     return tqdm(total=total, unit="run", leave=False, smoothing=0.1)
-
-
-def elapsed(t0: float) -> float:
-    return time.perf_counter() - t0

@@ -129,7 +129,7 @@ class RayExecutor:
 
     def __init__(self, address: str, *, num_cpus: int | None = None):
         try:
-            import ray  # noqa: F401
+            import ray  # noqa: F401 - only: is it there?
         except ImportError:
             raise cfg.ConfigError('--ray: Ray is not installed; pip install -e ".[ray]"') from None
         self.address, self.num_cpus = address, num_cpus
