@@ -39,7 +39,13 @@ def last_window(t: np.ndarray) -> np.ndarray:
 
 
 def compute_metrics(record: RunRecord) -> dict[str, Any]:
-    """The metrics of one run (see the module docstring)."""
+    """The metrics of one run (see the module docstring). Statistics that overflow (a run
+    that diverged to huge values) are null, without a warning."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _metrics(record)
+
+
+def _metrics(record: RunRecord) -> dict[str, Any]:
     t = record.t
     sc = record.scenario
     window = last_window(t)
