@@ -16,6 +16,7 @@ import dataclasses
 import itertools
 import math
 import re
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -56,8 +57,9 @@ class Axis:
     ``formation.robots[*].theta0_deg``). Values come from ``values`` (an explicit list; a grid
     or a categorical draw) or, for random / lhs designs, from ``low`` .. ``high`` (uniform, or
     log-uniform with ``log``); integer fields are rounded. ``scale_of``: the value is a factor
-    on another key's value at the point (``robot.c_n`` as a multiple of ``robot.c_t``); the
-    table then holds the factor. ``group``: grid axes of one group are zipped, not crossed.
+    on another key's value at the point (``robot.c_n`` as a multiple of ``robot.c_t``; a
+    ``formation.robots[*]`` reference is read robot by robot); the table then holds the
+    factor. ``group``: grid axes of one group are zipped, not crossed.
     """
 
     key: str
@@ -150,7 +152,7 @@ def from_dict(data: dict[str, Any], *, root: Path = Path("."), name: str = "swee
     base_dict = cfg.to_dict(base)
     for key, value in fixed.items():
         _check_key(key, "sweep.set")
-        _assign(base_dict, key, value, base.n_robots, "sweep.set")
+        _assign(base_dict, key, value, base.n_robots, f"sweep.set ({key})")
     try:
         base = cfg.from_dict(base_dict)
     except ConfigError as exc:
@@ -167,6 +169,8 @@ def from_dict(data: dict[str, Any], *, root: Path = Path("."), name: str = "swee
     if len(set(keys)) != len(keys):
         dup = next(k for k in keys if keys.count(k) > 1)
         raise ConfigError(f"sweep.axis: {dup} is swept twice")
+    for i, a in enumerate(axes):
+        _check_axis_refs(a, i, axes, base.n_robots)
     if design.kind != "grid" and design.size < 1:
         raise ConfigError(f"sweep.design.size = {design.size}: a {design.kind} design needs "
                           f"size >= 1 (allowed range is [1, {MAX_POINTS}])")
@@ -214,9 +218,17 @@ def _axis(raw: Any, i: int, design: Design) -> Axis:
     spec = _check_key(key, where)
     scale_of = raw.get("scale_of")
     if scale_of is not None:
-        _check_key(scale_of, f"{where}.scale_of")
+        if not isinstance(scale_of, str):
+            raise ConfigError(f"{where}.scale_of = {scale_of!r}: expected a dotted scenario key")
+        ref = _check_key(scale_of, f"{where}.scale_of")
         if spec.type not in (int, float):
             raise ConfigError(f"{where}.scale_of: {key} is not a number")
+        if ref.type not in (int, float):
+            raise ConfigError(f"{where}.scale_of: {scale_of} is not a number")
+        every = _ROBOT_KEY.match(scale_of)
+        if every and every[1] == "*" and not _ROBOT_KEY.match(key):
+            raise ConfigError(f"{where}.scale_of: {scale_of} names every robot; a key that is "
+                              "not per-robot scales one robot's value (formation.robots[1]...)")
     values = raw.get("values")
     if "range" in raw:
         if values is not None:
@@ -231,6 +243,9 @@ def _axis(raw: Any, i: int, design: Design) -> Axis:
             raise ConfigError(f"{where}.values = {values!r}: expected a non-empty list")
         if low is not None or high is not None:
             raise ConfigError(f"{where}: give values or low/high, not both")
+        if scale_of is not None and not all(_is_number(v) for v in values):
+            raise ConfigError(f"{where}.values = {values!r}: the factors of a scale_of axis "
+                              "must be numbers")
         values = tuple(values)
     else:
         if design.kind == "grid":
@@ -253,10 +268,35 @@ def _axis(raw: Any, i: int, design: Design) -> Axis:
                 log, scale_of, group)
 
 
+def _check_axis_refs(a: Axis, i: int, axes: tuple[Axis, ...], n_robots: int) -> None:
+    """Robot ids of the base scenario; no coupling to another coupled axis."""
+    where = f"sweep.axis[{i}] ({a.key})"
+    for k in (a.key, a.scale_of):
+        m = _ROBOT_KEY.match(k) if k else None
+        if m:
+            _robot_indices(m[1], n_robots, where)
+    coupled = {b.key for b in axes if b.scale_of is not None and b is not a}
+    if a.scale_of in coupled:
+        raise ConfigError(f"{where}.scale_of: {a.scale_of} is itself a scale_of axis; couple "
+                          "to a plain axis or a base value")
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _tidy(x: float) -> float:
+    """``x`` to 15 significant digits: 0.1 + 2 * 0.1 is 0.3 (float error of a range's steps)."""
+    return float(f"{x:.15g}")
+
+
 def _range(r: Any, where: str) -> list[float]:
     """``{start, stop, num}`` (inclusive, evenly spaced) or ``{start, stop, step}``."""
     if not isinstance(r, dict) or not {"start", "stop"} <= set(r) or len(set(r) & {"num", "step"}) != 1:
         raise ConfigError(f"{where} = {r!r}: expected {{start, stop, num}} or {{start, stop, step}}")
+    extra = sorted(set(r) - {"start", "stop", "num", "step"})
+    if extra:
+        raise ConfigError(f"{where}.{extra[0]}: unknown key (allowed keys: num, start, step, stop)")
     start, stop = r["start"], r["stop"]
     for name in ("start", "stop", "num", "step"):
         v = r.get(name, 1)
@@ -267,20 +307,24 @@ def _range(r: Any, where: str) -> list[float]:
         num = r["num"]
         if not isinstance(num, int) or not 1 <= num <= MAX_POINTS:
             raise ConfigError(f"{where}.num = {num!r}: allowed range is [1, {MAX_POINTS}]")
-        return [float(v) for v in np.linspace(start, stop, num)] if num > 1 else [float(start)]
+        return [_tidy(v) for v in np.linspace(start, stop, num)] if num > 1 else [float(start)]
     step = r["step"]
     if step == 0 or (stop - start) / step < 0:
         raise ConfigError(f"{where}.step = {step!r}: must be nonzero and go from start to stop")
     n = int(math.floor((stop - start) / step + 1e-9)) + 1
     if n > MAX_POINTS:
         raise ConfigError(f"{where}: {n} values; allowed range is [1, {MAX_POINTS}]")
-    return [start + k * step for k in range(n)] if ints else [float(start + k * step) for k in range(n)]
+    return [start + k * step for k in range(n)] if ints else [_tidy(start + k * step) for k in range(n)]
 
 
 def _check_key(key: str, where: str) -> params.FieldSpec:
     """The declared field that dotted ``key`` names, or a ConfigError."""
     if key == "name":
         return params.FieldSpec("name", str, "scenario", None, None, None)
+    if "[]" in key:
+        raise ConfigError(f"{where}: {key!r} is not a scenario key (one robot's field is "
+                          "formation.robots[2].x0 with its 1-based id, every robot's "
+                          "formation.robots[*].x0)")
     generic = _ROBOT_KEY.sub(r"formation.robots[].\2", key)
     for spec in cfg.field_specs():
         if spec.path == generic:
@@ -355,10 +399,11 @@ def design_values(spec: SweepSpec) -> list[dict[str, Any]]:
                 row.update({a.key: a.values[k] for a in g})
             rows.append({a.key: row[a.key] for a in axes})
         return rows
-    rng = np.random.default_rng(d.seed)
     n = d.size
     u = np.empty((n, len(axes)))
-    for j in range(len(axes)):  # a column at a time: adding an axis keeps the others' draws
+    for j, a in enumerate(axes):
+        # one stream per axis key: adding, removing or reordering axes keeps the others' draws
+        rng = np.random.default_rng([d.seed, zlib.crc32(a.key.encode())])
         if d.kind == "lhs":
             u[:, j] = (rng.permutation(n) + rng.random(n)) / n
         else:
@@ -387,15 +432,13 @@ def points(spec: SweepSpec) -> list[Point]:
         # plain axes first, then the coupled ones (which read the point's other values)
         for a in sorted(spec.axes, key=lambda a: a.scale_of is not None):
             v = values[a.key]
-            if types[a.key] is int and a.scale_of is None and isinstance(v, float):
-                v = int(round(v))
+            if types[a.key] is int and a.scale_of is None:
+                v = _round(v)
             shown[a.key] = v
             if a.scale_of is not None:
-                ref = _get(data, a.scale_of)
-                v = v * ref
-                if types[a.key] is int:
-                    v = int(round(v))
-            _assign(data, a.key, v, n_robots, f"sweep point {i}")
+                _assign_scaled(data, a, v, types[a.key] is int, n_robots)
+            else:
+                _assign(data, a.key, v, n_robots, f"sweep point {i}")
         shown = {a.key: shown[a.key] for a in spec.axes}
         try:
             sc = cfg.from_dict(data)
@@ -406,13 +449,31 @@ def points(spec: SweepSpec) -> list[Point]:
     return out
 
 
+def _round(v: Any) -> Any:
+    """An integer field's value: a finite float rounded (anything else left to the check)."""
+    return int(round(v)) if isinstance(v, float) and math.isfinite(v) else v
+
+
+def _assign_scaled(data: dict, axis: Axis, factor: float, is_int: bool, n_robots: int) -> None:
+    """``axis.key`` = factor * ``axis.scale_of``; a ``[*]`` scale_of is read robot by robot."""
+    m, ref = _ROBOT_KEY.match(axis.key), _ROBOT_KEY.match(axis.scale_of)
+    if m and ref and ref[1] == "*":
+        robots = data["formation"]["robots"]
+        for i in _robot_indices(m[1], n_robots, axis.key):
+            v = factor * robots[i][ref[2]]
+            robots[i][m[2]] = _round(v) if is_int else v
+        return
+    v = factor * _get(data, axis.scale_of)
+    _assign(data, axis.key, _round(v) if is_int else v, n_robots, axis.key)
+
+
 def to_dict(spec: SweepSpec) -> dict[str, Any]:
     """The sweep as plain data (``sweep.json``): name, plants, design, criteria, axes, the
     base scenario's TOML text."""
     return {"name": spec.name, "plants": list(spec.plants),
             "design": dataclasses.asdict(spec.design), "criteria": dataclasses.asdict(spec.criteria),
             "axes": [{k: (list(v) if isinstance(v, tuple) else v)
-                      for k, v in dataclasses.asdict(a).items() if v not in (None, False)}
+                      for k, v in dataclasses.asdict(a).items() if v is not None and v is not False}
                      for a in spec.axes],
             "base_scenario": cfg.dumps_toml(spec.base),
             "source": str(spec.source) if spec.source else None}
