@@ -481,6 +481,7 @@ BAD = [  # (top-level tables, what the message starts with, what else it must sa
      "sweep.axis[0] (robot.c_n).scale_of", "names every robot"),
     ({"set": [1]}, "sweep.set = [1]", "a table of dotted keys"),
     ({"set": {"robot.nlinks": 3}}, "sweep.set: 'robot.nlinks' is not a scenario key", ""),
+    ({"set": {"formation": {"robots": [{"id": 1}]}}}, "sweep.set: 'formation.robots' is not a scenario key", ""),
     ({"set": {"robot": {"n_links": 1}}}, "sweep base scenario: robot.n_links = 1", "allowed range is [2, 1000]"),
     ({"duration": -1.0}, "sweep base scenario: simulation.duration = -1.0", "allowed range is (0, 1e+06]"),
     ({"duration": 0.015}, "sweep base scenario: simulation.duration = 0.015", "whole number of control periods"),
