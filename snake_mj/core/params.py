@@ -11,6 +11,7 @@ the dotted field (``formation.robots[2].y_path``), the value and what is allowed
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import re
@@ -64,6 +65,12 @@ def param(default: Any = dataclasses.MISSING, *, unit: str, gt: float | None = N
     return dataclasses.field(default=default, metadata={"unit": unit, "range": rng})
 
 
+@functools.lru_cache(maxsize=None)
+def _hints(cls: type) -> dict[str, Any]:
+    """The resolved annotations of dataclass ``cls`` (resolving them is most of a check's cost)."""
+    return typing.get_type_hints(cls)
+
+
 def choices(tp: Any) -> tuple[Any, ...] | None:
     """The allowed values of a ``Literal[...]`` type, else None."""
     return typing.get_args(tp) if typing.get_origin(tp) is Literal else None
@@ -84,7 +91,7 @@ class FieldSpec:
 
 def describe(cls: type, prefix: str = "") -> Iterator[FieldSpec]:
     """Every leaf field of dataclass ``cls`` (recursing into sections and lists of sections)."""
-    hints = typing.get_type_hints(cls)
+    hints = _hints(cls)
     for f in dataclasses.fields(cls):
         tp, path = hints[f.name], _join(prefix, f.name)
         item = typing.get_args(tp)[0] if typing.get_origin(tp) is tuple else None
@@ -121,7 +128,7 @@ def build(cls: type, data: Any, prefix: str = "") -> Any:
     """
     if not isinstance(data, dict):
         raise ConfigError(f"{prefix or 'scenario'}: expected a table, got {data!r}")
-    hints = typing.get_type_hints(cls)
+    hints = _hints(cls)
     names = [f.name for f in dataclasses.fields(cls)]
     unknown = sorted(set(data) - set(names))
     if unknown:
@@ -157,7 +164,7 @@ def _coerce(tp: Any, value: Any, name: str) -> Any:
 
 def check(obj: Any, prefix: str = "") -> None:
     """Hold every field of dataclass instance ``obj`` (nested) to its type, range and choices."""
-    hints = typing.get_type_hints(type(obj))
+    hints = _hints(type(obj))
     for f in dataclasses.fields(obj):
         _check_value(hints[f.name], getattr(obj, f.name), _join(prefix, f.name),
                      f.metadata.get("range"))
