@@ -235,3 +235,14 @@ def test_quick_variant(tmp_path):
     assert quick.name == "big-quick" and quick.plants == ("simplified",)
     assert quick.base.simulation.duration == 5.0 and full.base.simulation.duration == 60.0
     assert main(["sweep", str(write_sweep(tmp_path, SMALL, "noquick")), "--quick"]) == 2
+
+
+def test_rows_directory_is_one_parquet_dataset(small_reference):
+    """Failed and completed rows have one schema, so the rows/ directory reads as one table
+    while the sweep runs (pyarrow.dataset), and number axes keep their types."""
+    import pyarrow.dataset as ds
+    table = ds.dataset(small_reference.out / "rows").to_table()
+    assert table.num_rows == 8
+    assert str(table.schema.field("axis.robot.n_links").type) == "int64"
+    assert str(table.schema.field("axis.formation.v_d").type) == "double"
+    assert str(table.schema.field("failure_time_s").type) == "double"

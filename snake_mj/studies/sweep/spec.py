@@ -469,6 +469,9 @@ def points(spec: SweepSpec) -> list[Point]:
             v = values[a.key]
             if types[a.key] is int and a.scale_of is None:
                 v = _round(v)
+            elif (types[a.key] is float or a.scale_of is not None) and isinstance(v, int) \
+                    and not isinstance(v, bool):
+                v = float(v)   # a number axis holds one type: its table column too
             shown[a.key] = v
             if a.scale_of is not None:
                 _assign_scaled(data, a, v, types[a.key] is int, n_robots)

@@ -101,19 +101,44 @@ def _clean(v: Any) -> Any:
     return None if isinstance(v, float) and not math.isfinite(v) else v
 
 
+_TEXT = {"plant", "key", "status", "failure", "failure_signal", "code_version", "worker", "error"}
+_FLAGS = {"completed", "half_step_completed"}
+
+
+def column_type(name: str, values: list[Any]) -> pa.DataType:
+    """The Arrow type of column ``name``: fixed by the name for every column but the axes
+    (so that every row file of a sweep has the same schema, failed runs' nulls included)."""
+    if name == "point":
+        return pa.int64()
+    if name in _TEXT:
+        return pa.string()
+    if name in _FLAGS:
+        return pa.bool_()
+    if name.startswith("axis."):
+        kinds = {type(v) for v in values if v is not None}
+        if kinds <= {int}:
+            return pa.int64()
+        if kinds <= {int, float}:
+            return pa.float64()
+        if kinds <= {bool}:
+            return pa.bool_()
+        return pa.string()
+    return pa.float64()   # the metrics, timings and step errors
+
+
 def to_arrow(rows: list[dict[str, Any]]) -> pa.Table:
     """``rows`` as an Arrow table (missing cells null; NaN stored as null)."""
     cols = ordered_columns(rows)
     arrays = []
     for c in cols:
         values = [_clean(r.get(c)) for r in rows]
-        if any(isinstance(v, float) for v in values):  # ints and floats mixed: all floats
-            values = [float(v) if isinstance(v, int) and not isinstance(v, bool) else v
+        tp = column_type(c, values)
+        if tp == pa.float64():
+            values = [float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else None
                       for v in values]
-        try:
-            arrays.append(pa.array(values))
-        except (pa.ArrowInvalid, pa.ArrowTypeError):  # mixed kinds: keep them as text
-            arrays.append(pa.array([None if v is None else str(v) for v in values]))
+        elif tp == pa.string():
+            values = [None if v is None else str(v) for v in values]
+        arrays.append(pa.array(values, type=tp))
     return pa.table(arrays, names=cols) if cols else pa.table({})
 
 
