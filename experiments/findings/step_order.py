@@ -5,7 +5,7 @@ on MuJoCo at each step of STEPS and writes, for the metrics of KEYS, their value
 differences between successive steps and the observed order
 p = log2((m(h) - m(h/2)) / (m(h/2) - m(h/4))) to a JSON file (the first argument,
 default out/findings/step_order.json). Measures whether task.step_errors' first-order
-Richardson formula fits (docs/findings_draft.md, finding B).
+Richardson formula fits (docs/transfer_envelope.md, finding B).
 
     PYTHONPATH=. python experiments/findings/step_order.py [OUT.json] [--n-links N]
 """

@@ -1,4 +1,4 @@
-"""Where the paper's triangle stops transferring to MuJoCo (docs/findings_draft.md, finding A).
+"""Where the paper's triangle stops transferring to MuJoCo (docs/transfer_envelope.md, finding A).
 
 Runs experiments/paper_formation.toml (60 s, viscous, computed torque unless a case says
 otherwise) with one or two settings changed per case, on the plants a case names, and writes
