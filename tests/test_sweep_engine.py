@@ -246,3 +246,27 @@ def test_rows_directory_is_one_parquet_dataset(small_reference):
     assert str(table.schema.field("axis.robot.n_links").type) == "int64"
     assert str(table.schema.field("axis.formation.v_d").type) == "double"
     assert str(table.schema.field("failure_time_s").type) == "double"
+
+
+def test_convergence_gives_richardson_step_errors(tmp_path):
+    from snake_mj.analysis.metrics import compute_metrics, flatten
+    from snake_mj.simulation.runner import simulate
+    body = """
+        duration = 1.0
+        [[axis]]
+        key = "robot.n_links"
+        values = [10]
+    """
+    spec = sweep_spec.load_sweep(write_sweep(tmp_path, body))
+    res = run_sweep(spec, out=tmp_path / "out", workers=1, convergence=True)
+    simp, mj = res.rows
+    assert not any(k.startswith("step_error.") for k in simp)
+    sc = sweep_spec.points(spec)[0].scenario
+    full = flatten(compute_metrics(simulate(sc, plant="mujoco")))
+    half = flatten(compute_metrics(simulate(sc.replace(**{"mujoco.timestep": 0.0005}),
+                                            plant="mujoco")))
+    key = "robot2.final.px"
+    assert mj[key] == full[key]
+    assert mj[f"step_error.{key}"] == pytest.approx(2 * (full[key] - half[key]), rel=1e-12)
+    assert mj["step_error." + key] != 0 and mj["half_step_completed"] is True
+    assert mj["key"] != run_sweep(spec, out=tmp_path / "plain", workers=1).rows[1]["key"]
