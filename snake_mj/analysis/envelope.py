@@ -5,7 +5,12 @@ table*): axis values, ``completed``, the flattened metrics.json (``robot2.mean_l
 ``formation.max_abs_sync_err_final``) and ``v_d``. :class:`Criteria` holds the thresholds
 (a sweep file's ``[criteria]`` table); :func:`judge` says, criterion by criterion, whether a
 row meets them, and :func:`summary` reduces a row to the handful of numbers the envelope
-report plots. Reads rows only: nothing here runs a simulation or draws.
+report plots. On a whole table: :func:`gaps` (MuJoCo - simplified per point),
+:func:`summary_step_error` (the physics-step error of those numbers, from ``step_error.*``),
+:class:`Levels` (an axis's distinct values, or bins of them), :func:`along` and
+:func:`boundaries` (where transfer flips along an axis, the other axes held), :func:`grid`
+and :func:`flip_edges` (two axes as a map and its failure boundary). Reads rows only:
+nothing here runs a simulation or draws.
 """
 
 from __future__ import annotations
@@ -13,6 +18,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from typing import Any
+
+import numpy as np
 
 from snake_mj.core.params import param
 
@@ -111,3 +118,334 @@ def transfers(row: dict[str, Any], criteria: Criteria = Criteria()) -> bool:
 def failed_criteria(row: dict[str, Any], criteria: Criteria = Criteria()) -> list[str]:
     """The names of the criteria ``row`` misses, in :data:`CRITERIA` order."""
     return [k for k, v in judge(row, criteria).items() if v is False]
+
+
+# --------------------------------------------------------------------------------------------
+# A whole table: rows by point, transfer gaps, step errors
+# --------------------------------------------------------------------------------------------
+
+SUMMARY = ("sync_err", "cross_track", "vt_rel", "heading_rms")
+"""The quantities of :func:`summary`, in the order reports list them."""
+SUMMARY_UNITS = {"sync_err": "m", "cross_track": "m", "vt_rel": "-", "heading_rms": "rad"}
+LIMITS = {"sync_err": "sync_err_max", "cross_track": "cross_track_max", "vt_rel": "vt_rel_max"}
+"""The :class:`Criteria` field that bounds each summary quantity (heading_rms has none)."""
+
+
+def text(x: Any) -> str | None:
+    """A text cell as str, None for a missing one (None or NaN, as a table reader gives it)."""
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return None
+    return str(x)
+
+
+def completed(row: dict[str, Any]) -> bool:
+    """Whether the run completed (``completed`` may be a numpy bool or missing)."""
+    v = row.get("completed")
+    return bool(v) if v is not None and not (isinstance(v, float) and math.isnan(v)) else False
+
+
+def verdict(row: dict[str, Any], criteria: Criteria = Criteria()) -> bool | None:
+    """:func:`transfers`, or None for an ``error`` row (the worker gave no result: no evidence
+    either way)."""
+    if text(row.get("status")) == "error":
+        return None
+    return transfers(row, criteria)
+
+
+def by_point(rows: list[dict[str, Any]]) -> dict[int, dict[str, dict[str, Any]]]:
+    """``{point: {plant: row}}`` in point order (a later row of the same point and plant, e.g.
+    one run again on resume, replaces an earlier one)."""
+    out: dict[int, dict[str, dict[str, Any]]] = {}
+    for r in rows:
+        out.setdefault(int(r["point"]), {})[str(r["plant"])] = r
+    return dict(sorted(out.items()))
+
+
+def gap(simplified: dict[str, Any], mujoco: dict[str, Any]) -> dict[str, float | None]:
+    """Transfer gap of each :data:`SUMMARY` quantity: MuJoCo - simplified (None where either
+    run has no value)."""
+    a, b = summary(simplified), summary(mujoco)
+    return {k: (b[k] - a[k] if a[k] is not None and b[k] is not None else None) for k in SUMMARY}
+
+
+def gaps(rows: list[dict[str, Any]]) -> dict[int, dict[str, float | None]]:
+    """:func:`gap` of every point that has both plants' rows."""
+    return {p: gap(by["simplified"], by["mujoco"]) for p, by in by_point(rows).items()
+            if "simplified" in by and "mujoco" in by}
+
+
+def has_step_errors(rows: list[dict[str, Any]]) -> bool:
+    """Whether any row carries ``step_error.*`` columns (a sweep run with --convergence)."""
+    return any(k.startswith("step_error.") for r in rows for k in r)
+
+
+def summary_step_error(row: dict[str, Any]) -> dict[str, float | None] | None:
+    """Physics-step error of each :data:`SUMMARY` quantity: ``summary(row) - summary(row*)``
+    where ``row*`` holds the Richardson estimates ``m* = m - step_error.m`` of every metric.
+    None when the row has no step_error columns; a quantity is None where a metric it reads
+    has no estimate."""
+    keys = [k[len("step_error."):] for k in row if k.startswith("step_error.")]
+    if not keys:
+        return None
+    star = dict(row)
+    for k in keys:
+        m, e = _num(row.get(k)), _num(row.get(f"step_error.{k}"))
+        star[k] = m - e if m is not None and e is not None else None
+    a, b = summary(row), summary(star)
+    return {k: (a[k] - b[k] if a[k] is not None and b[k] is not None else None) for k in SUMMARY}
+
+
+# --------------------------------------------------------------------------------------------
+# Axis levels, and where transfer flips along an axis or across a map of two
+# --------------------------------------------------------------------------------------------
+
+MAX_LEVELS = 12
+"""An axis with more distinct numeric values than this (a random or lhs design) is binned."""
+BINS = 8
+"""Number of equal-width bins (in log when the axis is log) of a binned axis."""
+
+
+def _canon(v: Any) -> Any:
+    """An axis value as a comparable key: numbers to 12 significant digits, text as str."""
+    if isinstance(v, (bool, np.bool_, str)):
+        return str(v)
+    f = _num(v)
+    return float(f"{f:.12g}") if f is not None else str(v)
+
+
+def _is_number(v: Any) -> bool:
+    return not isinstance(v, (bool, np.bool_, str)) and _num(v) is not None
+
+
+@dataclass(frozen=True)
+class Levels:
+    """The distinct values of one axis in order (categorical: as declared, else as first
+    seen; numeric: ascending), or ``edges`` of bins when there are more than MAX_LEVELS.
+
+    ``positions``: where each level sits on a plot's axis (the value, the bin centre, or the
+    index for a categorical axis); ``label``: the axis's label for figures and tables."""
+
+    key: str
+    labels: tuple[str, ...]
+    positions: tuple[float, ...]
+    categorical: bool
+    edges: tuple[float, ...] | None = None
+    log: bool = False
+    label: str = ""
+    keys: tuple[Any, ...] = ()
+
+    @property
+    def column(self) -> str:
+        return f"axis.{self.key}"
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    def index(self, value: Any) -> int | None:
+        """The level of an axis value (None for a value of no level, or a missing one)."""
+        if value is None or (isinstance(value, float) and math.isnan(value)):
+            return None
+        if self.edges is None:
+            c = _canon(value)
+            return self.keys.index(c) if c in self.keys else None
+        f = _num(value)
+        if f is None or not self.edges[0] - 1e-12 <= f <= self.edges[-1] + 1e-12:
+            return None
+        k = 0
+        while k < len(self.edges) - 2 and f >= self.edges[k + 1]:
+            k += 1
+        return k
+
+    def x(self, value: Any) -> float | None:
+        """Where ``value`` sits on a plot's axis: itself (numeric) or its level's index."""
+        if not self.categorical:
+            return _num(value)
+        k = self.index(value)
+        return None if k is None else float(k)
+
+
+def _label(v: Any) -> str:
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+def levels(key: str, values: list[Any], *, declared: list[Any] | None = None, log: bool = False,
+           bounds: tuple[float, float] | None = None, label: str = "",
+           max_levels: int = MAX_LEVELS, bins: int = BINS) -> Levels:
+    """The :class:`Levels` of axis ``key`` from its ``values`` in the table (and the values the
+    sweep declared, which fix a categorical order and keep unseen values; ``bounds``: the
+    declared low and high of a random axis, where its bins start and end)."""
+    seen = [v for v in [*(declared or []), *values]
+            if v is not None and not (isinstance(v, float) and math.isnan(v))]
+    label = label or key
+    if not seen:
+        return Levels(key, (), (), True, label=label)
+    if not all(_is_number(v) for v in seen):
+        keys, labels = [], []
+        for v in seen:
+            c = _canon(v)
+            if c not in keys:
+                keys.append(c)
+                labels.append(str(v))
+        return Levels(key, tuple(labels), tuple(float(i) for i in range(len(keys))), True,
+                      label=label, keys=tuple(keys))
+    nums = sorted({_canon(v) for v in seen})
+    if len(nums) <= max_levels:
+        return Levels(key, tuple(_label(v) for v in nums), tuple(nums), False, log=log,
+                      label=label, keys=tuple(nums))
+    lo, hi = nums[0], nums[-1]
+    if bounds is not None:
+        lo, hi = min(lo, float(bounds[0])), max(hi, float(bounds[1]))
+    if log and lo > 0:
+        edges = [math.exp(math.log(lo) + (math.log(hi) - math.log(lo)) * k / bins) for k in range(bins + 1)]
+        centres = [math.sqrt(a * b) for a, b in zip(edges, edges[1:])]
+    else:
+        edges = [lo + (hi - lo) * k / bins for k in range(bins + 1)]
+        centres = [(a + b) / 2 for a, b in zip(edges, edges[1:])]
+    labels = tuple(f"{a:.3g}–{b:.3g}" for a, b in zip(edges, edges[1:]))
+    return Levels(key, labels, tuple(centres), False, tuple(edges), log and lo > 0, label)
+
+
+def _tally(rows: list[dict[str, Any]], plant: str, criteria: Criteria, where) -> dict:
+    """Counts per cell: cell -> [points judged, transferring, not completed]; ``where(row)``
+    gives a row's cell (None to leave it out)."""
+    cells: dict[Any, list[int]] = {}
+    for by in by_point(rows).values():
+        row = by.get(plant)
+        if row is None:
+            continue
+        cell = where(row)
+        v = verdict(row, criteria)
+        if cell is None or v is None:
+            continue
+        c = cells.setdefault(cell, [0, 0, 0])
+        c[0] += 1
+        c[1] += bool(v)
+        c[2] += not completed(row)
+    return cells
+
+
+def along(rows: list[dict[str, Any]], axis: Levels, *, plant: str,
+          criteria: Criteria = Criteria()) -> list[tuple[int, int, int]]:
+    """Per level of ``axis``: (points judged, transferring, not completed) on ``plant``, over
+    every value of the other axes."""
+    cells = _tally(rows, plant, criteria, lambda r: axis.index(r.get(axis.column)))
+    return [tuple(cells.get(k, (0, 0, 0))) for k in range(len(axis))]
+
+
+def majority(n: int, n_transfer: int) -> bool | None:
+    """Whether a cell of ``n`` points counts as transferring (at least half do); None if empty."""
+    return None if n == 0 else 2 * n_transfer >= n
+
+
+@dataclass(frozen=True)
+class Flip:
+    """Transfer flips along ``axis`` between the neighbouring levels ``low`` and ``high``
+    (labels), with the other axes at ``fixed`` ((key, label) pairs); ``transfers_low``: it
+    transfers on the low side (and not on the high side)."""
+
+    axis: str
+    fixed: tuple[tuple[str, str], ...]
+    low: str
+    high: str
+    transfers_low: bool
+
+    def describe(self) -> str:
+        held = ", ".join(f"{k}={v}" for k, v in self.fixed)
+        a, b = ("transfers", "does not") if self.transfers_low else ("does not", "transfers")
+        return (f"{self.axis}: {a} at {self.low}, {b} at {self.high}"
+                + (f" ({held})" if held else ""))
+
+
+def flips_1d(counts: list[tuple[int, ...]]) -> list[tuple[int, int]]:
+    """(k, m): neighbouring non-empty levels k < m (empty ones between them skipped) whose
+    :func:`majority` differs."""
+    known = [(k, majority(c[0], c[1])) for k, c in enumerate(counts) if c[0] > 0]
+    return [(a, b) for (a, va), (b, vb) in zip(known, known[1:]) if va != vb]
+
+
+def boundaries(rows: list[dict[str, Any]], axes: list[Levels], k: int, *, plant: str,
+               criteria: Criteria = Criteria()) -> list[Flip]:
+    """The failure boundary along axis ``axes[k]`` on ``plant``: every :class:`Flip` between
+    neighbouring levels, in each line of points where the other axes' levels are the same
+    (on a grid, the other axes fixed; a random design's lines rarely hold two points)."""
+    axis, others = axes[k], [a for i, a in enumerate(axes) if i != k]
+
+    def where(r):
+        idx = [a.index(r.get(a.column)) for a in (axis, *others)]
+        return None if None in idx else tuple(idx)
+
+    cells = _tally(rows, plant, criteria, where)
+    lines: dict[tuple, dict[int, list[int]]] = {}
+    for (i, *rest), c in cells.items():
+        lines.setdefault(tuple(rest), {})[i] = c
+    out = []
+    for rest in sorted(lines):
+        counts = [tuple(lines[rest].get(i, (0, 0, 0))) for i in range(len(axis))]
+        fixed = tuple((a.key, a.labels[j]) for a, j in zip(others, rest))
+        for lo, hi in flips_1d(counts):
+            out.append(Flip(axis.key, fixed, axis.labels[lo], axis.labels[hi],
+                            bool(majority(*counts[lo][:2]))))
+    return out
+
+
+@dataclass(frozen=True)
+class Grid:
+    """Two axes as a map of cells, ``[iy, ix]`` (rows: levels of ``y``): points judged
+    ``n``, transferring ``n_transfer``, runs that did not complete ``n_failed``, and the
+    median of a :data:`SUMMARY` quantity over the cell's completed runs (``value``, NaN
+    where none)."""
+
+    x: Levels
+    y: Levels
+    n: Any
+    n_transfer: Any
+    n_failed: Any
+    value: Any
+
+    @property
+    def fraction(self):
+        """(ny, nx) fraction of the cell's points that transfer (NaN for an empty cell)."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(self.n > 0, self.n_transfer / np.maximum(self.n, 1), np.nan)
+
+
+def grid(rows: list[dict[str, Any]], x: Levels, y: Levels, *, plant: str,
+         criteria: Criteria = Criteria(), quantity: str = "cross_track") -> Grid:
+    """The :class:`Grid` of axes ``x`` and ``y`` on ``plant`` (the other axes pooled)."""
+    def where(r):
+        i, j = y.index(r.get(y.column)), x.index(r.get(x.column))
+        return None if i is None or j is None else (i, j)
+
+    shape = (len(y), len(x))
+    n, nt, nf = (np.zeros(shape, dtype=int) for _ in range(3))
+    for (i, j), c in _tally(rows, plant, criteria, where).items():
+        n[i, j], nt[i, j], nf[i, j] = c
+    vals: dict[tuple[int, int], list[float]] = {}
+    for by in by_point(rows).values():
+        row = by.get(plant)
+        if row is None or not completed(row) or where(row) is None:
+            continue
+        v = summary(row)[quantity]
+        if v is not None:
+            vals.setdefault(where(row), []).append(v)
+    value = np.full(shape, np.nan)
+    for (i, j), vs in vals.items():
+        value[i, j] = float(np.median(vs))
+    return Grid(x, y, n, nt, nf, value)
+
+
+def flip_edges(fraction) -> list[tuple[str, int, int]]:
+    """The failure boundary on a map: the edges between neighbouring non-empty cells whose
+    majority (fraction >= 0.5) differs. ``("x", i, j)``: between cells ``[i, j]`` and
+    ``[i, j+1]``; ``("y", i, j)``: between ``[i, j]`` and ``[i+1, j]``."""
+    f = np.asarray(fraction, dtype=float)
+    ok, major = np.isfinite(f), f >= 0.5
+    out = []
+    ny, nx = f.shape
+    for i in range(ny):
+        for j in range(nx):
+            if j + 1 < nx and ok[i, j] and ok[i, j + 1] and major[i, j] != major[i, j + 1]:
+                out.append(("x", i, j))
+            if i + 1 < ny and ok[i, j] and ok[i + 1, j] and major[i, j] != major[i + 1, j]:
+                out.append(("y", i, j))
+    return out

@@ -34,6 +34,13 @@ MAX_ROBOT_PANELS = 4
 
 FigureFn = Callable[..., Figure]
 
+PLANT_COLORS = {"simplified": "#4d4d4d", "mujoco": "#7b3294"}
+"""Colour of each plant in figures that compare them point by point (sweeps): near black for
+the paper's model, purple for MuJoCo (red marks failures; robots keep the robot palette)."""
+PLANT_MARKERS = {"simplified": "o", "mujoco": "s"}
+FAILED_COLOR = "#d62728"
+"""Failed runs (did not complete) in every figure."""
+
 
 def robot_color(j: int) -> str:
     """Colour of robot index ``j`` (0-based), the palette shared by every output."""
@@ -85,11 +92,13 @@ def note(ax, text: str, loc: str = "lower right") -> None:
             bbox={"boxstyle": "round,pad=0.3", "fc": "white", "ec": "0.7", "alpha": 0.9})
 
 
-def new_figure(rows: int = 1, *, height: float | None = None, sharex: bool = True):
-    fig = Figure(figsize=(FIGSIZE[0], height or FIGSIZE[1]), dpi=DPI, layout="constrained")
+def new_figure(rows: int = 1, *, cols: int = 1, height: float | None = None,
+               width: float | None = None, sharex: bool = True):
+    """A figure on the Agg canvas and its axes, row by row (``rows`` x ``cols`` panels)."""
+    fig = Figure(figsize=(width or FIGSIZE[0], height or FIGSIZE[1]), dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(rows, 1, sharex=sharex, squeeze=False)[:, 0]
-    return fig, list(axes)
+    axes = fig.subplots(rows, cols, sharex=sharex, squeeze=False)
+    return fig, list(axes.ravel())
 
 
 def caption(fig: Figure, record: RunRecord, text: str) -> None:
