@@ -190,7 +190,8 @@ def test_replot_needs_no_simulation(small_reference, tmp_path, monkeypatch):
     monkeypatch.setattr(task, "run_task", None)   # any simulation would fail
     (out / "envelope.md").unlink()
     assert main(["sweep", "unused.toml", "--out", str(out), "--replot", "--quiet"]) == 0
-    assert (out / "envelope.md").read_text().startswith("# Sweep")
+    assert (out / "envelope.md").read_text().startswith("# Envelope: s")
+    assert (out / "figures" / "envelope_axis1_robot.n_links.png").stat().st_size > 10_000
 
 
 def test_points_differing_only_in_mujoco_settings_share_the_simplified_run(tmp_path):

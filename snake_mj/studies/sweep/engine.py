@@ -74,7 +74,8 @@ def run_sweep(spec: sweep_spec.SweepSpec, *, out: str | Path, workers: int | Non
     out = Path(out)
     tasks = plan(spec, convergence=convergence)
     executor = (RayExecutor(ray, num_cpus=workers) if ray is not None else LocalExecutor(workers))
-    files = [*TABLES, *planned_report_files(sweep_spec.to_dict(spec), figure_format)]
+    files = [*TABLES, *planned_report_files({**sweep_spec.to_dict(spec), "convergence": convergence},
+                                            figure_format)]
     out_dir = OutputDir(out, planned=files, force=force)   # refuses a user's files now
     store = RowStore(out / ROWS, create=False)
     wanted = {t.key for t in tasks}
