@@ -33,6 +33,8 @@ MAX_TABLE = 500
 """Rows of a table shown at most (the sweep table holds them all)."""
 MAX_LISTED = 30
 """Points named at most in one line of a grouped list."""
+MAX_FLIPS = 6
+"""Flips of one axis named at most per plant (the figures and the table have them all)."""
 _ROBOT_KEY = re.compile(r"formation\.robots\[(\d+|\*)\]\.")
 _CRITERION_TEXT = {"completed": "the run completes",
                    "sync_err": "sync_err < {sync_err_max:g} m (max over robots, final |sync_err|)",
@@ -250,8 +252,8 @@ def _where_section(rows, sweep, axes: list[Levels], c: Criteria) -> list[str]:
             pooled = flips_1d(counts)
             pooled_text = ", ".join(f"{lv.labels[a]} and {lv.labels[b]}" for a, b in pooled)
             if fl:
-                lines += [f"- {plant}: " + "; ".join(f.describe() for f in fl[:MAX_LISTED])
-                          + (f"; … ({len(fl) - MAX_LISTED} more)" if len(fl) > MAX_LISTED else "")]
+                lines += [f"- {plant}: " + "; ".join(f.describe() for f in fl[:MAX_FLIPS])
+                          + (f"; … ({len(fl) - MAX_FLIPS} more)" if len(fl) > MAX_FLIPS else "")]
             elif not pooled:
                 lines += [f"- {plant}: no flip along this axis"]
             else:
