@@ -254,6 +254,19 @@ def _debug_trace(args, *records) -> None:
             print(record.meta["traceback"], file=sys.stderr, end="")
 
 
+COMPILE_NOTE_S = 2.0
+"""Compilation longer than this [s] is reported at the end of a command."""
+
+
+def _compile_note(args) -> None:
+    """Say so when this command compiled kernels (a machine's first run; numba caches them)."""
+    from snake_mj.core import compiled
+    total = sum(compiled.compile_times().values())
+    if total > COMPILE_NOTE_S and not getattr(args, "quiet", False):
+        print(f"snake-mj: {total:.1f} s of this run went to compiling kernels (numba), once per "
+              "machine: later runs load them from the cache", file=sys.stderr)
+
+
 def cmd_run(args) -> int:
     sc = _scenario(args)
     return _run_with_outputs(args, sc, args.plant, _out_dir(args, sc), _search(args))
@@ -279,6 +292,7 @@ def _run_with_outputs(args, sc: cfg.Scenario, plant: str, out_dir: Path, search)
     result = run(sc, out=out_dir, plant=plant, outputs=opts, search=search, force=args.force,
                  progress=not args.quiet)
     _debug_trace(args, result.record)
+    _compile_note(args)
     if not args.quiet:
         print(summary_table(result.metrics))
         print(f"wrote {result.out}/:")
@@ -313,6 +327,7 @@ def cmd_transfer(args) -> int:
     result = run_transfer(sc, out=out, search=_search(args), force=args.force,
                           figure_format=args.figure_format)
     _debug_trace(args, *result.records.values())
+    _compile_note(args)
     if not args.quiet:
         for plant in BOTH:
             print(summary_table(result.metrics[plant]))

@@ -50,3 +50,16 @@ def test_an_edited_callee_recompiles_its_caller(tmp_path):
     assert run() == "2.0"                                    # from the cache
     callee.write_text(callee.read_text().replace("return 1.0", "return 5.0"))
     assert run() == "6.0"                                    # the caller saw the edit
+
+
+def test_the_cli_says_when_a_run_compiled_kernels(monkeypatch, capsys):
+    from types import SimpleNamespace
+
+    from snake_mj import cli
+    from snake_mj.core import compiled
+    monkeypatch.setattr(compiled, "compile_times", lambda: {"mujoco plant": 6.0, "c": 1.5})
+    cli._compile_note(SimpleNamespace(quiet=False))
+    assert "7.5 s of this run went to compiling kernels" in capsys.readouterr().err
+    monkeypatch.setattr(compiled, "compile_times", lambda: {"mujoco plant": 0.4})   # a cache load
+    cli._compile_note(SimpleNamespace(quiet=False))
+    assert capsys.readouterr().err == ""
