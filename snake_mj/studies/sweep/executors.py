@@ -6,8 +6,8 @@ segfault, the OOM killer) or a task that raises gives an ``error`` row naming wh
 the sweep goes on. Ctrl-C / SIGTERM in the caller stop every worker at once (the tasks in
 flight are lost and run again by ``--resume``).
 
-:class:`LocalExecutor` keeps ``workers`` spawned processes, each running one task at a time
-(a process imports snake_mj and loads the compiled kernels once, then serves many tasks).
+:class:`LocalExecutor` keeps ``workers`` processes, each running one task at a time (a
+process loads the compiled kernels once, then serves many tasks).
 :class:`RayExecutor` submits :func:`~.task.run_task` as a Ray task (one CPU, no retries),
 at most twice the cluster's CPUs in flight. Ray is optional (``pip install -e ".[ray]"``).
 """
@@ -51,8 +51,14 @@ def _serve(conn) -> None:
         conn.send(run_task(task))
 
 
+_PRELOAD = ["snake_mj.studies.sweep.task", "snake_mj.simulation.runner", "snake_mj.plants.mujoco",
+            "snake_mj.control.paper"]
+"""Modules the fork server imports once, so that each worker forked from it starts at once."""
+
+
 class LocalExecutor:
-    """``workers`` local processes (``spawn``ed: nothing of the parent's state is inherited)."""
+    """``workers`` local processes, forked from a fresh fork server (nothing of the calling
+    process's state is inherited; the server imports snake_mj once, see ``_PRELOAD``)."""
 
     def __init__(self, workers: int | None = None):
         n = workers if workers is not None else (os.cpu_count() or 1)
@@ -62,7 +68,8 @@ class LocalExecutor:
         self.description = f"{n} local worker process{'es' if n > 1 else ''}"
 
     def run(self, tasks: Iterable[Task], on_row: OnRow) -> None:
-        ctx = mp.get_context("spawn")
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(_PRELOAD)
         queue: Iterator[Task] = iter(tasks)
         busy: dict[Any, tuple[Any, Any, Task]] = {}   # conn -> (process, conn, task)
         idle: list[tuple[Any, Any]] = []
