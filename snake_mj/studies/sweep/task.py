@@ -79,16 +79,19 @@ class Task:
 
 
 def run_identity(scenario: cfg.Scenario, plant: str) -> cfg.Scenario:
-    """The part of ``scenario`` a run on ``plant`` depends on: the simplified plant and
-    snake_mj's own controllers never read the ``[mujoco]`` table, so there it is reset to
-    its defaults (sweep points that differ only in it share one simplified run)."""
+    """The part of ``scenario`` a run on ``plant`` depends on: not its name; and the
+    simplified plant and snake_mj's own controllers never read the ``[mujoco]`` table, so
+    there it is reset to its defaults (sweep points that differ only in it share one
+    simplified run)."""
+    sc = scenario.replace(name="scenario")
     if plant == "simplified" and scenario.controller.startswith("snake_mj."):
-        return scenario.replace(mujoco=cfg.MujocoConfig())
-    return scenario
+        return sc.replace(mujoco=cfg.MujocoConfig())
+    return sc
 
 
 def task_key(plant: str, scenario_toml: str, convergence: bool) -> str:
-    """20 hex digits naming a row: code version, plant, resolved scenario, convergence."""
+    """20 hex digits naming a row: code version, plant, the resolved scenario's
+    :func:`run_identity`, convergence."""
     h = hashlib.sha256("\0".join((code_version(), plant, scenario_toml, str(convergence))).encode())
     return h.hexdigest()[:20]
 
