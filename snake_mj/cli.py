@@ -431,6 +431,8 @@ def cmd_sweep(args) -> int:
         print(f"sweep {spec.name}: {result.ran} runs now, {result.skipped} already done; {counts}")
         print(f"wrote {result.out}/ (sweep.parquet, sweep.csv, sweep.json, envelope.md)")
     errors = result.counts.get("error", 0)
+    if not result.report_written:
+        return EXIT_FAILED   # logged: the report could not be drawn; --replot redraws it
     if errors:
         print(f"snake-mj: {errors} runs could not be done (status error; see the table's error "
               "column); --resume runs them again", file=sys.stderr)

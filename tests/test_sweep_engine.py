@@ -271,3 +271,19 @@ def test_convergence_gives_richardson_step_errors(tmp_path):
     assert mj[f"step_error.{key}"] == pytest.approx(2 * (full[key] - half[key]), rel=1e-12)
     assert mj["step_error." + key] != 0 and mj["half_step_completed"] is True
     assert mj["key"] != run_sweep(spec, out=tmp_path / "plain", workers=1).rows[1]["key"]
+
+
+def test_a_report_that_fails_costs_only_the_report(tmp_path, monkeypatch, caplog):
+    import snake_mj.studies.sweep.engine as engine
+
+    def broken(*args, **kwargs):
+        raise OverflowError("cannot convert float infinity to integer")
+    monkeypatch.setattr(engine, "write_report", broken)
+    path = write_sweep(tmp_path, SMALL.replace('["simplified", "mujoco"]', '["simplified"]'))
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), "--out", str(out), "--quiet", "--workers", "1"]) == 1
+    assert len(read_table(out / "sweep.parquet")) == 4 and (out / "sweep.csv").exists()
+    assert "--replot" in caplog.text and not (out / "envelope.md").exists()
+    monkeypatch.undo()
+    assert main(["sweep", str(path), "--out", str(out), "--replot", "--quiet"]) == 0
+    assert (out / "envelope.md").exists()

@@ -391,3 +391,22 @@ def test_summary_and_judge():
     trio = metric_row(3, "mujoco", {}, sync=0.05)      # 0.05 * 1.3 > 0.05
     assert env.failed_criteria(trio) == ["sync_err"]
     assert math.isclose(env.summary(trio)["heading_rms"], 0.02 * 1.3)
+
+
+def test_failed_runs_have_no_gap_or_step_error():
+    """A run that diverged has statistics of its divergence (1e194 m here, as the simplified
+    plant gives at N = 4): no transfer gap and no step error is taken from them."""
+    from snake_mj.analysis.envelope import gap, summary_step_error
+    ok = {"completed": True, "status": "completed", "v_d": 0.2,
+          "robot1.mean_last_10s.cross_track": 0.01, "robot1.mean_last_10s.vt": 0.2,
+          "robot1.rms_last_10s.heading_err": 0.1}
+    diverged = dict(ok, completed=False, status="failed",
+                    **{"robot1.mean_last_10s.cross_track": 2.6e192})
+    assert set(gap(diverged, ok).values()) == {None}
+    assert gap(ok, dict(ok, **{"robot1.mean_last_10s.cross_track": 0.03}))["cross_track"] == \
+        pytest.approx(0.02)
+    with_se = dict(ok, **{"step_error.robot1.mean_last_10s.cross_track": 0.001},
+                   half_step_completed=False)
+    assert set(summary_step_error(with_se).values()) == {None}
+    assert summary_step_error(dict(with_se, half_step_completed=True))["cross_track"] == \
+        pytest.approx(0.001)

@@ -163,7 +163,10 @@ def by_point(rows: list[dict[str, Any]]) -> dict[int, dict[str, dict[str, Any]]]
 
 def gap(simplified: dict[str, Any], mujoco: dict[str, Any]) -> dict[str, float | None]:
     """Transfer gap of each :data:`SUMMARY` quantity: MuJoCo - simplified (None where either
-    run has no value)."""
+    run has no value, and where either did not complete: a failed run's statistics describe
+    its divergence, not the controller)."""
+    if not (simplified.get("completed") and mujoco.get("completed")):
+        return dict.fromkeys(SUMMARY)
     a, b = summary(simplified), summary(mujoco)
     return {k: (b[k] - a[k] if a[k] is not None and b[k] is not None else None) for k in SUMMARY}
 
@@ -183,10 +186,12 @@ def summary_step_error(row: dict[str, Any]) -> dict[str, float | None] | None:
     """Physics-step error of each :data:`SUMMARY` quantity: ``summary(row) - summary(row*)``
     where ``row*`` holds the Richardson estimates ``m* = m - step_error.m`` of every metric.
     None when the row has no step_error columns; a quantity is None where a metric it reads
-    has no estimate."""
+    has no estimate, and every quantity when the run failed at either step."""
     keys = [k[len("step_error."):] for k in row if k.startswith("step_error.")]
     if not keys:
         return None
+    if not (row.get("completed") and row.get("half_step_completed")):
+        return dict.fromkeys(SUMMARY)   # no estimate from a run that failed at either step
     star = dict(row)
     for k in keys:
         m, e = _num(row.get(k)), _num(row.get(f"step_error.{k}"))

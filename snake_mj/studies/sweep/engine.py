@@ -46,6 +46,11 @@ class SweepResult:
     files: list[Path] = field(default_factory=list)
 
     @property
+    def report_written(self) -> bool:
+        """Whether ``envelope.md`` was drawn (a failure to draw it leaves the table whole)."""
+        return any(p.name == "envelope.md" for p in self.files)
+
+    @property
     def counts(self) -> dict[str, int]:
         """Rows per status (completed, failed, error)."""
         out: dict[str, int] = {}
@@ -122,9 +127,15 @@ def _write(spec, rows, tasks, out_dir: OutputDir, fmt: str, convergence: bool,
         info.update({"code_version": code_version(), "convergence": convergence,
                      "finished": finished, "tasks": len(tasks), "rows": len(rows),
                      "plan": [{"point": t.point, "plant": t.plant, "key": t.key} for t in tasks]})
+        try:
+            report = write_report(rows, info, stage, fmt=fmt)
+        except Exception as exc:  # noqa: BLE001 - the table is the result; the report can be redrawn
+            info["report_error"] = f"{type(exc).__name__}: {exc}"
+            log.error("the envelope report could not be drawn (%s); the table is complete: "
+                      "redraw it with --replot", info["report_error"])
+            report = []
         write_json(info, stage / "sweep.json")
-        written = [*TABLES, *write_report(rows, info, stage, fmt=fmt)]
-        return out_dir.commit(written, completed=finished)
+        return out_dir.commit([*TABLES, *report], completed=finished)
 
 
 def replot(out: str | Path, *, figure_format: str = "png") -> list[Path]:
