@@ -92,14 +92,15 @@ def _cpu(who: int) -> float:
 
 
 def engine_wall(spec: sweep_spec.SweepSpec, workers: int) -> tuple[float, float]:
-    """(wall, CPU) seconds of run_sweep (worker start to the last file; CPU: the workers',
-    reaped when it returns, and this process's); every point must complete."""
+    """(wall, CPU) seconds of run_sweep (worker start to the last file; CPU: the workers' for
+    their tasks, the ``cpu_s`` column, and this process's; the workers' start-up, in
+    processes forked by a fork server, is not in it); every point must complete."""
     with tempfile.TemporaryDirectory() as tmp:
-        c0 = _cpu(resource.RUSAGE_CHILDREN) + _cpu(resource.RUSAGE_SELF)
+        c0 = _cpu(resource.RUSAGE_SELF)
         t0 = time.perf_counter()
         res = run_sweep(spec, out=Path(tmp) / "out", workers=workers)
         wall = time.perf_counter() - t0
-        cpu = _cpu(resource.RUSAGE_CHILDREN) + _cpu(resource.RUSAGE_SELF) - c0
+        cpu = _cpu(resource.RUSAGE_SELF) - c0 + sum(r["cpu_s"] for r in res.rows)
     bad = [r for r in res.rows if r["status"] != "completed"]
     if bad:
         raise RuntimeError(f"{spec.name}: point {bad[0]['point']} {bad[0]['status']}: {bad[0]['failure']}")

@@ -32,7 +32,7 @@ ROWS = "rows"
 MARK = ".snake_mj-sweep"
 """File in ``rows/`` that marks the directory as a sweep's (never a user's)."""
 _LEAD = ("point", "plant", "status", "completed", "failure_time_s", "failure_signal", "failure",
-         "v_d", "duration_s", "wall_s", "realtime_factor", "half_step_completed",
+         "v_d", "duration_s", "wall_s", "cpu_s", "realtime_factor", "half_step_completed",
          "half_step_wall_s", "key", "code_version", "worker", "error")
 
 

@@ -26,7 +26,7 @@ from typing import Any
 from snake_mj.analysis.metrics import compute_metrics, flatten
 from snake_mj.core import config as cfg
 
-NONDETERMINISTIC = ("wall_s", "realtime_factor", "worker", "half_step_wall_s")
+NONDETERMINISTIC = ("wall_s", "realtime_factor", "worker", "half_step_wall_s", "cpu_s")
 """Columns that differ between runs of the same task (timings, where it ran)."""
 STATUSES = ("completed", "failed", "error")
 """``completed``: ran its whole duration; ``failed``: the run stopped (divergence, a guard;
@@ -113,6 +113,7 @@ def run_task(task: Task) -> dict[str, Any]:
     """Simulate ``task`` and return its row (never raises for a failed run; an exception
     outside the run gives an ``error`` row with the message)."""
     row = base_row(task)
+    cpu0 = time.process_time()
     try:
         sc = _scenario(task)
         metrics, record = _simulate(sc, task.plant)
@@ -127,6 +128,7 @@ def run_task(task: Task) -> dict[str, Any]:
             row.update(step_errors(flatten(metrics), flatten(m_half)))
     except Exception as exc:  # noqa: BLE001 - the sweep goes on; the row says what happened
         row.update(error_columns(f"{type(exc).__name__}: {exc}", traceback.format_exc()))
+    row["cpu_s"] = time.process_time() - cpu0   # the worker's CPU time for the whole task
     return row
 
 
