@@ -72,10 +72,6 @@ class RowStore:
                 log.warning("sweep row %s is unreadable (%s); it will be run again", key, exc)
         return rows
 
-    def discard(self, key: str) -> None:
-        """Remove one row of this sweep (an ``error`` row being run again)."""
-        (self.path / f"{key}.parquet").unlink(missing_ok=True)
-
 
 def ordered_columns(rows: list[dict[str, Any]]) -> list[str]:
     """Every column of ``rows`` in the table's order."""
