@@ -91,7 +91,11 @@ def run_sweep(spec: sweep_spec.SweepSpec, *, out: str | Path, workers: int | Non
     done = store.read(on_disk)
     for key in [k for k, r in done.items() if r.get("status") == "error"]:
         done.pop(key)   # the worker crashed there: run it again
-    todo = list({t.key: t for t in reversed(tasks) if t.key not in done}.values())[::-1]
+    todo, queued = [], set()
+    for t in tasks:   # one run per key: points whose runs are the same share it
+        if t.key not in done and t.key not in queued:
+            queued.add(t.key)
+            todo.append(t)
     store = RowStore(out / ROWS, name=spec.name)
     log.info("sweep %s: %d tasks (%d runs), %d runs done, %d to run on %s", spec.name,
              len(tasks), len(wanted), len(done), len(todo), executor.description)
