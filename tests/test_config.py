@@ -335,3 +335,24 @@ def test_round_trip_of_the_experiments(tmp_path, paper_single, paper_formation):
         path = tmp_path / f"{sc.name}.toml"
         path.write_text(cfg.dumps_toml(sc), encoding="utf-8")
         assert cfg.load(path) == sc
+
+
+def test_model_section_defaults_to_the_robot_and_overrides_only_the_controller():
+    sc = cfg.Scenario()
+    assert sc.model == cfg.ModelConfig() and sc.controller_model() is sc.robot
+    cal = sc.replace(**{"model.c_n": 3.6, "model.lambda2": 28.0})
+    believed = cal.controller_model()
+    assert (believed.c_t, believed.c_n, believed.lambda1, believed.lambda2) == (1.0, 3.6, 0.5, 28.0)
+    assert cal.robot == sc.robot          # the plant's parameters stay
+    assert believed.n_links == sc.robot.n_links and believed.link_mass == sc.robot.link_mass
+
+
+def test_model_c_n_must_exceed_the_controllers_c_t():
+    with pytest.raises(cfg.ConfigError, match=r"^model\.c_n = 0\.0 \(0: robot\.c_n\): the "
+                       r"controller's c_n = 3\.0 must be greater than its c_t = 3\.5"):
+        cfg.Scenario().replace(**{"model.c_t": 3.5})
+    with pytest.raises(cfg.ConfigError, match=r"^model\.c_n = 0\.8"):
+        cfg.Scenario().replace(**{"model.c_n": 0.8})
+    with pytest.raises(cfg.ConfigError, match=r"model\.lambda1 = -1\.0: allowed range is \[0, inf\)"):
+        cfg.Scenario().replace(**{"model.lambda1": -1.0})
+    cfg.Scenario().replace(**{"model.c_t": 3.5, "model.c_n": 4.0})   # both given: fine

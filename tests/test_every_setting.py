@@ -27,6 +27,11 @@ PERTURB: dict[str, tuple[object, dict]] = {
     # field: (perturbed value, other settings it needs to act: a context, not a perturbation)
     "robot.n_links": (12, {}),
     "robot.c_t": (1.3, {}),
+    # the controller's model (the plant keeps [robot]: tests/test_calibration.py checks that)
+    "model.c_t": (1.3, {}),
+    "model.c_n": (3.6, {}),
+    "model.lambda1": (0.6, {}),
+    "model.lambda2": (25.0, {}),
     "gait.phase_shift_deg": (45.0, {}),
     "guidance.reference_derivatives": ("model", {}),
     "guidance.vt_min": (0.15, {}),                 # above vt0 = 0.1: the guard acts at the start

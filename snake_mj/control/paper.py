@@ -149,11 +149,15 @@ def paper_step(first, filter_mode, p, A_Dbar, laplacian, offsets, y_path, phases
 
 
 class PaperController:
-    """The maneuvering controller of sections 4-6 for every robot, coupled by (51)."""
+    """The maneuvering controller of sections 4-6 for every robot, coupled by (51).
+
+    Its model (ε, λ1, λ2, c_t, c_p, A D̄) is the one the controller believes,
+    :meth:`~snake_mj.core.config.Scenario.controller_model` (``[robot]`` with ``[model]``'s
+    overrides), not necessarily the plant's."""
 
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
-        self.model = SimplifiedModel.from_config(scenario.robot)
+        self.model = SimplifiedModel.from_config(scenario.controller_model())
         self.dt = scenario.simulation.dt
         self._phases = gait_phases(scenario.robot.n_links - 1, scenario.gait.phase_shift)
         robots = scenario.formation.robots

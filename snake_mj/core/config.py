@@ -30,7 +30,7 @@ from snake_mj.core.params import ConfigError, FieldSpec, Range, param, to_dict
 __all__ = [
     "ConfigError", "FieldSpec", "Range", "param", "to_dict", "RobotConfig", "GaitConfig",
     "GainsConfig", "GuidanceConfig", "FilterConfig", "RobotInit", "FormationConfig",
-    "SimulationConfig", "MujocoConfig", "Scenario", "field_specs", "from_dict", "validate", "load",
+    "SimulationConfig", "MujocoConfig", "ModelConfig", "Scenario", "field_specs", "from_dict", "validate", "load",
     "read_toml", "dumps_toml",
 ]
 
@@ -58,6 +58,22 @@ class RobotConfig:
     """λ1, rotational damping of the simplified heading dynamics (7)."""
     lambda2: float = param(20.0, unit="1/(m s)", gt=0)
     """λ2, gain from joint offset to turning in (7)."""
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """What the controller believes: the simplified model's parameters where they differ from
+    the plant's (a calibrated model). A field left at 0 means "the robot's value"; the plants
+    always use ``[robot]`` (:meth:`Scenario.controller_model` gives the controller's robot)."""
+
+    c_t: float = param(0.0, unit="kg/s", ge=0)
+    """The controller's c_t; 0: robot.c_t."""
+    c_n: float = param(0.0, unit="kg/s", ge=0)
+    """The controller's c_n; 0: robot.c_n. The resolved c_n must exceed the resolved c_t."""
+    lambda1: float = param(0.0, unit="1/s", ge=0)
+    """The controller's λ1; 0: robot.lambda1."""
+    lambda2: float = param(0.0, unit="1/(m s)", ge=0)
+    """The controller's λ2; 0: robot.lambda2."""
 
 
 @dataclass(frozen=True)
@@ -248,10 +264,19 @@ class Scenario:
     formation: FormationConfig = field(default_factory=FormationConfig)
     simulation: SimulationConfig = field(default_factory=SimulationConfig)
     mujoco: MujocoConfig = field(default_factory=MujocoConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    """The controller's model where it is not the robot's (``[model]``; defaults: the robot's)."""
 
     @property
     def n_robots(self) -> int:
         return len(self.formation.robots)
+
+    def controller_model(self) -> RobotConfig:
+        """The robot the controller believes: ``robot`` with the nonzero ``[model]`` fields in
+        place of its c_t, c_n, λ1, λ2 (the plants use ``robot`` itself)."""
+        overrides = {f.name: getattr(self.model, f.name) for f in dataclasses.fields(ModelConfig)
+                     if getattr(self.model, f.name) != 0}
+        return dataclasses.replace(self.robot, **overrides) if overrides else self.robot
 
     def replace(self, **sections: Any) -> "Scenario":
         """A copy with whole sections or dotted fields replaced, validated.
@@ -291,6 +316,13 @@ def _cross_checks(sc: Scenario) -> None:
         raise ConfigError(
             f"robot.c_n = {r.c_n!r}: must be greater than robot.c_t = {r.c_t!r} "
             "(the gait propels the snake only when c_n > c_t)"
+        )
+    believed = sc.controller_model()
+    if believed is not r and believed.c_n <= believed.c_t:
+        raise ConfigError(
+            f"model.c_n = {sc.model.c_n!r} (0: robot.c_n): the controller's c_n = {believed.c_n!r} "
+            f"must be greater than its c_t = {believed.c_t!r} (model.c_t = {sc.model.c_t!r}, "
+            "0: robot.c_t)"
         )
     robots = sc.formation.robots
     if not robots:
