@@ -133,6 +133,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("config", type=Path)
     tr.add_argument("--duration", type=_positive("--duration"))
     tr.add_argument("--out", type=Path, help="output directory (default out/<scenario>-transfer)")
+    tr.add_argument("--calibrated", type=Path, metavar="FILE",
+                    help="a scenario TOML with a calibrated [model] (everything else as CONFIG): "
+                    "also runs MuJoCo under that controller model, three columns")
     tr.add_argument("--quiet", action="store_true")
     _add_figure_format(tr)
     _add_force(tr)
@@ -320,16 +323,25 @@ def cmd_gait(args) -> int:
 
 def cmd_transfer(args) -> int:
     from snake_mj.analysis.metrics import summary_table
-    from snake_mj.studies.transfer import PLANTS as BOTH, run_transfer
+    from snake_mj.analysis.compare import RUN_TITLES, RUNS3
+    from snake_mj.studies.transfer import PLANTS as BOTH, check_same_plant, run_transfer
 
     sc = _scenario(args)
+    calibrated = None
+    if args.calibrated is not None:
+        calibrated = cfg.load(args.calibrated)
+        if args.duration is not None:
+            calibrated = calibrated.replace(**{"simulation.duration": args.duration})
+        check_same_plant(sc, calibrated, what=f"--calibrated {args.calibrated}")
     out = args.out if args.out is not None else Path("out") / f"{safe_name(sc.name)}-transfer"
     result = run_transfer(sc, out=out, search=_search(args), force=args.force,
-                          figure_format=args.figure_format)
+                          figure_format=args.figure_format, calibrated=calibrated)
     _debug_trace(args, *result.records.values())
     _compile_note(args)
     if not args.quiet:
-        for plant in BOTH:
+        for plant in BOTH if calibrated is None else RUNS3:
+            if calibrated is not None:
+                print(f"-- {RUN_TITLES[plant]}")
             print(summary_table(result.metrics[plant]))
         n_plots = sum(1 for f in result.files if f.parent.name == "figures")
         print(f"wrote {result.out}/ (transfer.json, transfer.md, timeseries_*.npz, {n_plots} plots "

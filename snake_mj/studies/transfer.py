@@ -1,6 +1,11 @@
 """The transfer study: one scenario run on the simplified plant and on MuJoCo with the same
 controller, compared metric by metric (``transfer.json``, ``transfer.md``) and overlaid
-(``figures/transfer_*``), written safely into one directory (``snake-mj transfer``)."""
+(``figures/transfer_*``), written safely into one directory (``snake-mj transfer``).
+
+With a calibrated scenario (``--calibrated``: the same plant, another ``[model]``) a third
+closed loop runs, MuJoCo with the calibrated controller model, and a fourth, cheap one: the
+simplified plant *being* the calibrated model, whose λ̇ is that model's prediction. The
+comparison then has three columns and a per-robot closed-loop summary."""
 
 from __future__ import annotations
 
@@ -22,12 +27,57 @@ from snake_mj.studies.run import failure_note
 log = logging.getLogger(__name__)
 
 PLANTS = ("simplified", "mujoco")
+PREDICTION = "simplified_calibrated"
+"""The simplified plant run on the calibrated model (robot = the calibrated controller model)."""
 
 
-def transfer_files(fmt: str = "png") -> list[str]:
+def transfer_files(fmt: str = "png", *, calibrated: bool = False) -> list[str]:
     """What :func:`run_transfer` writes (besides ``error.log`` after an exception)."""
-    return ["timeseries_simplified.npz", "timeseries_mujoco.npz", "transfer.json", "transfer.md",
-            "scenario.toml", *(f"figures/{n}" for n in overlay_files(fmt))]
+    extra = ([f"timeseries_{compare.RUNS3[2]}.npz", f"timeseries_{PREDICTION}.npz",
+              "calibrated.toml"] if calibrated else [])
+    return ["timeseries_simplified.npz", "timeseries_mujoco.npz", *extra, "transfer.json",
+            "transfer.md", "scenario.toml", *(f"figures/{n}" for n in overlay_files(fmt))]
+
+
+def check_same_plant(scenario: cfg.Scenario, calibrated: cfg.Scenario, *,
+                     what: str = "calibrated scenario") -> None:
+    """Raise ConfigError naming the first field, other than ``name`` and ``[model]``, where
+    ``calibrated`` differs from ``scenario`` (a calibrated model must drive the same plant)."""
+    a, b = cfg.to_dict(scenario), cfg.to_dict(calibrated)
+    for key in ("name", "model"):
+        a.pop(key), b.pop(key)
+    diff = _first_difference(a, b, "")
+    if diff is not None:
+        path, va, vb = diff
+        raise cfg.ConfigError(
+            f"{what}: {path} = {vb!r} differs from the scenario's {path} = {va!r} (only [model] "
+            "and name may differ: the calibrated model must drive the same plant)")
+
+
+def _first_difference(a: Any, b: Any, path: str) -> tuple[str, Any, Any] | None:
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in list(a) + [k for k in b if k not in a]:
+            sub = f"{path}.{key}" if path else key
+            if key not in a or key not in b:
+                return sub, a.get(key), b.get(key)
+            found = _first_difference(a[key], b[key], sub)
+            if found:
+                return found
+        return None
+    if isinstance(a, list) and isinstance(b, list) and all(isinstance(x, dict) for x in a + b):
+        if len(a) != len(b):
+            return f"{path} (count)", len(a), len(b)
+        for i, (x, y) in enumerate(zip(a, b)):
+            found = _first_difference(x, y, f"{path}[{i}]")
+            if found:
+                return found
+        return None
+    return None if a == b else (path, a, b)
+
+
+def prediction_scenario(calibrated: cfg.Scenario) -> cfg.Scenario:
+    """The simplified plant that *is* the calibrated model: robot = the controller's model."""
+    return calibrated.replace(robot=calibrated.controller_model(), model=cfg.ModelConfig())
 
 
 @dataclass
@@ -47,29 +97,47 @@ class TransferResult:
 
 
 def run_transfer(scenario: cfg.Scenario, *, out: str | Path, search: Iterable[str | Path] = (),
-                 force: bool = False, figure_format: str = "png") -> TransferResult:
-    """Run ``scenario`` on both plants (a fresh controller each) and write the comparison.
+                 force: bool = False, figure_format: str = "png",
+                 calibrated: cfg.Scenario | None = None) -> TransferResult:
+    """Run ``scenario`` on both plants (a fresh controller each) and write the comparison;
+    with ``calibrated`` (the same plant, checked by :func:`check_same_plant`, another
+    ``[model]``) also MuJoCo under the calibrated controller model (``records`` and ``metrics``
+    keys: :data:`compare.RUNS3` and :data:`PREDICTION`).
 
     A run that fails is written too (its metrics ``completed: false``); its traceback goes to
     ``error.log``. Raises ConfigError for bad input before anything is written.
     """
-    files = transfer_files(figure_format)
-    controllers = {plant: make_controller(scenario, [str(s) for s in search]) for plant in PLANTS}
+    if calibrated is not None:
+        check_same_plant(scenario, calibrated)
+    files = transfer_files(figure_format, calibrated=calibrated is not None)
+    runs = [(plant, scenario, plant) for plant in PLANTS]
+    if calibrated is not None:
+        runs += [(compare.RUNS3[2], calibrated, "mujoco"),
+                 (PREDICTION, prediction_scenario(calibrated), "simplified")]
+    search = [str(s) for s in search]
+    controllers = {key: make_controller(sc, search) for key, sc, _ in runs}
     out_dir = OutputDir(Path(out), planned=files, force=force)
     records: dict[str, RunRecord] = {}
     traces = []
     with out_dir as stage:
-        for plant in PLANTS:
+        for key, sc, plant in runs:
             try:
-                records[plant] = simulate(scenario, plant=plant, controller=controllers[plant])
+                records[key] = simulate(sc, plant=plant, controller=controllers[key])
             except RunFailed as exc:
-                records[plant] = exc.record
-                log.warning(failure_note(exc.record, out_dir.path, what=f"{plant} run"))
+                records[key] = exc.record
+                log.warning(failure_note(exc.record, out_dir.path, what=f"{key} run"))
                 if exc.record.meta.get("traceback"):
-                    traces.append(f"{plant}: {exc.record.meta['failure']}\n\n"
+                    traces.append(f"{key}: {exc.record.meta['failure']}\n\n"
                                   f"{exc.record.meta['traceback']}")
-            records[plant].save(stage / f"timeseries_{plant}.npz")
-        metrics = {plant: compute_metrics(rec) for plant, rec in records.items()}
+            records[key].save(stage / f"timeseries_{key}.npz")
+        metrics = {key: compute_metrics(rec) for key, rec in records.items()}
+        if calibrated is not None:
+            result = _write_three(stage, records, metrics, scenario, calibrated, figure_format)
+            if traces:
+                write_text(stage / ERROR_LOG, "\n\n".join(traces))
+            done = all(m["completed"] for m in metrics.values())
+            paths = out_dir.commit(files + ([ERROR_LOG] if traces else []), completed=done)
+            return TransferResult(records, metrics, result, out_dir.path, paths)
         result = compare.compare(metrics["simplified"], metrics["mujoco"])
         settings = compare.mujoco_settings(records["mujoco"])
         result["mujoco_settings"] = settings
@@ -82,3 +150,26 @@ def run_transfer(scenario: cfg.Scenario, *, out: str | Path, search: Iterable[st
         done = all(m["completed"] for m in metrics.values())
         paths = out_dir.commit(files + ([ERROR_LOG] if traces else []), completed=done)
     return TransferResult(records, metrics, result, out_dir.path, paths)
+
+
+def _write_three(stage: Path, records: dict[str, RunRecord], metrics: dict[str, dict[str, Any]],
+                 scenario: cfg.Scenario, calibrated: cfg.Scenario, figure_format: str
+                 ) -> dict[str, Any]:
+    """transfer.json, transfer.md, the two scenarios and the overlays of a calibrated transfer."""
+    result = compare.compare3(*(metrics[k] for k in compare.RUNS3))
+    result["controller_models"] = {
+        name: {k: getattr(sc.controller_model(), k) for k in ("c_t", "c_n", "lambda1", "lambda2")}
+        for name, sc in (("paper", scenario), ("calibrated", calibrated))}
+    result["closed_loop"] = compare.closed_loop_summary(records, metrics, metrics[PREDICTION])
+    prediction = metrics[PREDICTION]
+    result["prediction"] = {"completed": prediction["completed"],
+                            "failure": prediction["failure"], "wall_s": prediction["wall_s"]}
+    settings = compare.mujoco_settings(records["mujoco"])
+    result["mujoco_settings"] = settings
+    write_json(result, stage / "transfer.json")
+    write_text(stage / "transfer.md", compare.markdown3(result, settings))
+    write_text(stage / "scenario.toml", cfg.dumps_toml(scenario))
+    write_text(stage / "calibrated.toml", cfg.dumps_toml(calibrated))
+    plot_overlays(records["simplified"], records["mujoco"], stage / "figures", fmt=figure_format,
+                  calibrated=records[compare.RUNS3[2]])
+    return result
