@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from snake_mj.analysis.metrics import flatten
+from snake_mj.analysis.metrics import flatten, last_window
 from snake_mj.simulation.record import RunRecord
 
 
@@ -103,14 +103,24 @@ def startup_peak(record: RunRecord, *, window_s: float = STARTUP_S) -> list[floa
     return [float(v) if math.isfinite(v) else None for v in lam.max(axis=0)]
 
 
+def ripple(record: RunRecord) -> list[float | None]:
+    """Standard deviation of λ̇ [rad/s] over the last 10 s, per robot: how much the speed
+    loop modulates the gait frequency within a cycle (None: no samples)."""
+    lam = record.get("lambda_dot")[last_window(record.t)]
+    if not lam.size:
+        return [None] * record.n_robots
+    return [float(v) if math.isfinite(v) else None for v in lam.std(axis=0)]
+
+
 def closed_loop_summary(records: dict[str, RunRecord], metrics: dict[str, dict[str, Any]],
                         prediction: dict[str, Any] | None = None) -> list[dict[str, Any]]:
     """Per robot, for each run of :data:`RUNS3`: rms cross-track and heading error over the last
-    10 s [m, rad], mean λ̇ over the last 10 s and its gap to the simplified plant's (the paper
-    model's prediction) [rad/s], the start-up peak of |λ̇| (first :data:`STARTUP_S`) [rad/s].
+    10 s [m, rad], mean λ̇ over the last 10 s, its gap to the simplified plant's (the paper
+    model's prediction) and its standard deviation (:func:`ripple`) [rad/s], the start-up peak of |λ̇| (first :data:`STARTUP_S`) [rad/s].
     ``prediction``: the metrics of the simplified plant run with the calibrated model as its
     robot, whose mean λ̇ is the calibrated model's prediction (``gap_to_own_model``)."""
     peaks = {k: startup_peak(records[k]) for k in RUNS3}
+    ripples = {k: ripple(records[k]) for k in RUNS3}
     flat = {k: flatten(metrics[k]) for k in RUNS3}
     own = {"simplified": flat["simplified"], "mujoco": flat["simplified"]}
     if prediction is not None:
@@ -127,6 +137,7 @@ def closed_loop_summary(records: dict[str, RunRecord], metrics: dict[str, dict[s
                 "rms_heading_err": flat[k][f"{key}.rms_last_10s.heading_err"],
                 "mean_lambda_dot": lam,
                 "lambda_dot_gap": _sub(lam, lam_model),
+                "lambda_dot_std": ripples[k][j],
                 "startup_peak_lambda_dot": peaks[k][j],
             }
             if k in own:
@@ -147,6 +158,7 @@ SUMMARY_ROWS = (
     ("mean_lambda_dot", "mean λ̇, last 10 s [rad/s]"),
     ("lambda_dot_gap", "λ̇ gap to the simplified plant (paper model) [rad/s]"),
     ("lambda_dot_gap_to_own_model", "λ̇ gap to the controller's own model's prediction [rad/s]"),
+    ("lambda_dot_std", "λ̇ ripple: its standard deviation, last 10 s [rad/s]"),
     ("startup_peak_lambda_dot", f"start-up peak of |λ̇|, first {STARTUP_S:g} s [rad/s]"),
 )
 
