@@ -140,6 +140,16 @@ def build_parser() -> argparse.ArgumentParser:
     _add_figure_format(tr)
     _add_force(tr)
 
+    ca = sub.add_parser("calibrate", help="fit the simplified model (c_t, c_n, λ1, λ2) to "
+                        "open-loop MuJoCo runs; write a scenario whose controller believes it")
+    ca.add_argument("config", type=Path, help="scenario TOML file")
+    ca.add_argument("--duration", type=_positive("--duration"),
+                    help="simulated time of each experiment [s] (default 20)")
+    ca.add_argument("--out", type=Path,
+                    help="output directory (default out/<scenario>-calibration)")
+    ca.add_argument("--quiet", action="store_true")
+    _add_force(ca)
+
     sw = sub.add_parser("sweep", help="run every point of a sweep file on its plants: the "
                         "table (Parquet, CSV) and the envelope report")
     sw.add_argument("sweep", type=Path, help="sweep TOML file (docs/sweeps.md)")
@@ -349,6 +359,38 @@ def cmd_transfer(args) -> int:
     return EXIT_OK if result.completed else EXIT_FAILED
 
 
+def _pct(x) -> str:
+    return "n/a" if x is None else f"{x:+.1f} %"
+
+
+def cmd_calibrate(args) -> int:
+    from snake_mj.studies.calibrate import DURATION_S, run_calibration
+
+    sc = cfg.load(args.config)
+    out = args.out if args.out is not None else Path("out") / f"{safe_name(sc.name)}-calibration"
+    study = run_calibration(sc, out=out, force=args.force,
+                            duration=args.duration if args.duration is not None else DURATION_S)
+    _compile_note(args)
+    if not args.quiet:
+        data = study.data
+        for n in data["parameters"]:
+            how = "fixed" if n in data["fixed"] else "fitted"
+            print(f"{n:8s} paper {data['paper'][n]:8.4g}  calibrated {data['estimate'][n]:8.4g}"
+                  f"  ({how})")
+        for h in data["held_out"]:
+            errs = []
+            for who in ("paper", "calibrated"):
+                m = h["models"][who]
+                e = f"v_t {_pct(m['vt_error_pct'])}"
+                if h["turning"]:
+                    e += f", v_θ {_pct(m['v_theta_error_pct'])}"
+                errs.append(f"{who}: {e}")
+            print(f"held out {h['label']}: " + "; ".join(errs))
+        print(f"wrote {study.out}/ (calibrated.toml, calibration.json, calibration.md, "
+              "figures/calibration_heldout.png)")
+    return EXIT_OK
+
+
 def cmd_regress(args) -> int:
     from snake_mj.analysis import regress
     from snake_mj.core.output_dir import write_json
@@ -465,6 +507,7 @@ def cmd_models(args) -> int:
 
 
 COMMANDS = {"regress": cmd_regress, "run": cmd_run, "demo": cmd_demo, "gait": cmd_gait, "transfer": cmd_transfer,
+            "calibrate": cmd_calibrate,
             "figures": cmd_figures, "models": cmd_models, "sweep": cmd_sweep}
 
 

@@ -1,0 +1,312 @@
+"""The calibration study (``snake-mj calibrate``): identify the simplified model from the MuJoCo
+snake around a scenario's operating point and write a scenario whose controller believes it.
+
+:func:`calibration_design` builds open-loop experiments (:mod:`snake_mj.analysis.calibration`)
+on one robot made from the scenario's (its ``[robot]``, gait, gains, ``[mujoco]``; one
+robot on a straight start, as ``experiments/paper_single.toml``). The operating gait frequency
+ω0 is the one at which the MuJoCo snake moves at the formation's v_d (one straight run at
+:data:`PROBE_OMEGA`, v_t taken proportional to ω). The *fit* set spans frequency (0.6-1.4 ω0)
+and joint offset (±φ_o, φ_o = 0.1 α) at the operating amplitude α; the *held-out* set is a
+straight and a turning run at (α, ω0) that the fit never sees, and two runs at 0.7 α and
+1.3 α that show how far the model's α² law carries (not part of the goal).
+
+:func:`run_calibration` runs them on MuJoCo, fits (c_t, c_n, λ1, λ2) with
+:func:`snake_mj.analysis.calibration.fit` from the scenario's ``[robot]`` values (the paper's),
+and, while a Jacobian direction is not identifiable, holds the parameter that dominates it at
+its paper value and fits again (the reason is reported). It predicts the held-out runs with
+the paper's and the calibrated parameters (steady v_t: mean over the last half; turning rate
+v_θ likewise) and writes, through :class:`~snake_mj.core.output_dir.OutputDir`,
+``calibrated.toml`` (the input scenario with ``[model]`` set to the fit, ``[robot]``
+unchanged), ``calibration.json``, ``calibration.md`` and ``figures/calibration_heldout.png``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from snake_mj.analysis import calibration as cal
+from snake_mj.core import config as cfg
+from snake_mj.core.output_dir import OutputDir, write_json, write_text
+from snake_mj.presentation.figures.calibration import plot_heldout
+from snake_mj.studies.calibrate_report import markdown
+
+log = logging.getLogger(__name__)
+
+PLANT = "mujoco"
+DURATION_S = 20.0
+"""Simulated time of one experiment [s] (default)."""
+BURN_IN_S = 1.0
+"""Start-up skipped before the block means of the fit [s] (a quarter of runs shorter than
+4 s): the joints' start-up transient under (12) (k_p = 20, k_d = 5: e^(-2.5 t)) is gone by
+then, while the velocity transients, which carry the model's time constants, are kept."""
+PROBE_OMEGA = 10.0
+"""Gait frequency [rad/s] of the run that locates the operating frequency ω0."""
+PHI_FRACTION = 0.1
+"""φ_o of the turning runs as a fraction of the amplitude α."""
+FIT_POINTS = ((1.0, 0.6, 0.0), (1.0, 0.8, 0.0), (1.0, 1.2, 0.0), (1.0, 1.4, 0.0),
+              (1.0, 1.0, 1.0), (1.0, 0.6, -1.0), (1.0, 1.4, 1.0), (1.0, 1.0, 0.5))
+"""(α / α0, ω / ω0, φ_o / (0.1 α0)) of the fit experiments."""
+HELD_OUT_POINTS = ((1.0, 1.0, 0.0), (1.0, 1.0, -0.75), (0.7, 1.0, 0.0), (1.3, 1.0, 0.5))
+"""The same for the held-out experiments; those at α0 are the goal's."""
+THRESHOLD = 1e-2
+"""σ/σ_max below which a direction counts as not identifiable (passed to the fitter). Ten
+times the fitter's default: on MuJoCo data a direction below 0.01 has a 95 % interval that
+spans a factor of about 3 or more (c_t and c_n, λ1 and λ2 then correlate at ±1.000): the
+data do not determine it in practice, and a controller should not believe a value chosen by
+the noise and the model error."""
+FIGURE = "figures/calibration_heldout.png"
+FILES = ["calibrated.toml", "calibration.json", "calibration.md", FIGURE]
+
+
+def single_robot(scenario: cfg.Scenario) -> cfg.Scenario:
+    """One robot from ``scenario``'s (same robot, gait, gains, MuJoCo plant, control period),
+    starting at the origin on a straight heading with the default v_t(0), every sample
+    recorded."""
+    robot = {"id": 1}
+    return scenario.replace(**{"name": f"{scenario.name}-calibration", "formation.robots": [robot],
+                               "formation.gamma": 1.0, "simulation.record_every": 1})
+
+
+@dataclass(frozen=True)
+class Design:
+    """The experiments of a calibration: ``fit`` and ``held_out`` (those at the operating
+    amplitude are ``goal``), around ``omega0`` [rad/s], ``phi_o`` [m] at amplitude ``alpha`` [m]."""
+
+    alpha: float
+    omega0: float
+    phi_o: float
+    probe_vt: float
+    """Steady v_t [m/s] of the probe run at PROBE_OMEGA."""
+    fit: tuple[cal.Experiment, ...]
+    held_out: tuple[cal.Experiment, ...]
+
+    def goal(self, e: cal.Experiment) -> bool:
+        return math.isclose(e.amplitude, self.alpha)
+
+
+def snap(omega: float, dt: float) -> float:
+    """``omega`` [rad/s] moved to the nearest frequency whose period is a whole number of
+    control periods ``dt`` [s] (block means and steady means then span whole periods)."""
+    return 2 * math.pi / (dt * max(2, round(2 * math.pi / (omega * dt))))
+
+
+def steady(record, e: cal.Experiment, name: str) -> float:
+    """Mean of ``name`` over the last whole gait periods that fit in the run's last half
+    (at least one): the gait's sway averages out."""
+    x = np.asarray(record[name], dtype=float)
+    n_w = cal.window(e)
+    k = max(1, (len(x) // 2) // n_w)
+    return float(np.mean(x[len(x) - k * n_w:]))
+
+
+def calibration_design(scenario: cfg.Scenario, *, duration: float = DURATION_S) -> Design:
+    """The design around ``scenario``'s operating point (module docstring); runs the probe."""
+    base = single_robot(scenario)
+    alpha = base.gait.amplitude
+    if alpha <= 0:
+        raise cfg.ConfigError(f"gait.amplitude = {alpha!r}: calibration needs a gait, allowed "
+                              "range is (0, inf)")
+    dt = base.simulation.dt
+    probe = cal.Experiment(base, snap(PROBE_OMEGA, dt), 0.0, duration)
+    vt = steady(cal.run_experiment(probe, plant=PLANT), probe, "vt")
+    if not vt > 0:
+        raise cfg.ConfigError(f"{scenario.name}: the MuJoCo snake does not move forward on the "
+                              f"gait (steady v_t = {vt:.3g} m/s at {PROBE_OMEGA:g} rad/s)")
+    omega0 = snap(probe.omega * scenario.formation.v_d / vt, dt)
+    phi = PHI_FRACTION * alpha
+
+    def make(points):
+        return tuple(cal.Experiment(base.replace(**{"gait.amplitude": alpha * a}),
+                                    snap(omega0 * w, dt), phi * p, duration) for a, w, p in points)
+
+    return Design(alpha, omega0, phi, vt, make(FIT_POINTS), make(HELD_OUT_POINTS))
+
+
+# --------------------------------------------------------------------------------------------
+
+
+def fit_with_fixing(design: Design, records, *, burn_in: float) -> tuple[cal.CalibrationResult,
+                                                                          list[dict]]:
+    """Fit the parameters the data can separate; hold the others at the scenario's values.
+
+    First the Jacobian at the start (the paper's values) is analysed: while a direction is not
+    identifiable, the parameter that dominates it (the first in PARAMETERS order within 10 %
+    of its largest weight) is held at its start value (a fit along an undetermined direction
+    wanders, and the model can stiffen until it diverges). Then the rest is fitted, and the
+    fit's own Jacobian is checked the same way (fixing more and fitting again if needed).
+    Returns the last fit and one entry per round (analysis or fit)."""
+    base = design.fit[0].scenario.robot
+    fixed: dict[str, float] = {}
+    reasons: dict[str, str] = {}
+    rounds: list[dict] = []
+    analysing = True
+    while True:
+        res = cal.fit(design.fit, records, fixed=fixed, reasons=reasons, burn_in=burn_in,
+                      threshold=THRESHOLD, max_nfev=1 if analysing else 200)
+        weak = np.flatnonzero(~res.identifiable)
+        rounds.append({"kind": "analysis at the start" if analysing else "fit",
+                       "free": list(res.free), "singular_values": res.singular_values.tolist(),
+                       "not_identifiable": res.not_identifiable()})
+        if weak.size == 0 or len(res.free) == 1:
+            if not analysing:
+                return res, rounds
+            analysing = False
+            continue
+        i = int(weak[-1])                                  # the weakest direction
+        w = np.abs(res.directions[i])
+        name = res.free[next(k for k in range(len(w)) if w[k] >= 0.9 * w.max())]
+        rel = res.singular_values[i] / res.singular_values[0]
+        where = "at the paper's values" if analysing else "at the fit"
+        fixed[name] = float(getattr(base, name))
+        reasons[name] = (f"the data cannot separate it: {where} the direction "
+                         f"{res.combination(i)} of the scaled Jacobian has σ/σ_max = {rel:.2g} "
+                         f"< {THRESHOLD:g}, so {name} is held at the scenario's (paper) value "
+                         "and the combinations the data determine are fitted")
+
+
+def _error(pred: float, meas: float) -> float | None:
+    """(pred − meas) / meas [%]: negative when the model predicts less (in magnitude, for
+    a turning rate of either sign) than was measured."""
+    return None if meas == 0 else 100.0 * (pred - meas) / meas
+
+
+def held_out_errors(design: Design, records, models: dict) -> list[dict[str, Any]]:
+    """Per held-out experiment: measured steady v_t, v_θ and each model's prediction and
+    error [%] (the v_θ error only for turning runs); block means for the figure too."""
+    rows = []
+    for e, rec in zip(design.held_out, records):
+        meas = {s: steady(rec, e, s) for s in cal.SIGNALS}
+        row: dict[str, Any] = {"label": e.label, "amplitude": e.amplitude, "omega": e.omega,
+                               "phi_o": e.phi_o, "goal": design.goal(e), "turning": e.phi_o != 0,
+                               "measured": meas, "models": {}}
+        t, blocks = cal.block_means(rec, e, 0.0)
+        row["blocks"] = {"t": t, "measured": blocks}
+        for name, robot in models.items():
+            prec = cal.run_experiment(e, robot=robot)
+            pred = {s: steady(prec, e, s) for s in cal.SIGNALS}
+            row["models"][name] = {
+                "steady": pred, "vt_error_pct": _error(pred["vt"], meas["vt"]),
+                "v_theta_error_pct": _error(pred["v_theta"], meas["v_theta"]) if e.phi_o else None}
+            row["blocks"][name] = cal.block_means(prec, e, 0.0)[1]
+        rows.append(row)
+    return rows
+
+
+@dataclass
+class CalibrationStudy:
+    """What :func:`run_calibration` found and wrote."""
+
+    design: Design
+    result: cal.CalibrationResult
+    data: dict[str, Any]
+    """``calibration.json``'s content."""
+    calibrated: cfg.Scenario
+    out: Path
+    files: list[Path] = field(default_factory=list)
+
+
+def run_calibration(scenario: cfg.Scenario, *, out: str | Path, force: bool = False,
+                    duration: float = DURATION_S) -> CalibrationStudy:
+    """Run the calibration of ``scenario`` (module docstring) and write its files into
+    ``out``. ``duration`` [s] is each experiment's simulated time. Raises ConfigError for bad
+    input (a user's file in ``out`` included) before anything runs."""
+    if not (math.isfinite(duration) and duration > 0):
+        raise cfg.ConfigError(f"--duration = {duration!r}: allowed range is (0, inf)")
+    out_dir = OutputDir(Path(out), planned=FILES, force=force)
+    wall0 = time.perf_counter()
+    design = calibration_design(scenario, duration=duration)
+    burn_in = BURN_IN_S if duration >= 4 * BURN_IN_S else duration / 4
+    fit_records = [cal.run_experiment(e, plant=PLANT) for e in design.fit]
+    held_records = [cal.run_experiment(e, plant=PLANT) for e in design.held_out]
+    measure_s = time.perf_counter() - wall0
+    res, rounds = fit_with_fixing(design, fit_records, burn_in=burn_in)
+    fit_s = time.perf_counter() - wall0 - measure_s
+    paper = design.fit[0].scenario.robot
+    models = {"paper": paper, "calibrated": res.robot(paper)}
+    held = held_out_errors(design, held_records, models)
+    calibrated = scenario.replace(model={n: res.estimate[n] for n in cal.PARAMETERS})
+    data = _json(scenario, design, res, rounds, held, burn_in)
+    with out_dir as stage:
+        write_text(stage / "calibrated.toml", _toml_header(scenario) + cfg.dumps_toml(calibrated))
+        (stage / "figures").mkdir()
+        plot_heldout(held, stage / FIGURE, title=f"{scenario.name}: held-out MuJoCo runs, "
+                     "measured vs the simplified model (paper, calibrated)")
+        data["timings"] = {"measure_s": measure_s, "fit_s": fit_s,
+                           "total_s": time.perf_counter() - wall0}
+        write_json(data, stage / "calibration.json")
+        write_text(stage / "calibration.md", markdown(data))
+        paths = out_dir.commit(FILES, completed=True)
+    return CalibrationStudy(design, res, data, calibrated, out_dir.path, paths)
+
+
+def _toml_header(scenario: cfg.Scenario) -> str:
+    return (f"# {scenario.name} with [model] calibrated on the MuJoCo plant by snake-mj calibrate:\n"
+            "# the controller believes [model]; the plants keep [robot].\n")
+
+
+def _finite(x):
+    """JSON-safe: NaN and inf as None, arrays as lists."""
+    if isinstance(x, np.ndarray):
+        return _finite(x.tolist())
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, (float, np.floating)):
+        return float(x) if math.isfinite(x) else None
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+def _experiment(e: cal.Experiment) -> dict:
+    return {"label": e.label, "amplitude": e.amplitude, "omega": e.omega, "phi_o": e.phi_o,
+            "duration": e.duration}
+
+
+def _json(scenario, design: Design, res: cal.CalibrationResult, rounds, held, burn_in) -> dict:
+    free = list(res.free)
+    return _finite({
+        "scenario": scenario.name, "plant": PLANT, "parameters": list(cal.PARAMETERS),
+        "units": cal.UNITS,
+        "design": {"alpha": design.alpha, "omega0": design.omega0, "phi_o": design.phi_o,
+                   "probe_omega": PROBE_OMEGA, "probe_vt": design.probe_vt,
+                   "v_d": scenario.formation.v_d, "burn_in_s": burn_in,
+                   "fit": [_experiment(e) for e in design.fit],
+                   "held_out": [_experiment(e) for e in design.held_out]},
+        "paper": dict(res.start), "estimate": res.estimate, "free": free,
+        "fixed": res.fixed, "fixed_reasons": res.fixed_reasons,
+        "std_error": res.std_error, "interval95": {n: list(v) for n, v in res.interval95.items()},
+        "determined": res.determined,
+        "correlation": {"names": free, "matrix": res.correlation},
+        "singular_values": res.singular_values,
+        "directions": [{"weights": dict(zip(free, v.tolist())), "combination": res.combination(i),
+                        "relative": float(res.singular_values[i] / res.singular_values[0]),
+                        "identifiable": bool(res.identifiable[i])}
+                       for i, v in enumerate(res.directions)],
+        "condition_number": res.condition_number, "threshold": res.threshold,
+        "rounds": [{k: v for k, v in r.items() if k != "wall_s"} for r in rounds],
+        "residuals": [{"label": e.experiment.label, "rms_vt": e.rms["vt"],
+                       "rms_v_theta": e.rms["v_theta"], "rms_scaled": e.rms_scaled}
+                      for e in res.experiments],
+        "cost": res.cost, "nfev": res.nfev, "success": res.success, "message": res.message,
+        "held_out": [{k: v for k, v in row.items() if k != "blocks"} for row in held],
+        "held_out_blocks": [_blocks(row) for row in held],
+    })
+
+
+def _blocks(row) -> dict:
+    b = row["blocks"]
+    return {"t": b["t"], **{who: {s: b[who][s][:, 0] for s in cal.SIGNALS}
+                            for who in ("measured", "paper", "calibrated")}}
+
+
+__all__ = ["Design", "CalibrationStudy", "calibration_design", "run_calibration",
+           "single_robot"]

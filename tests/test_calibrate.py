@@ -1,0 +1,101 @@
+"""`snake-mj calibrate`: the MuJoCo calibration study writes its files, a loadable calibrated
+scenario that differs from the input only in [model], the same report twice, and refuses to
+overwrite a user's file."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from snake_mj import cli
+from snake_mj.core import config as cfg
+from snake_mj.studies import calibrate
+
+from conftest import EXPERIMENTS
+
+SCENARIO = EXPERIMENTS / "paper_formation.toml"
+SHORT = "4"
+"""Seconds per experiment in these tests (the full study uses 20)."""
+
+
+def _run(out, *extra) -> int:
+    return cli.main(["calibrate", str(SCENARIO), "--duration", SHORT, "--out", str(out),
+                     "--quiet", *extra])
+
+
+@pytest.fixture(scope="module")
+def first(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cal") / "a"
+    assert _run(out) == 0
+    return out
+
+
+def _without_timings(path):
+    data = json.loads(path.read_text())
+    data.pop("timings")
+    return data
+
+
+@pytest.mark.slow
+def test_calibrate_writes_a_calibrated_scenario_and_the_report(first):
+    for name in calibrate.FILES + ["manifest.json"]:
+        assert (first / name).is_file(), name
+    assert (first / calibrate.FIGURE).stat().st_size > 10_000
+    data = json.loads((first / "calibration.json").read_text())
+    original = cfg.load(SCENARIO)
+    calibrated = cfg.load(first / "calibrated.toml")
+    assert calibrated.robot == original.robot                    # the plant is unchanged
+    assert calibrated.replace(model=cfg.ModelConfig()) == original   # only [model] differs
+    model = calibrated.controller_model()
+    for n in ("c_t", "c_n", "lambda1", "lambda2"):
+        assert getattr(model, n) == pytest.approx(data["estimate"][n], rel=1e-12)
+    assert calibrated.model != cfg.ModelConfig()
+    assert data["paper"] == {"c_t": 1.0, "c_n": 3.0, "lambda1": 0.5, "lambda2": 20.0}
+    # every parameter is fitted or fixed with a reason
+    assert set(data["free"]) | set(data["fixed"]) == set(data["parameters"])
+    assert set(data["fixed_reasons"]) == set(data["fixed"])
+    assert all("cannot separate" in why for why in data["fixed_reasons"].values())
+    f = len(data["free"])
+    assert len(data["correlation"]["matrix"]) == f and len(data["singular_values"]) == f
+    assert len(data["residuals"]) == len(calibrate.FIT_POINTS)
+    held = data["held_out"]
+    assert len(held) == len(calibrate.HELD_OUT_POINTS)
+    goal = [h for h in held if h["goal"]]
+    assert {h["turning"] for h in goal} == {True, False}
+    for h in held:
+        for who in ("paper", "calibrated"):
+            m = h["models"][who]
+            assert math.isfinite(m["vt_error_pct"])
+            assert (m["v_theta_error_pct"] is None) == (not h["turning"])
+    # the fit ran on the MuJoCo plant: the calibration moves the model towards it
+    straight = next(h for h in goal if not h["turning"])["models"]
+    assert abs(straight["calibrated"]["vt_error_pct"]) < abs(straight["paper"]["vt_error_pct"])
+    md = (first / "calibration.md").read_text()
+    assert "What the data cannot separate" in md and "Held-out" in md
+    for n in data["fixed"]:
+        assert f"**{n}** held at" in md
+
+
+@pytest.mark.slow
+def test_calibrate_is_deterministic(first, tmp_path):
+    out = tmp_path / "b"
+    assert _run(out) == 0
+    assert _without_timings(out / "calibration.json") == _without_timings(first / "calibration.json")
+    assert (out / "calibrated.toml").read_text() == (first / "calibrated.toml").read_text()
+    assert (out / "calibration.md").read_text() == (first / "calibration.md").read_text()
+
+
+def test_calibrate_refuses_a_users_file_and_bad_input(tmp_path, capsys):
+    out = tmp_path / "c"
+    out.mkdir()
+    (out / "calibration.md").write_text("my notes\n")
+    assert _run(out) == 2
+    assert "calibration.md exists" in capsys.readouterr().err
+    assert (out / "calibration.md").read_text() == "my notes\n"
+    assert sorted(p.name for p in out.iterdir()) == ["calibration.md"]
+    assert cli.main(["calibrate", str(SCENARIO), "--duration", "-1", "--out",
+                     str(tmp_path / "d")]) == 2
+    assert cli.main(["calibrate", str(tmp_path / "missing.toml")]) == 2
+    assert not (tmp_path / "d").exists()
