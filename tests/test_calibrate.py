@@ -76,13 +76,15 @@ def test_calibrate_writes_a_calibrated_scenario_and_the_report(first):
     assert "What the data cannot separate" in md and "Held-out" in md
     for n in data["fixed"]:
         assert f"**{n}** held at" in md
+    assert set(data["fixed"]) >= set(calibrate.PRIOR_FIXED)
 
 
 @pytest.mark.slow
 def test_calibrate_is_deterministic(first, tmp_path):
     out = tmp_path / "b"
     assert _run(out) == 0
-    assert _without_timings(out / "calibration.json") == _without_timings(first / "calibration.json")
+    again, before = out / "calibration.json", first / "calibration.json"
+    assert _without_timings(again) == _without_timings(before)
     assert (out / "calibrated.toml").read_text() == (first / "calibrated.toml").read_text()
     assert (out / "calibration.md").read_text() == (first / "calibration.md").read_text()
 

@@ -10,12 +10,13 @@ and joint offset (±φ_o, φ_o = 0.1 α) at the operating amplitude α; the *hel
 straight and a turning run at (α, ω0) that the fit never sees, and two runs at 0.7 α and
 1.3 α that show how far the model's α² law carries (not part of the goal).
 
-:func:`run_calibration` runs them on MuJoCo, fits (c_t, c_n, λ1, λ2) with
-:func:`snake_mj.analysis.calibration.fit` from the scenario's ``[robot]`` values (the paper's),
-and, while a Jacobian direction is not identifiable, holds the parameter that dominates it at
-its paper value and fits again (the reason is reported). It predicts the held-out runs with
-the paper's and the calibrated parameters (steady v_t: mean over the last half; turning rate
-v_θ likewise) and writes, through :class:`~snake_mj.core.output_dir.OutputDir`,
+:func:`run_calibration` runs them on MuJoCo and fits the simplified model with
+:func:`snake_mj.analysis.calibration.fit` on the runs after a burn-in (steady gaits): the
+time scales c_t and λ1 are held at the scenario's ``[robot]`` values (the paper's), as the
+data cannot separate them from c_n and λ2 (:data:`PRIOR_REASON`), so c_n and λ2 are fitted;
+a direction of the fit still not identifiable holds one more parameter (reported). It
+predicts the held-out runs with the paper's and the calibrated parameters (steady v_t and
+turning rate v_θ: means over the last whole gait periods in the last half) and writes, through :class:`~snake_mj.core.output_dir.OutputDir`,
 ``calibrated.toml`` (the input scenario with ``[model]`` set to the fit, ``[robot]``
 unchanged), ``calibration.json``, ``calibration.md`` and ``figures/calibration_heldout.png``.
 """
@@ -40,12 +41,12 @@ from snake_mj.studies.calibrate_report import markdown
 log = logging.getLogger(__name__)
 
 PLANT = "mujoco"
-DURATION_S = 20.0
+DURATION_S = 24.0
 """Simulated time of one experiment [s] (default)."""
-BURN_IN_S = 1.0
-"""Start-up skipped before the block means of the fit [s] (a quarter of runs shorter than
-4 s): the joints' start-up transient under (12) (k_p = 20, k_d = 5: e^(-2.5 t)) is gone by
-then, while the velocity transients, which carry the model's time constants, are kept."""
+BURN_IN_S = 10.0
+"""Start-up skipped before the block means of the fit [s] (a quarter of the run for runs
+shorter than 24 s): five of the paper model's slowest time constant (1/λ1 = 2 s), so the fit sees
+steady gaits (the start-up is not the model's: :data:`PRIOR_REASON`)."""
 PROBE_OMEGA = 10.0
 """Gait frequency [rad/s] of the run that locates the operating frequency ω0."""
 PHI_FRACTION = 0.1
@@ -61,6 +62,22 @@ times the fitter's default: on MuJoCo data a direction below 0.01 has a 95 % int
 spans a factor of about 3 or more (c_t and c_n, λ1 and λ2 then correlate at ±1.000): the
 data do not determine it in practice, and a controller should not believe a value chosen by
 the noise and the model error."""
+PRIOR_FIXED = ("c_t", "lambda1")
+"""Held at the scenario's values in every calibration (:data:`PRIOR_REASON`)."""
+PRIOR_REASON = (
+    "the data cannot separate it from its partner: the fit sees the runs after a {burn_in:g} s "
+    "burn-in, where the model's steady speed depends on c_n/c_t and its steady turning rate "
+    "on λ2/λ1 only, so the time scales (c_t: the tangential time constant m/c_t; λ1: the "
+    "heading one) are not determined; keeping the start-up instead does not determine them "
+    "either (MuJoCo's start-up is not the model's first-order response: on "
+    "experiments/paper_formation.toml with a 1 s burn-in and all four free, c_t and c_n correlate at +1.000, λ1 and λ2 at +1.000, and the 95 % "
+    "intervals of c_t and λ1 span factors of about 9 and 25), and a fit along such a direction "
+    "wanders until the model stiffens and diverges. So it is held at the scenario's (paper) "
+    "value and only the ratio is fitted")
+FIX_ORDER = ("c_t", "lambda1", "c_n", "lambda2")
+"""Which parameter of a direction the data cannot determine is held first: the time scales
+(c_t sets the tangential time constant m/c_t, λ1 the heading one), which show only in
+transients, before the ratios c_n/c_t and λ2/λ1 that set the steady speeds and turning rates."""
 FIGURE = "figures/calibration_heldout.png"
 FILES = ["calibrated.toml", "calibration.json", "calibration.md", FIGURE]
 
@@ -136,36 +153,28 @@ def fit_with_fixing(design: Design, records, *, burn_in: float) -> tuple[cal.Cal
                                                                           list[dict]]:
     """Fit the parameters the data can separate; hold the others at the scenario's values.
 
-    First the Jacobian at the start (the paper's values) is analysed: while a direction is not
-    identifiable, the parameter that dominates it (the first in PARAMETERS order within 10 %
-    of its largest weight) is held at its start value (a fit along an undetermined direction
-    wanders, and the model can stiffen until it diverges). Then the rest is fitted, and the
-    fit's own Jacobian is checked the same way (fixing more and fitting again if needed).
-    Returns the last fit and one entry per round (analysis or fit)."""
+    The time scales (:data:`PRIOR_FIXED`) are held from the start (:data:`PRIOR_REASON`).
+    Then the rest is fitted, and while a direction of the fit's Jacobian is not identifiable,
+    a parameter with weight >= 0.3 in it (the first in :data:`FIX_ORDER`) is held too and the
+    fit repeated. Returns the last fit and one entry per fitting round."""
     base = design.fit[0].scenario.robot
-    fixed: dict[str, float] = {}
-    reasons: dict[str, str] = {}
+    fixed = {n: float(getattr(base, n)) for n in PRIOR_FIXED}
+    reasons = {n: PRIOR_REASON.format(burn_in=burn_in) for n in PRIOR_FIXED}
     rounds: list[dict] = []
-    analysing = True
     while True:
         res = cal.fit(design.fit, records, fixed=fixed, reasons=reasons, burn_in=burn_in,
-                      threshold=THRESHOLD, max_nfev=1 if analysing else 200)
+                      threshold=THRESHOLD)
         weak = np.flatnonzero(~res.identifiable)
-        rounds.append({"kind": "analysis at the start" if analysing else "fit",
-                       "free": list(res.free), "singular_values": res.singular_values.tolist(),
+        rounds.append({"free": list(res.free), "singular_values": res.singular_values.tolist(),
                        "not_identifiable": res.not_identifiable()})
         if weak.size == 0 or len(res.free) == 1:
-            if not analysing:
-                return res, rounds
-            analysing = False
-            continue
+            return res, rounds
         i = int(weak[-1])                                  # the weakest direction
-        w = np.abs(res.directions[i])
-        name = res.free[next(k for k in range(len(w)) if w[k] >= 0.9 * w.max())]
+        w = dict(zip(res.free, np.abs(res.directions[i])))
+        name = next(n for n in FIX_ORDER if w.get(n, 0.0) >= 0.3)
         rel = res.singular_values[i] / res.singular_values[0]
-        where = "at the paper's values" if analysing else "at the fit"
         fixed[name] = float(getattr(base, name))
-        reasons[name] = (f"the data cannot separate it: {where} the direction "
+        reasons[name] = (f"the data cannot separate it: at the fit the direction "
                          f"{res.combination(i)} of the scaled Jacobian has σ/σ_max = {rel:.2g} "
                          f"< {THRESHOLD:g}, so {name} is held at the scenario's (paper) value "
                          "and the combinations the data determine are fitted")
@@ -213,16 +222,21 @@ class CalibrationStudy:
 
 
 def run_calibration(scenario: cfg.Scenario, *, out: str | Path, force: bool = False,
-                    duration: float = DURATION_S) -> CalibrationStudy:
+                    duration: float = DURATION_S, burn_in: float | None = None
+                    ) -> CalibrationStudy:
     """Run the calibration of ``scenario`` (module docstring) and write its files into
-    ``out``. ``duration`` [s] is each experiment's simulated time. Raises ConfigError for bad
-    input (a user's file in ``out`` included) before anything runs."""
+    ``out``. ``duration`` [s] is each experiment's simulated time; ``burn_in`` [s] (default
+    :data:`BURN_IN_S`, a quarter of runs shorter than 24 s) what the fit skips. Raises
+    ConfigError for bad input (a user's file in ``out`` included) before anything runs."""
     if not (math.isfinite(duration) and duration > 0):
         raise cfg.ConfigError(f"--duration = {duration!r}: allowed range is (0, inf)")
     out_dir = OutputDir(Path(out), planned=FILES, force=force)
     wall0 = time.perf_counter()
     design = calibration_design(scenario, duration=duration)
-    burn_in = BURN_IN_S if duration >= 4 * BURN_IN_S else duration / 4
+    if burn_in is None:
+        burn_in = BURN_IN_S if duration >= 2.4 * BURN_IN_S else duration / 4
+    if not (math.isfinite(burn_in) and 0 <= burn_in < duration):
+        raise cfg.ConfigError(f"burn_in = {burn_in!r}: allowed range is [0, duration)")
     fit_records = [cal.run_experiment(e, plant=PLANT) for e in design.fit]
     held_records = [cal.run_experiment(e, plant=PLANT) for e in design.held_out]
     measure_s = time.perf_counter() - wall0
@@ -247,7 +261,8 @@ def run_calibration(scenario: cfg.Scenario, *, out: str | Path, force: bool = Fa
 
 
 def _toml_header(scenario: cfg.Scenario) -> str:
-    return (f"# {scenario.name} with [model] calibrated on the MuJoCo plant by snake-mj calibrate:\n"
+    return (f"# {scenario.name} with [model] calibrated on the MuJoCo plant (snake-mj "
+            "calibrate):\n"
             "# the controller believes [model]; the plants keep [robot].\n")
 
 

@@ -42,18 +42,26 @@ def markdown(data: dict[str, Any]) -> str:
                    f"{iv} | {status} |")
     out += ["", "## What the data cannot separate", ""]
     if data["fixed"]:
+        by_reason: dict[str, list[str]] = {}
         for n, why in data["fixed_reasons"].items():
-            out.append(f"- **{n}** held at {data['fixed'][n]:g} {units[n]}: {why}.")
+            by_reason.setdefault(why, []).append(n)
+        for why, names in by_reason.items():
+            held = " and ".join(f"**{n}** held at {data['fixed'][n]:g} {units[n]}" for n in names)
+            out.append(f"- {held}: {why}.")
     lost = [r for rnd in data["rounds"] for r in rnd["not_identifiable"]]
     if lost:
-        out.append("- Directions found not identifiable on the way (one per fitting round): "
+        out.append("- Directions the fit found not identifiable on the way: "
                    + "; ".join(f"`{c}`" for c in lost) + ".")
+    out += ["", "The intervals come from the residuals' scatter; on MuJoCo data the residual is "
+            "mostly model error, not noise, so they are optimistic: the held-out errors below "
+            "are the better measure of what the fit is worth."]
     left = [x for x in data["directions"] if not x["identifiable"]]
     if not data["fixed"] and not left:
         out.append("Every direction of the parameter space is identifiable from these data.")
     out += ["", f"Directions of the scaled Jacobian (free parameters; condition number "
             f"{_num(data['condition_number'], '.3g')}, threshold σ/σ_max = "
-            f"{data['threshold']:g}):", "", "| direction | σ/σ_max | identifiable |", "|---|---|---|"]
+            f"{data['threshold']:g}):", "",
+            "| direction | σ/σ_max | identifiable |", "|---|---|---|"]
     for x in data["directions"]:
         out.append(f"| `{x['combination']}` | {x['relative']:.3g} | "
                    f"{'yes' if x['identifiable'] else 'no'} |")
