@@ -385,7 +385,8 @@ def cmd_calibrate(args) -> int:
                 if h["turning"]:
                     e += f", v_θ {_pct(m['v_theta_error_pct'])}"
                 errs.append(f"{who}: {e}")
-            print(f"held out {h['label']}: " + "; ".join(errs))
+            tag = "" if h["goal"] else " (other amplitude)"
+            print(f"held out {h['label']}{tag}: " + "; ".join(errs))
         print(f"wrote {study.out}/ (calibrated.toml, calibration.json, calibration.md, "
               "figures/calibration_heldout.png)")
     return EXIT_OK
