@@ -359,10 +359,6 @@ def cmd_transfer(args) -> int:
     return EXIT_OK if result.completed else EXIT_FAILED
 
 
-def _pct(x) -> str:
-    return "n/a" if x is None else f"{x:+.1f} %"
-
-
 def cmd_calibrate(args) -> int:
     from snake_mj.studies.calibrate import DURATION_S, run_calibration
 
@@ -372,23 +368,7 @@ def cmd_calibrate(args) -> int:
                             duration=args.duration if args.duration is not None else DURATION_S)
     _compile_note(args)
     if not args.quiet:
-        data = study.data
-        for n in data["parameters"]:
-            how = "fixed" if n in data["fixed"] else "fitted"
-            print(f"{n:8s} paper {data['paper'][n]:8.4g}  calibrated {data['estimate'][n]:8.4g}"
-                  f"  ({how})")
-        for h in data["held_out"]:
-            errs = []
-            for who in ("paper", "calibrated"):
-                m = h["models"][who]
-                e = f"v_t {_pct(m['vt_error_pct'])}"
-                if h["turning"]:
-                    e += f", v_θ {_pct(m['v_theta_error_pct'])}"
-                errs.append(f"{who}: {e}")
-            tag = "" if h["goal"] else " (other amplitude)"
-            print(f"held out {h['label']}{tag}: " + "; ".join(errs))
-        print(f"wrote {study.out}/ (calibrated.toml, calibration.json, calibration.md, "
-              "figures/calibration_heldout.png)")
+        print("\n".join(study.summary()))
     return EXIT_OK
 
 

@@ -101,3 +101,19 @@ def test_calibrate_refuses_a_users_file_and_bad_input(tmp_path, capsys):
                      str(tmp_path / "d")]) == 2
     assert cli.main(["calibrate", str(tmp_path / "missing.toml")]) == 2
     assert not (tmp_path / "d").exists()
+
+
+@pytest.mark.slow
+def test_the_full_calibration_predicts_held_out_runs_at_the_operating_amplitude(tmp_path):
+    """The issue's goal (about 40 s): calibrated steady v_t within 3 %, turning within 5 % on
+    the held-out runs at the operating amplitude, where the paper's values miss by far more."""
+    study = calibrate.run_calibration(cfg.load(SCENARIO), out=tmp_path / "full")
+    goal = [h for h in study.data["held_out"] if h["goal"]]
+    assert len(goal) == 2
+    for h in goal:
+        cal, paper = h["models"]["calibrated"], h["models"]["paper"]
+        assert abs(cal["vt_error_pct"]) < 3 and abs(paper["vt_error_pct"]) > 20
+        if h["turning"]:
+            assert abs(cal["v_theta_error_pct"]) < 5 and abs(paper["v_theta_error_pct"]) > 40
+    assert study.data["fixed"] == {"c_t": 1.0, "lambda1": 0.5}
+    assert all(x["identifiable"] for x in study.data["directions"])

@@ -220,6 +220,31 @@ class CalibrationStudy:
     out: Path
     files: list[Path] = field(default_factory=list)
 
+    def summary(self) -> list[str]:
+        """Plain-text lines for the CLI: each parameter, paper and calibrated; each held-out
+        run's errors; the files written."""
+        data, lines = self.data, []
+        for n in data["parameters"]:
+            how = "fixed" if n in data["fixed"] else "fitted"
+            lines.append(f"{n:8s} paper {data['paper'][n]:8.4g}  calibrated "
+                         f"{data['estimate'][n]:8.4g}  ({how})")
+        for h in data["held_out"]:
+            errs = []
+            for who in ("paper", "calibrated"):
+                m = h["models"][who]
+                e = f"v_t {_pct(m['vt_error_pct'])}"
+                if h["turning"]:
+                    e += f", v_θ {_pct(m['v_theta_error_pct'])}"
+                errs.append(f"{who}: {e}")
+            tag = "" if h["goal"] else " (other amplitude)"
+            lines.append(f"held out {h['label']}{tag}: " + "; ".join(errs))
+        lines.append(f"wrote {self.out}/ ({', '.join(FILES)})")
+        return lines
+
+
+def _pct(x) -> str:
+    return "n/a" if x is None else f"{x:+.1f} %"
+
 
 def run_calibration(scenario: cfg.Scenario, *, out: str | Path, force: bool = False,
                     duration: float = DURATION_S, burn_in: float | None = None
