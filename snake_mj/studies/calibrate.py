@@ -65,15 +65,16 @@ the noise and the model error."""
 PRIOR_FIXED = ("c_t", "lambda1")
 """Held at the scenario's values in every calibration (:data:`PRIOR_REASON`)."""
 PRIOR_REASON = (
-    "the data cannot separate it from its partner: the fit sees the runs after a {burn_in:g} s "
-    "burn-in, where the model's steady speed depends on c_n/c_t and its steady turning rate "
-    "on λ2/λ1 only, so the time scales (c_t: the tangential time constant m/c_t; λ1: the "
-    "heading one) are not determined; keeping the start-up instead does not determine them "
-    "either (MuJoCo's start-up is not the model's first-order response: on "
-    "experiments/paper_formation.toml with a 1 s burn-in and all four free, c_t and c_n correlate at +1.000, λ1 and λ2 at +1.000, and the 95 % "
-    "intervals of c_t and λ1 span factors of about 9 and 25), and a fit along such a direction "
-    "wanders until the model stiffens and diverges. So it is held at the scenario's (paper) "
-    "value and only the ratio is fitted")
+    "the data cannot separate the time scales c_t and λ1 from c_n and λ2: the fit sees the "
+    "runs after a {burn_in:g} s burn-in, where the model's steady speed depends on c_n/c_t and "
+    "its steady turning rate on λ2/λ1 only, so c_t (the tangential time constant m/c_t) and "
+    "λ1 (the heading one) are not determined; keeping the start-up instead does not determine "
+    "them either (MuJoCo's start-up is not the model's first-order response: on "
+    "experiments/paper_formation.toml with a 1 s burn-in and all four free, c_t and c_n "
+    "correlate at +1.000, λ1 and λ2 at +1.000, and the 95 % intervals of c_t and λ1 span "
+    "factors of about 9 and 25), and a fit along such a direction wanders until the model "
+    "stiffens and diverges. So c_t and λ1 are held at the scenario's (paper) values and only "
+    "the ratios c_n/c_t and λ2/λ1 are fitted")
 FIX_ORDER = ("c_t", "lambda1", "c_n", "lambda2")
 """Which parameter of a direction the data cannot determine is held first: the time scales
 (c_t sets the tangential time constant m/c_t, λ1 the heading one), which show only in
