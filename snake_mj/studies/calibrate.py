@@ -198,8 +198,11 @@ def held_out_errors(design: Design, records, models: dict) -> list[dict[str, Any
                                "measured": meas, "models": {}}
         t, blocks = cal.block_means(rec, e, 0.0)
         row["blocks"] = {"t": t, "measured": blocks}
+        n = min(len(rec.t), 2 * cal.window(e))   # the last two gait periods [samples]
+        row["phi"] = {"t": np.asarray(rec.t[-n:]), "measured": rec.get("phi")[-n:, 0, 0]}
         for name, robot in models.items():
             prec = cal.run_experiment(e, robot=robot)
+            row["phi"][name] = prec.get("phi")[-n:, 0, 0]
             pred = {s: steady(prec, e, s) for s in cal.SIGNALS}
             row["models"][name] = {
                 "steady": pred, "vt_error_pct": _error(pred["vt"], meas["vt"]),
@@ -338,7 +341,7 @@ def _json(scenario, design: Design, res: cal.CalibrationResult, rounds, held, bu
                        "rms_v_theta": e.rms["v_theta"], "rms_scaled": e.rms_scaled}
                       for e in res.experiments],
         "cost": res.cost, "nfev": res.nfev, "success": res.success, "message": res.message,
-        "held_out": [{k: v for k, v in row.items() if k != "blocks"} for row in held],
+        "held_out": [{k: v for k, v in row.items() if k not in ("blocks", "phi")} for row in held],
         "held_out_blocks": [_blocks(row) for row in held],
     })
 
@@ -346,7 +349,8 @@ def _json(scenario, design: Design, res: cal.CalibrationResult, rounds, held, bu
 def _blocks(row) -> dict:
     b = row["blocks"]
     return {"t": b["t"], **{who: {s: b[who][s][:, 0] for s in cal.SIGNALS}
-                            for who in ("measured", "paper", "calibrated")}}
+                            for who in ("measured", "paper", "calibrated")},
+            "phi1_last_two_periods": row["phi"]}
 
 
 __all__ = ["Design", "CalibrationStudy", "calibration_design", "run_calibration",
