@@ -1,8 +1,8 @@
 """The package's shape: layers that only point down, small modules, no prints in the library.
 
 Layers (docs/architecture.md), lowest first: core → control, plants (siblings that never
-import each other) → simulation → analysis → presentation → studies → cli. Every import of a
-snake_mj module, at the top of a file or inside a function, is checked.
+import each other) → simulation → analysis, envs (siblings too) → presentation → studies →
+cli. Every import of a snake_mj module, at the top of a file or inside a function, is checked.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "snake_mj"
-LAYERS = {"core": 0, "control": 1, "plants": 1, "simulation": 2, "analysis": 3,
+LAYERS = {"core": 0, "control": 1, "plants": 1, "simulation": 2, "analysis": 3, "envs": 3,
           "presentation": 4, "studies": 5, "cli": 6}
 MAX_LINES = 600
 MODULES = sorted(p for p in PACKAGE.rglob("*.py"))
@@ -88,6 +88,10 @@ def test_the_checker_sees_an_upward_import_anywhere():
     assert violations("snake_mj.cli", src) == ["snake_mj.cli:5: relative import "
                                                "(use snake_mj.<layer>...)"]
     assert violations("snake_mj.core.config", "from snake_mj import cli\n") != []
+    envs = "from snake_mj.envs import load\n"
+    assert "sibling" in violations("snake_mj.analysis.metrics", envs)[0]
+    assert "above" in violations("snake_mj.simulation.runner", envs)[0]
+    assert violations("snake_mj.presentation.rrd", envs) == []
 
 
 @pytest.mark.parametrize("path", MODULES, ids=lambda p: str(p.relative_to(PACKAGE)))

@@ -1,0 +1,135 @@
+"""The dm_control ``Physics`` over a snake_mj plant, with the gait (10) as its actuator.
+
+:class:`SnakePhysics` wraps either plant (:func:`snake_mj.plants.make_plant`) behind
+:class:`dm_control.rl.control.Physics`. Its control is gait-level: per robot a joint offset
+φ_o [m] and a gait frequency λ̇ [rad/s], held over a control period. Each period it evaluates
+the gait (10) at the current gait phase λ with the functions :class:`OpenLoopGait` uses
+(:func:`~snake_mj.control.gait.gait_vectors`, :func:`~snake_mj.control.gait.gait_reference`;
+φ_o, λ̇ held, so their derivatives are zero), hands the plant that :class:`JointCommand` (the
+plant evaluates the joint law (12) on it), then advances λ by λ̇ dt. One physics step is one
+control period ``scenario.simulation.dt``.
+
+Resetting never rebuilds the plant: the MuJoCo scene is compiled once, and a reset is
+``plant.reset()`` plus ``set_robot``/``sync`` on the same MjModel for a perturbed start.
+
+Divergence: a :class:`~snake_mj.plants.base.PlantDiverged` in a step is kept in
+:attr:`diverged` (the plant's state stays at the last valid period), further steps do nothing,
+and :meth:`check_divergence` raises it as a :class:`dm_control.rl.control.PhysicsError`. The
+tasks end the episode there (discount 0), as ``control.Environment`` itself catches nothing.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from dm_control.rl import control
+
+from snake_mj.control.gait import gait_phases, gait_reference, gait_vectors
+from snake_mj.core.config import Scenario
+from snake_mj.core.interface import JointCommand, ReducedState
+from snake_mj.plants import make_plant
+from snake_mj.plants.base import PlantDiverged
+
+
+class SnakePhysics(control.Physics):
+    """``R`` snakes of ``scenario`` on the plant ``plant`` ("simplified" or "mujoco").
+
+    Attributes:
+      plant: the snake_mj plant (built once).
+      lam: (R,) gait phase λ [rad]; phi_o: (R,) held joint offset [m]; lam_dot: (R,) held
+      gait frequency [rad/s].
+      diverged: the PlantDiverged of this episode, or None.
+    """
+
+    def __init__(self, scenario: Scenario, plant: str = "simplified"):
+        self.scenario = scenario
+        self.plant = make_plant(scenario, plant)
+        self.dt = float(scenario.simulation.dt)
+        n = scenario.n_robots
+        self._phases = np.ascontiguousarray(
+            gait_phases(scenario.robot.n_links - 1, scenario.gait.phase_shift), dtype=float)
+        self._alpha = float(scenario.gait.amplitude)
+        self._k_p, self._k_d = float(scenario.gains.k_p), float(scenario.gains.k_d)
+        self._zero = np.zeros(n)
+        self.lam, self.phi_o, self.lam_dot = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.diverged: PlantDiverged | None = None
+        self._perturbed = False
+
+    @property
+    def n_robots(self) -> int:
+        return self.scenario.n_robots
+
+    # -- dm_control's Physics interface ------------------------------------------------------
+
+    def reset(self) -> None:
+        self.plant.reset()
+        n = self.n_robots
+        self.lam, self.phi_o, self.lam_dot = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.diverged = None
+        self._perturbed = False
+
+    def after_reset(self) -> None:
+        if self._perturbed and self.plant.name == "mujoco":
+            self.plant.sync()
+        self._perturbed = False
+
+    def set_control(self, control_: np.ndarray) -> None:
+        """``control_`` (R, 2): per robot (φ_o [m], λ̇ [rad/s]), held from now on."""
+        c = np.asarray(control_, dtype=float).reshape(self.n_robots, 2)
+        self.phi_o, self.lam_dot = c[:, 0].copy(), c[:, 1].copy()
+
+    def command(self) -> JointCommand:
+        """The gait (10) at the current λ with φ_o, λ̇ held: the reference and its derivatives."""
+        S, C = gait_vectors(self.lam, self._alpha, self._phases)
+        z = self._zero
+        refs = gait_reference(S, C, self.lam_dot, z, self.phi_o, z, z, z)
+        return JointCommand(*refs, self._k_p, self._k_d)
+
+    def step(self, n_sub_steps: int = 1) -> None:
+        for _ in range(n_sub_steps):
+            if self.diverged is not None:
+                return
+            try:
+                self.plant.step(self.command(), self.dt)
+            except PlantDiverged as exc:
+                self.diverged = exc
+                return
+            self.lam = self.lam + self.lam_dot * self.dt
+
+    def time(self) -> float:
+        return float(self.plant.time)
+
+    def timestep(self) -> float:
+        return self.dt
+
+    def check_divergence(self) -> None:
+        if self.diverged is not None:
+            raise control.PhysicsError(str(self.diverged)) from self.diverged
+
+    # -- snake_mj ----------------------------------------------------------------------------
+
+    def state(self) -> ReducedState:
+        return self.plant.state()
+
+    def perturb_start(self, *, heading: np.ndarray, lateral: np.ndarray) -> None:
+        """Start every robot rotated by ``heading`` [rad] and moved by ``lateral`` [m] in y
+        from its scenario pose (R,), joints straight, v_t0 along the new heading. Call inside
+        ``reset_context`` (after :meth:`reset`); the MuJoCo scene is not rebuilt."""
+        robots = self.scenario.formation.robots
+        plant = self.plant
+        if plant.name == "simplified":
+            k = self.scenario.robot.n_links - 1
+            x = plant.x.copy()
+            x[:, 2 * k] += heading           # θ
+            x[:, 2 * k + 3] += lateral       # p_y
+            plant.x = x
+        else:
+            from snake_mj.plants.mujoco.mjcf import tail_pose
+            q = np.zeros(plant.layout.n_joints)
+            for r, rb in enumerate(robots):
+                th = math.radians(rb.theta0_deg) + float(heading[r])
+                plant.set_robot(r, tail_xy=tail_pose(plant.geometry, rb.x0,
+                                                     rb.y0 + float(lateral[r]), th),
+                                yaw=th, q=q, v_tail=(rb.vt0 * math.cos(th), rb.vt0 * math.sin(th)))
+        self._perturbed = True

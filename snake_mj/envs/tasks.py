@@ -1,0 +1,158 @@
+"""The tasks: path following for one snake (``Track``) and the paper's triangle (``Formation``).
+
+Both are :class:`dm_control.rl.control.Task` subclasses over :class:`SnakePhysics`; they share
+the action spec, the observations and the reward of :class:`PathTask` and differ in the
+scenario and in the synchronisation terms :class:`Formation` adds.
+"""
+
+from __future__ import annotations
+
+import collections
+
+import numpy as np
+from dm_control.rl import control
+from dm_control.utils import rewards
+from dm_env import specs
+
+from snake_mj.control.formation import FormationLaw
+from snake_mj.core.simplified_model import SimplifiedModel
+from snake_mj.envs.physics import SnakePhysics
+
+PHI_O_MAX = 0.05
+"""Bound of the joint offset action |φ_o| [m]: about the gait amplitude α = 0.045 m, so
+|φ_ref| = |α sin(.) + φ_o| stays below 0.1 m (0.7 of a 0.14 m link). Through this env the
+paper's controller (:class:`~snake_mj.envs.policy.PaperPolicy`) asks for |φ_o| <= 0.011 m
+(track) and 0.020 m (formation) in 20 s on the simplified plant."""
+LAMBDA_DOT_MAX = 40.0
+"""Upper bound of the gait frequency action λ̇ [rad/s] (lower bound 0: a forward gait only).
+The paper's controller asks for λ̇ up to 26 rad/s (track) and 30 rad/s (formation) in 20 s
+on the simplified plant; uniformly random actions up to 40 rad/s ran 20 s on MuJoCo
+(both tasks) without tripping mujoco.max_torque."""
+
+
+class PathTask(control.Task):
+    """Follow the straight paths y = y_path at the speed v_d, gait-level actions.
+
+    Action (R, 2), :class:`dm_env.specs.BoundedArray`, per robot:
+
+    ====  =========  ======================  =========================================
+    col   name       range                   meaning
+    ====  =========  ======================  =========================================
+    0     φ_o [m]    [-PHI_O_MAX, PHI_O_MAX]  joint offset of the gait (10) (turns)
+    1     λ̇ [rad/s]  [0, LAMBDA_DOT_MAX]      gait frequency; the env integrates λ
+    ====  =========  ======================  =========================================
+
+    Actions are clipped to these bounds; the joint law (12) runs below them.
+
+    Observation (OrderedDict of float64 arrays, R robots, N-1 joints):
+
+    ================  ========  ========  ==================================================
+    key               shape     unit      meaning
+    ================  ========  ========  ==================================================
+    phi, v_phi        (R, N-1)  m, m/s    joint coordinates and rates (ReducedState)
+    theta, v_theta    (R,)      rad, 1/s  heading (continuous) and its rate
+    px, py            (R,)      m         centre-of-mass position
+    vt, vn            (R,)      m/s       velocity along / across the heading
+    pt                (R,)      m         tangential position, the integral of v_t
+    gait_phase        (R, 2)    -         (cos λ, sin λ) of the env's gait phase
+    cross_track       (R,)      m         p̄_y - y_path (p̄_y = p_y + ε sin θ)
+    heading_error     (R,)      rad       θ - θ_los, θ_los = -atan(cross_track / Δ) (14)
+    speed_error       (R,)      m/s       v_t - v_d
+    sync_error        (R,)      m         (Γ(p_x - D_x))_j of (51) (``formation`` only)
+    ================  ========  ========  ==================================================
+
+    Reward in [0, 1], the mean over robots of the product of
+    ``tolerance(cross_track, bounds=(-0.05, 0.05), margin=1.0)`` (within 5 cm: 1; 1 m off
+    beyond that: 0.1) and ``tolerance(speed_error, bounds=(-0.02, 0.02), margin=0.2)``
+    (gaussian sigmoids, value 0.1 at the margin), and for ``formation`` of
+    ``tolerance(sync_error, bounds=(-0.05, 0.05), margin=1.0)``. 0 in a diverged step.
+
+    Episode start (from ``random``): every robot's heading turned by U(±heading_range)
+    [rad] (default 10°) and its y moved by U(±lateral_range) [m] (default 0.1 m) from the
+    scenario's pose. Termination: a diverged plant (discount 0); otherwise the time limit.
+    """
+
+    sync = False
+
+    def __init__(self, *, random=None, heading_range: float = np.radians(10.0),
+                 lateral_range: float = 0.1):
+        super().__init__()
+        if not isinstance(random, np.random.RandomState):
+            random = np.random.RandomState(random)
+        self.random = random
+        self.heading_range, self.lateral_range = float(heading_range), float(lateral_range)
+
+    def _setup(self, physics: SnakePhysics):
+        """Constants of the scenario, cached on first use."""
+        sc = physics.scenario
+        if getattr(self, "_scenario", None) is not sc:
+            robots = sc.formation.robots
+            self._scenario = sc
+            self._eps = SimplifiedModel.from_config(sc.robot).eps
+            self._y_path = np.array([rb.y_path for rb in robots])
+            self._look_ahead = float(sc.guidance.look_ahead)
+            self._v_d = float(sc.formation.v_d)
+            self._law = FormationLaw(sc.formation.gamma_matrix(), [rb.offset_x for rb in robots],
+                                     sc.formation.v_d, sc.formation.a)
+
+    def initialize_episode(self, physics: SnakePhysics) -> None:
+        self._setup(physics)
+        n = physics.n_robots
+        physics.perturb_start(heading=self.random.uniform(-1, 1, n) * self.heading_range,
+                              lateral=self.random.uniform(-1, 1, n) * self.lateral_range)
+
+    def action_spec(self, physics: SnakePhysics) -> specs.BoundedArray:
+        n = physics.n_robots
+        lo = np.tile([-PHI_O_MAX, 0.0], (n, 1))
+        hi = np.tile([PHI_O_MAX, LAMBDA_DOT_MAX], (n, 1))
+        return specs.BoundedArray((n, 2), np.float64, lo, hi, name="phi_o, lambda_dot")
+
+    def before_step(self, action, physics: SnakePhysics) -> None:
+        spec = self.action_spec(physics)
+        a = np.asarray(action, dtype=float).reshape(spec.shape)
+        physics.set_control(np.clip(a, spec.minimum, spec.maximum))
+
+    def errors(self, physics: SnakePhysics) -> dict[str, np.ndarray]:
+        """cross_track, heading_error, speed_error (and sync_error) of the current state."""
+        self._setup(physics)
+        s = physics.state()
+        ct = s.py + self._eps * np.sin(s.theta) - self._y_path
+        out = {"cross_track": ct,
+               "heading_error": s.theta + np.arctan(ct / self._look_ahead),
+               "speed_error": s.vt - self._v_d}
+        if self.sync:
+            out["sync_error"] = self._law.sync_error(s.px)
+        return out
+
+    def get_observation(self, physics: SnakePhysics) -> collections.OrderedDict:
+        s = physics.state()
+        obs = collections.OrderedDict(
+            (name, np.array(getattr(s, name), dtype=np.float64))
+            for name in ("phi", "v_phi", "theta", "v_theta", "px", "py", "vt", "vn", "pt"))
+        obs["gait_phase"] = np.stack([np.cos(physics.lam), np.sin(physics.lam)], axis=-1)
+        obs.update((k, np.asarray(v, dtype=np.float64)) for k, v in self.errors(physics).items())
+        return obs
+
+    def get_reward(self, physics: SnakePhysics) -> float:
+        if physics.diverged is not None:
+            return 0.0
+        e = self.errors(physics)
+        r = (rewards.tolerance(e["cross_track"], bounds=(-0.05, 0.05), margin=1.0)
+             * rewards.tolerance(e["speed_error"], bounds=(-0.02, 0.02), margin=0.2))
+        if self.sync:
+            r = r * rewards.tolerance(e["sync_error"], bounds=(-0.05, 0.05), margin=1.0)
+        return float(np.mean(r))
+
+    def get_termination(self, physics: SnakePhysics):
+        return 0.0 if physics.diverged is not None else None
+
+
+class Track(PathTask):
+    """One snake on the path y = 1 (experiments/paper_single.toml); see :class:`PathTask`."""
+
+
+class Formation(PathTask):
+    """The paper's triangle (experiments/paper_formation.toml) with the synchronisation error
+    of (51) observed and rewarded; see :class:`PathTask`."""
+
+    sync = True

@@ -1,0 +1,162 @@
+"""snake_mj.envs: dm_env conformance on every task and plant, seeding, specs, divergence,
+reset without recompiling, and the paper's controller as a policy against a random one."""
+
+from __future__ import annotations
+
+import time
+import unittest
+
+import dm_env
+import numpy as np
+import pytest
+from dm_control.rl import control
+from dm_env import test_utils
+
+from snake_mj.core import config as cfg
+from snake_mj.envs import TASKS, load
+from snake_mj.envs.policy import PaperPolicy
+from snake_mj.envs.tasks import LAMBDA_DOT_MAX, PHI_O_MAX
+
+CASES = [(task, plant) for task in TASKS for plant in ("simplified", "mujoco")]
+
+
+def _random_actions(env, seed, n):
+    spec, rs = env.action_spec(), np.random.RandomState(seed)
+    return [rs.uniform(spec.minimum, spec.maximum) for _ in range(n)]
+
+
+def _conformance(task: str, plant: str):
+    class Conformance(test_utils.EnvironmentTestMixin, unittest.TestCase):
+        def make_object_under_test(self):
+            return load(task, plant=plant, random=0, time_limit=0.2)   # 20 steps
+
+        def make_action_sequence(self):   # 45 steps: past two episode ends
+            yield from _random_actions(self.environment, 1, 45)
+
+    Conformance.__name__ = Conformance.__qualname__ = f"TestConformance_{task}_{plant}"
+    return Conformance
+
+
+for _task, _plant in CASES:
+    _cls = _conformance(_task, _plant)
+    globals()[_cls.__name__] = _cls
+del _cls
+
+
+def _episode(env, actions):
+    out = [env.reset()]
+    for a in actions:
+        out.append(env.step(a))
+        if out[-1].last():
+            break
+    return out
+
+
+@pytest.mark.parametrize("task,plant", CASES)
+def test_same_seed_same_episode_other_seed_other_start(task, plant):
+    env_a, env_b = (load(task, plant=plant, random=7, time_limit=0.5) for _ in range(2))
+    actions = _random_actions(env_a, 2, 50)
+    a, b = _episode(env_a, actions), _episode(env_b, actions)
+    assert len(a) == len(b) == 51 and a[-1].last()
+    for sa, sb in zip(a, b):
+        for k in sa.observation:
+            np.testing.assert_array_equal(sa.observation[k], sb.observation[k], err_msg=k)
+    other = load(task, plant=plant, random=8).reset().observation
+    assert not np.allclose(other["theta"], a[0].observation["theta"])
+    assert not np.allclose(other["py"], a[0].observation["py"])
+
+
+@pytest.mark.parametrize("plant", ["simplified", "mujoco"])
+def test_zero_ranges_start_at_the_scenario_pose_and_ranges_bound_the_start(plant):
+    sc = cfg.load("experiments/paper_formation.toml")
+    y0 = np.array([rb.y0 for rb in sc.formation.robots])
+    obs = load("formation", plant=plant, random=0, heading_range=0.0,
+               lateral_range=0.0).reset().observation
+    np.testing.assert_allclose(obs["theta"], 0.0, atol=1e-9)
+    np.testing.assert_allclose(obs["py"], y0, atol=1e-9)
+    env = load("formation", plant=plant, random=0, heading_range=0.05, lateral_range=0.02)
+    for _ in range(5):
+        obs = env.reset().observation
+        assert np.all(np.abs(obs["theta"]) <= 0.05 + 1e-9)
+        assert np.all(np.abs(obs["py"] - y0) <= 0.02 + 1e-6)
+
+
+@pytest.mark.parametrize("task,plant", CASES)
+def test_specs_conform_and_observations_stay_finite(task, plant):
+    env = load(task, plant=plant, random=3, time_limit=2.0)
+    spec = env.action_spec()
+    n = env.physics.n_robots
+    assert spec.shape == (n, 2)
+    np.testing.assert_array_equal(spec.minimum, np.tile([-PHI_O_MAX, 0.0], (n, 1)))
+    np.testing.assert_array_equal(spec.maximum, np.tile([PHI_O_MAX, LAMBDA_DOT_MAX], (n, 1)))
+    obs_spec = env.observation_spec()
+    expected = {"phi", "v_phi", "theta", "v_theta", "px", "py", "vt", "vn", "pt", "gait_phase",
+                "cross_track", "heading_error", "speed_error"} | ({"sync_error"} if
+                                                                  task == "formation" else set())
+    assert set(obs_spec) == expected
+    steps = _episode(env, _random_actions(env, 4, 250))
+    assert steps[-1].last() and len(steps) == 201 and steps[-1].discount == 1.0
+    for ts in steps:
+        for k, s in obs_spec.items():
+            s.validate(ts.observation[k])
+            assert np.all(np.isfinite(ts.observation[k])), k
+        if not ts.first():
+            assert 0.0 <= ts.reward <= 1.0
+
+
+def test_actions_are_clipped_to_the_spec():
+    env = load("track", random=0)
+    env.reset()
+    env.step(np.array([[1.0, 1e6]]))
+    assert env.physics.phi_o[0] == PHI_O_MAX and env.physics.lam_dot[0] == LAMBDA_DOT_MAX
+
+
+def test_unknown_task_names_the_choices():
+    with pytest.raises(cfg.ConfigError, match="'track', 'formation'"):
+        load("swim")
+
+
+def test_divergence_ends_the_episode_and_raises_as_physics_error():
+    sc = cfg.load("experiments/paper_single.toml").replace(
+        **{"mujoco.max_torque": 1e-3, "mujoco.torque_limit": 1e-3})
+    env = load("track", plant="mujoco", scenario=sc, random=0)
+    env.reset()
+    ts = env.step(np.array([[0.0, LAMBDA_DOT_MAX]]))
+    assert ts.last() and ts.discount == 0.0 and ts.reward == 0.0
+    assert all(np.all(np.isfinite(v)) for v in ts.observation.values())
+    with pytest.raises(control.PhysicsError, match="joint torque"):
+        env.physics.check_divergence()
+    assert env.step(np.array([[0.0, 1.0]])).first()        # the next step starts an episode
+    env.physics.check_divergence()
+
+
+def test_mujoco_reset_reuses_the_compiled_scene_in_under_2_ms():
+    env = load("formation", plant="mujoco", random=0)
+    model = env.physics.plant.model
+    env.reset()
+    for a in _random_actions(env, 0, 20):
+        env.step(a)
+    times = []
+    for _ in range(30):
+        t0 = time.perf_counter()
+        ts = env.reset()
+        times.append(time.perf_counter() - t0)
+        assert ts.first() and env.physics.time() == 0.0
+    assert env.physics.plant.model is model
+    assert np.median(times) < 2e-3, f"median reset {np.median(times) * 1e3:.2f} ms"
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_paper_policy_beats_a_random_policy_on_the_simplified_plant(task):
+    env = load(task, plant="simplified", random=0, time_limit=10.0)
+    policy = PaperPolicy(env.physics.scenario, env.action_spec())
+    spec, rs = env.action_spec(), np.random.RandomState(0)
+    returns = {}
+    for name in ("paper", "random"):
+        ts, total = env.reset(), 0.0
+        while not ts.last():
+            ts = env.step(policy(ts) if name == "paper" else rs.uniform(spec.minimum, spec.maximum))
+            total += ts.reward
+        returns[name] = total
+    assert ts.step_type is dm_env.StepType.LAST
+    assert returns["paper"] > 5.0 * returns["random"] + 10.0, returns
