@@ -111,6 +111,35 @@ def test_actions_are_clipped_to_the_spec():
     assert env.physics.phi_o[0] == PHI_O_MAX and env.physics.lam_dot[0] == LAMBDA_DOT_MAX
 
 
+def test_actions_are_reached_at_the_end_of_the_step_along_a_ramp():
+    env = load("formation", random=0)
+    env.reset()
+    ph = env.physics
+    a0, a1 = np.tile([0.01, 10.0], (3, 1)), np.tile([-0.02, 20.0], (3, 1))
+    env.step(a0)
+    lam0 = ph.lam.copy()
+    env.step(a1)
+    np.testing.assert_allclose(ph.lam - lam0, 0.5 * (10.0 + 20.0) * ph.dt, rtol=1e-12)
+    np.testing.assert_array_equal(np.stack([ph.phi_o, ph.lam_dot], -1), a1)
+
+
+def test_paper_policy_through_the_env_is_the_paper_closed_loop_on_the_simplified_plant():
+    """Measured over 10 s: |Δp_y| 2.7 mm, |Δθ| 2.6 mrad (φ̈_o, φ⃛_o of the filter dropped)."""
+    import snake_mj
+    env = load("track", random=0, time_limit=10.0, heading_range=0.0, lateral_range=0.0)
+    policy = PaperPolicy(env.physics.scenario, env.action_spec())
+    ts = env.reset()
+    obs = [ts.observation]
+    while not ts.last():
+        ts = env.step(policy(ts))
+        obs.append(ts.observation)
+    rec = snake_mj.simulate(env.physics.scenario, plant="simplified", duration=10.0)
+    for key, tol in (("py", 0.01), ("theta", 0.01), ("vt", 0.005)):
+        got = np.array([o[key][0] for o in obs])
+        assert len(got) == len(rec[key]) == 1001
+        assert np.abs(got - rec[key][:, 0]).max() < tol, key
+
+
 def test_unknown_task_names_the_choices():
     with pytest.raises(cfg.ConfigError, match="'track', 'formation'"):
         load("swim")
@@ -146,17 +175,23 @@ def test_mujoco_reset_reuses_the_compiled_scene_in_under_2_ms():
     assert np.median(times) < 2e-3, f"median reset {np.median(times) * 1e3:.2f} ms"
 
 
-@pytest.mark.parametrize("task", list(TASKS))
-def test_paper_policy_beats_a_random_policy_on_the_simplified_plant(task):
-    env = load(task, plant="simplified", random=0, time_limit=10.0)
+@pytest.mark.parametrize("task,plant,margin", [("track", "simplified", 1.5), ("track", "mujoco", 1.5),
+                                               ("formation", "simplified", 5.0),
+                                               ("formation", "mujoco", 5.0)])
+def test_paper_policy_beats_random_policies(task, plant, margin):
+    """20 s episodes; measured: track 813 vs at best 256 (simplified), 944 vs 445 (MuJoCo);
+    formation 809 vs 51, 893 vs 116 (random seeds 0-2). Random actions do not diverge."""
+    env = load(task, plant=plant, random=0, time_limit=20.0)
     policy = PaperPolicy(env.physics.scenario, env.action_spec())
-    spec, rs = env.action_spec(), np.random.RandomState(0)
+    spec = env.action_spec()
     returns = {}
-    for name in ("paper", "random"):
+    for name in ("paper", 0, 1, 2):
+        rs = np.random.RandomState(name if name != "paper" else 0)
         ts, total = env.reset(), 0.0
         while not ts.last():
             ts = env.step(policy(ts) if name == "paper" else rs.uniform(spec.minimum, spec.maximum))
             total += ts.reward
+        assert env.physics.diverged is None and ts.discount == 1.0
         returns[name] = total
-    assert ts.step_type is dm_env.StepType.LAST
-    assert returns["paper"] > 5.0 * returns["random"] + 10.0, returns
+    best_random = max(returns[k] for k in (0, 1, 2))
+    assert returns["paper"] > margin * best_random, returns

@@ -2,12 +2,19 @@
 
 :class:`SnakePhysics` wraps either plant (:func:`snake_mj.plants.make_plant`) behind
 :class:`dm_control.rl.control.Physics`. Its control is gait-level: per robot a joint offset
-φ_o [m] and a gait frequency λ̇ [rad/s], held over a control period. Each period it evaluates
-the gait (10) at the current gait phase λ with the functions :class:`OpenLoopGait` uses
-(:func:`~snake_mj.control.gait.gait_vectors`, :func:`~snake_mj.control.gait.gait_reference`;
-φ_o, λ̇ held, so their derivatives are zero), hands the plant that :class:`JointCommand` (the
-plant evaluates the joint law (12) on it), then advances λ by λ̇ dt. One physics step is one
-control period ``scenario.simulation.dt``.
+φ_o [m] and a gait frequency λ̇ [rad/s], the values to reach at the end of the control period;
+over the period both ramp linearly from their current values (first-order hold: λ̈ and φ̇_o
+held). Each period it evaluates the gait (10) at the current gait phase λ with the functions
+:class:`OpenLoopGait` uses (:func:`~snake_mj.control.gait.gait_vectors`,
+:func:`~snake_mj.control.gait.gait_reference`, here with that λ̈ and φ̇_o), hands the plant
+that :class:`JointCommand` (the plant evaluates the joint law (12) on it), then advances
+λ by λ̇ dt + λ̈ dt²/2. One physics step is one control period ``scenario.simulation.dt``.
+
+Why a ramp, not a held λ̇: holding λ̇ drops the λ̈ C term of φ̈_ref, the feedforward through
+which the paper's speed law acts; the joints then follow through (13) alone (ω_n = √k_p) and
+the paper's controller driven through held values oscillated within 1.5 s on both plants
+(docs/architecture.md). The ramp gives it back exactly when the action is the
+controller's own λ̇ at the period's end.
 
 Resetting never rebuilds the plant: the MuJoCo scene is compiled once, and a reset is
 ``plant.reset()`` plus ``set_robot``/``sync`` on the same MjModel for a perturbed start.
@@ -37,8 +44,8 @@ class SnakePhysics(control.Physics):
 
     Attributes:
       plant: the snake_mj plant (built once).
-      lam: (R,) gait phase λ [rad]; phi_o: (R,) held joint offset [m]; lam_dot: (R,) held
-      gait frequency [rad/s].
+      lam: (R,) gait phase λ [rad]; phi_o: (R,) joint offset [m]; lam_dot: (R,) gait
+      frequency [rad/s], at the start of the period; phi_o_end, lam_dot_end: the action.
       diverged: the PlantDiverged of this episode, or None.
     """
 
@@ -53,6 +60,7 @@ class SnakePhysics(control.Physics):
         self._k_p, self._k_d = float(scenario.gains.k_p), float(scenario.gains.k_d)
         self._zero = np.zeros(n)
         self.lam, self.phi_o, self.lam_dot = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.phi_o_end, self.lam_dot_end = np.zeros(n), np.zeros(n)
         self.diverged: PlantDiverged | None = None
         self._perturbed = False
 
@@ -66,6 +74,7 @@ class SnakePhysics(control.Physics):
         self.plant.reset()
         n = self.n_robots
         self.lam, self.phi_o, self.lam_dot = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.phi_o_end, self.lam_dot_end = np.zeros(n), np.zeros(n)
         self.diverged = None
         self._perturbed = False
 
@@ -75,27 +84,32 @@ class SnakePhysics(control.Physics):
         self._perturbed = False
 
     def set_control(self, control_: np.ndarray) -> None:
-        """``control_`` (R, 2): per robot (φ_o [m], λ̇ [rad/s]), held from now on."""
+        """``control_`` (R, 2): per robot (φ_o [m], λ̇ [rad/s]) to reach at the end of the
+        next period (and held after it, for further sub-steps)."""
         c = np.asarray(control_, dtype=float).reshape(self.n_robots, 2)
-        self.phi_o, self.lam_dot = c[:, 0].copy(), c[:, 1].copy()
+        self.phi_o_end, self.lam_dot_end = c[:, 0].copy(), c[:, 1].copy()
 
-    def command(self) -> JointCommand:
-        """The gait (10) at the current λ with φ_o, λ̇ held: the reference and its derivatives."""
+    def command(self) -> tuple[JointCommand, np.ndarray]:
+        """(the gait (10) at the current λ ramping φ_o, λ̇ to the action over the period, λ̈)."""
         S, C = gait_vectors(self.lam, self._alpha, self._phases)
         z = self._zero
-        refs = gait_reference(S, C, self.lam_dot, z, self.phi_o, z, z, z)
-        return JointCommand(*refs, self._k_p, self._k_d)
+        lam_ddot = (self.lam_dot_end - self.lam_dot) / self.dt
+        phi_o_dot = (self.phi_o_end - self.phi_o) / self.dt
+        refs = gait_reference(S, C, self.lam_dot, lam_ddot, self.phi_o, phi_o_dot, z, z)
+        return JointCommand(*refs, self._k_p, self._k_d), lam_ddot
 
     def step(self, n_sub_steps: int = 1) -> None:
         for _ in range(n_sub_steps):
             if self.diverged is not None:
                 return
+            command, lam_ddot = self.command()
             try:
-                self.plant.step(self.command(), self.dt)
+                self.plant.step(command, self.dt)
             except PlantDiverged as exc:
                 self.diverged = exc
                 return
-            self.lam = self.lam + self.lam_dot * self.dt
+            self.lam = self.lam + self.lam_dot * self.dt + 0.5 * lam_ddot * self.dt ** 2
+            self.lam_dot, self.phi_o = self.lam_dot_end.copy(), self.phi_o_end.copy()
 
     def time(self) -> float:
         return float(self.plant.time)

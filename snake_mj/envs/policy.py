@@ -1,11 +1,12 @@
 """The paper's controller as a policy of the gait-level action spec.
 
 :class:`PaperPolicy` rebuilds the :class:`~snake_mj.core.interface.ReducedState` from an
-observation, steps :class:`~snake_mj.control.paper.PaperController` on it and returns its
-signals ``phi_o`` (the filtered joint offset (19) [m]) and ``lambda_dot`` [rad/s] as the
-action, clipped to the spec. The controller's own command also carries φ̇_o, φ̈_o and
-u_λ = λ̈; the env holds φ_o and λ̇ over the period, so this is the controller seen through
-the gait-level actuator, not the controller itself.
+observation, steps :class:`~snake_mj.control.paper.PaperController` on it and returns, as the action,
+the joint offset φ_o [m] (its filter (19)) and the gait frequency λ̇ [rad/s] the controller
+reaches at the end of the period, clipped to the spec: the env ramps to them, so λ̈ = u_λ
+and φ̇_o are as the controller's own command has them (φ̈_o, φ⃛_o of the filter are dropped).
+The end values are the controller's state after its step (rows ``PO_Y``, ``LAM_DOT`` of
+its state, :data:`snake_mj.control.paper.STATES`).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from __future__ import annotations
 import dm_env
 import numpy as np
 
-from snake_mj.control.paper import PaperController
+from snake_mj.control.paper import LAM_DOT, PO_Y, PaperController
 from snake_mj.core.config import Scenario
 from snake_mj.core.interface import ReducedState
 
@@ -39,7 +40,8 @@ class PaperPolicy:
         if timestep.first():
             self.controller.reset(state)
             self._t = 0.0
-        out = self.controller.step(self._t, state)
+        self.controller.step(self._t, state)
         self._t += self.dt
-        action = np.stack([out.signals["phi_o"], out.signals["lambda_dot"]], axis=-1)
+        x = self.controller._x       # the state after the step: the period's end values
+        action = np.stack([x[PO_Y], x[LAM_DOT]], axis=-1)
         return np.clip(action, self.spec.minimum, self.spec.maximum)

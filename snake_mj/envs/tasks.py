@@ -21,13 +21,14 @@ from snake_mj.envs.physics import SnakePhysics
 PHI_O_MAX = 0.05
 """Bound of the joint offset action |φ_o| [m]: about the gait amplitude α = 0.045 m, so
 |φ_ref| = |α sin(.) + φ_o| stays below 0.1 m (0.7 of a 0.14 m link). Through this env the
-paper's controller (:class:`~snake_mj.envs.policy.PaperPolicy`) asks for |φ_o| <= 0.011 m
-(track) and 0.020 m (formation) in 20 s on the simplified plant."""
+paper's controller (:class:`~snake_mj.envs.policy.PaperPolicy`) asks for |φ_o| <= 0.028 m
+in the first 10 s (either task, either plant)."""
 LAMBDA_DOT_MAX = 40.0
 """Upper bound of the gait frequency action λ̇ [rad/s] (lower bound 0: a forward gait only).
-The paper's controller asks for λ̇ up to 26 rad/s (track) and 30 rad/s (formation) in 20 s
-on the simplified plant; uniformly random actions up to 40 rad/s ran 20 s on MuJoCo
-(both tasks) without tripping mujoco.max_torque."""
+The paper's controller asks for λ̇ up to 18-20 rad/s (track) and 22-27 rad/s (formation) in
+the first 10 s (simplified-MuJoCo); 40 rad/s leaves room for faster gaits, and uniformly
+random actions in these bounds run 20 s on MuJoCo without tripping mujoco.max_torque
+(tests/test_envs.py)."""
 
 
 class PathTask(control.Task):
@@ -42,7 +43,9 @@ class PathTask(control.Task):
     1     λ̇ [rad/s]  [0, LAMBDA_DOT_MAX]      gait frequency; the env integrates λ
     ====  =========  ======================  =========================================
 
-    Actions are clipped to these bounds; the joint law (12) runs below them.
+    Both are the values reached at the end of the step: the env ramps to them linearly
+    (:class:`~snake_mj.envs.physics.SnakePhysics` says why). Actions are clipped to these
+    bounds; the joint law (12) runs below them.
 
     Observation (OrderedDict of float64 arrays, R robots, N-1 joints):
 
