@@ -74,6 +74,12 @@ def test_zero_ranges_start_at_the_scenario_pose_and_ranges_bound_the_start(plant
                lateral_range=0.0).reset().observation
     np.testing.assert_allclose(obs["theta"], 0.0, atol=1e-9)
     np.testing.assert_allclose(obs["py"], y0, atol=1e-9)
+    y_path = np.array([rb.y_path for rb in sc.formation.robots])
+    np.testing.assert_allclose(obs["cross_track"], y0 - y_path, atol=1e-9)
+    np.testing.assert_allclose(obs["heading_error"], np.arctan((y0 - y_path) / 2.8), atol=1e-9)
+    np.testing.assert_allclose(obs["speed_error"], 0.1 - 0.2, atol=1e-9)
+    # all start at x = 0; robot 2 should lead by 1 m: Γ(p_x - D_x) = (1, -2, 1) for γ = 1
+    np.testing.assert_allclose(obs["sync_error"], [1.0, -2.0, 1.0], atol=1e-9)
     env = load("formation", plant=plant, random=0, heading_range=0.05, lateral_range=0.02)
     for _ in range(5):
         obs = env.reset().observation
