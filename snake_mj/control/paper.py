@@ -245,6 +245,12 @@ class PaperController:
         return ControlOutput(JointCommand(cmd[0], cmd[1], cmd[2], cmd[3], self._k_p, self._k_d),
                              signals)
 
+    def period_end(self) -> tuple[np.ndarray, np.ndarray]:
+        """(φ_o [m], λ̇ [rad/s]), each (R,): the joint offset and gait frequency the last
+        :meth:`step` reaches at the end of its control period (copies of the controller's
+        state; snake_mj.envs' gait-level policy acts with them)."""
+        return self._x[PO_Y].copy(), self._x[LAM_DOT].copy()
+
 
 class OpenLoopGait:
     """The gait (10) at a fixed frequency ω with joint control (12): no heading or speed control.

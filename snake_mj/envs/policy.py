@@ -5,8 +5,7 @@ observation, steps :class:`~snake_mj.control.paper.PaperController` on it and re
 the joint offset φ_o [m] (its filter (19)) and the gait frequency λ̇ [rad/s] the controller
 reaches at the end of the period, clipped to the spec: the env ramps to them, so λ̈ = u_λ
 and φ̇_o are as the controller's own command has them (φ̈_o, φ⃛_o of the filter are dropped).
-The end values are the controller's state after its step (rows ``PO_Y``, ``LAM_DOT`` of
-its state, :data:`snake_mj.control.paper.STATES`).
+The end values are :meth:`~snake_mj.control.paper.PaperController.period_end`.
 """
 
 from __future__ import annotations
@@ -14,7 +13,7 @@ from __future__ import annotations
 import dm_env
 import numpy as np
 
-from snake_mj.control.paper import LAM_DOT, PO_Y, PaperController
+from snake_mj.control.paper import PaperController
 from snake_mj.core.config import Scenario
 from snake_mj.core.interface import ReducedState
 
@@ -42,6 +41,5 @@ class PaperPolicy:
             self._t = 0.0
         self.controller.step(self._t, state)
         self._t += self.dt
-        x = self.controller._x       # the state after the step: the period's end values
-        action = np.stack([x[PO_Y], x[LAM_DOT]], axis=-1)
+        action = np.stack(self.controller.period_end(), axis=-1)
         return np.clip(action, self.spec.minimum, self.spec.maximum)
