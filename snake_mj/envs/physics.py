@@ -126,6 +126,19 @@ class SnakePhysics(control.Physics):
     def state(self) -> ReducedState:
         return self.plant.state()
 
+    def nominal_friction(self) -> dict[str, float]:
+        """The scenario's ground friction in the plant's kind: {"c_t", "c_n"} [kg/s] (viscous:
+        the simplified plant, MuJoCo ``"viscous"``) or {"mu_t", "mu_n"} [-] (MuJoCo
+        ``"coulomb"``)."""
+        sc = self.scenario
+        if self.plant.name == "mujoco" and sc.mujoco.friction == "coulomb":
+            return {"mu_t": float(sc.mujoco.mu_t), "mu_n": float(sc.mujoco.mu_n)}
+        return {"c_t": float(sc.robot.c_t), "c_n": float(sc.robot.c_n)}
+
+    def set_friction(self, **coefficients: float) -> None:
+        """The plant's ``set_friction`` (same model, nothing recompiled); it stays over resets."""
+        self.plant.set_friction(**coefficients)
+
     def perturb_start(self, *, heading: np.ndarray, lateral: np.ndarray) -> None:
         """Start every robot rotated by ``heading`` [rad] and moved by ``lateral`` [m] in y
         from its scenario pose (R,), joints straight, v_t0 along the new heading. Call inside

@@ -15,6 +15,7 @@ from dm_control.utils import rewards
 from dm_env import specs
 
 from snake_mj.control.formation import FormationLaw
+from snake_mj.core.config import ConfigError
 from snake_mj.core.simplified_model import SimplifiedModel
 from snake_mj.envs.physics import SnakePhysics
 
@@ -70,16 +71,27 @@ class PathTask(control.Task):
     (gaussian sigmoids, value 0.1 at the margin), and for ``formation`` of
     ``tolerance(sync_error, bounds=(-0.05, 0.05), margin=1.0)``. 0 in a diverged step.
 
-    Episode start (from ``random``): every robot's heading turned by U(±heading_range)
-    [rad] (default 10°) and its y moved by U(±lateral_range) [m] (default 0.1 m) from the
-    scenario's pose. Termination: a diverged plant (discount 0); otherwise the time limit.
+    Episode start (from ``random``, drawn in this order): every robot's heading turned by
+    U(±heading_range) [rad] (default 10°) and its y moved by U(±lateral_range) [m] (default
+    0.1 m) from the scenario's pose; with ``friction_range`` = r > 0 (default 0: off) the
+    ground's tangential and normal friction coefficients each scaled by an independent
+    U(1 - r, 1 + r) from the scenario's (c_t, c_n on the simplified plant and MuJoCo viscous,
+    μ_t, μ_n on MuJoCo Coulomb; the same ground for every robot), set through the plant's
+    ``set_friction`` without recompiling; r must keep normal > tangential in every draw. The
+    drawn values are in :attr:`friction`. The observed cross-track error keeps the scenario's ε.
+    Termination: a diverged plant (discount 0); otherwise the time limit.
     """
 
     sync = False
 
     def __init__(self, *, random=None, heading_range: float = np.radians(10.0),
-                 lateral_range: float = 0.1):
+                 lateral_range: float = 0.1, friction_range: float = 0.0):
         super().__init__()
+        if not 0.0 <= friction_range < 1.0:
+            raise ConfigError(f"friction_range = {friction_range!r}: must be in [0, 1) "
+                              "(a relative range, 0.2: ±20 %)")
+        self.friction_range = float(friction_range)
+        self.friction: dict[str, float] | None = None
         if not isinstance(random, np.random.RandomState):
             random = np.random.RandomState(random)
         self.random = random
@@ -97,12 +109,23 @@ class PathTask(control.Task):
             self._v_d = float(sc.formation.v_d)
             self._law = FormationLaw(sc.formation.gamma_matrix(), [rb.offset_x for rb in robots],
                                      sc.formation.v_d, sc.formation.a)
+            self._friction0 = physics.nominal_friction()
+            (t, n), r = self._friction0.values(), self.friction_range
+            if not n * (1 - r) > t * (1 + r):
+                raise ConfigError(
+                    f"friction_range = {r!r}: the normal friction {n:g} x (1 - r) must exceed "
+                    f"the tangential {t:g} x (1 + r) (r < {(n - t) / (n + t):.3g} here)")
 
     def initialize_episode(self, physics: SnakePhysics) -> None:
         self._setup(physics)
         n = physics.n_robots
         physics.perturb_start(heading=self.random.uniform(-1, 1, n) * self.heading_range,
                               lateral=self.random.uniform(-1, 1, n) * self.lateral_range)
+        if self.friction_range > 0:
+            r = self.friction_range
+            scale = self.random.uniform(1 - r, 1 + r, 2)
+            self.friction = {k: v * f for (k, v), f in zip(self._friction0.items(), scale)}
+            physics.set_friction(**self.friction)
 
     def action_spec(self, physics: SnakePhysics) -> specs.BoundedArray:
         n = physics.n_robots

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import math
 from typing import Protocol
 
+from snake_mj.core.config import ConfigError
 from snake_mj.core.interface import JointCommand, ReducedState
 
 
@@ -38,3 +40,22 @@ class Plant(Protocol):
 
     def close(self) -> None:
         """Release resources."""
+
+
+def merged_friction(current: dict[str, float], changes: dict[str, float | None]) -> dict[str, float]:
+    """``current`` ({"c_t": .., "c_n": ..} or {"mu_t": .., "mu_n": ..}: tangential first)
+    updated by the non-None ``changes``, validated: keys of ``current`` only, each finite and
+    > 0, the normal coefficient greater than the tangential one. Raises ConfigError."""
+    out = dict(current)
+    (t, n) = tuple(out)
+    for key, value in changes.items():
+        if value is None:
+            continue
+        if key not in out:
+            raise ConfigError(f"set_friction({key}=...): this plant's friction has {t}, {n} only")
+        if not (math.isfinite(value) and value > 0):
+            raise ConfigError(f"set_friction({key}={value!r}): must be finite and > 0")
+        out[key] = float(value)
+    if not out[n] > out[t]:
+        raise ConfigError(f"set_friction: {n} = {out[n]!r} must be greater than {t} = {out[t]!r}")
+    return out

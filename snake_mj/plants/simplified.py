@@ -20,6 +20,7 @@ on ``command.accel(0, φ, v_φ)`` (for comparison; it is first-order accurate).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from functools import lru_cache
 
@@ -31,7 +32,7 @@ from snake_mj.core.config import Scenario
 from snake_mj.core.simplified_model import (SimplifiedModel, body_rates, coupling_row,
                                              derivatives, pack)
 from snake_mj.core.interface import JointCommand, ReducedState
-from snake_mj.plants.base import PlantDiverged
+from snake_mj.plants.base import PlantDiverged, merged_friction
 
 
 OK, DOMAIN, NON_FINITE, SHAPE = 0, 1, 2, 3
@@ -189,6 +190,19 @@ class SimplifiedPlant:
         self.time = 0.0
         self.x = self._initial()
         return self.state()
+
+    @property
+    def ground_friction(self) -> dict[str, float]:
+        """The ground's viscous friction now, {"c_t": .., "c_n": ..} [kg/s]."""
+        return {"c_t": self.model.c_t, "c_n": self.model.c_n}
+
+    def set_friction(self, *, c_t: float | None = None, c_n: float | None = None) -> None:
+        """Change the viscous friction c_t, c_n [kg/s] (None: keep) from the next step on; it
+        stays over :meth:`reset`. Nothing is recompiled: the kernels read the model's
+        coefficients (c_p, ε follow). ConfigError unless c_n > c_t > 0."""
+        new = merged_friction(self.ground_friction, {"c_t": c_t, "c_n": c_n})
+        self.model = dataclasses.replace(self.model, **new)
+        self._coef = self.model.coefficients
 
     def state(self) -> ReducedState:
         x, k = self.x, self._k

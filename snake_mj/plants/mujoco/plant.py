@@ -17,7 +17,7 @@ from snake_mj.core.compiled import warm
 from snake_mj.core.config import ConfigError, Scenario
 from snake_mj.core.interface import JointCommand, ReducedState
 from snake_mj.core.joint_map import JointMap
-from snake_mj.plants.base import PlantDiverged
+from snake_mj.plants.base import PlantDiverged, merged_friction
 from snake_mj.plants.mujoco import capi, kernel
 from snake_mj.plants.mujoco.actuation import ComputedTorque, JointLaw, JointLawSetPoint, Servo
 from snake_mj.plants.mujoco.estimator import Estimator
@@ -95,7 +95,7 @@ class MujocoPlant:
         self._flags = np.zeros(6, dtype=np.int64)
         self._flags[[K_.F_MODE, K_.F_VISCOUS, K_.F_BADQACC, K_.F_BADCTRL]] = (
             mode, self.friction is not None, _BADQACC, _BADCTRL)
-        consts = np.zeros(5)
+        self._consts = consts = np.zeros(5)
         consts[K_.C_LIMIT], consts[K_.C_S_LAW] = self.max_torque, self.law.s
         consts[K_.C_S_PHI] = self.estimator.s_phi
         slots = {K_.T_FN: capi.FN, K_.T_M: m._address, K_.T_D: d._address, K_.T_FLAGS: self._flags,
@@ -168,6 +168,29 @@ class MujocoPlant:
             self.setpoint.start(self._q, self._qd)
         self._state = self.estimator.reset(self.theta0, 0.0)
         return self._state
+
+    @property
+    def ground_friction(self) -> dict[str, float]:
+        """The ground's friction now: {"c_t", "c_n"} [kg/s] (viscous) or {"mu_t", "mu_n"} [-]
+        (coulomb: the contact pairs' two tangential coefficients)."""
+        if self.friction is not None:
+            return {"c_t": float(self._consts[kernel.C_CT]), "c_n": float(self._consts[kernel.C_CN])}
+        f = self.model.pair_friction
+        return {"mu_t": float(f[0, 0]), "mu_n": float(f[0, 1])}
+
+    def set_friction(self, *, c_t: float | None = None, c_n: float | None = None,
+                     mu_t: float | None = None, mu_n: float | None = None) -> None:
+        """Change the ground friction (None: keep) from the next physics step on; it stays over
+        :meth:`reset`. ``c_t, c_n`` [kg/s] for ``mujoco.friction = "viscous"`` (the kernel's
+        constants), ``mu_t, mu_n`` [-] for ``"coulomb"`` (``model.pair_friction`` of every
+        link-floor pair). The same MjModel: nothing is recompiled. ConfigError for the other
+        kind's coefficients or unless normal > tangential > 0."""
+        new = merged_friction(self.ground_friction, {"c_t": c_t, "c_n": c_n, "mu_t": mu_t, "mu_n": mu_n})
+        if self.friction is not None:
+            self._consts[kernel.C_CT], self._consts[kernel.C_CN] = new["c_t"], new["c_n"]
+            self.friction.c_t, self.friction.c_n = new["c_t"], new["c_n"]
+        else:
+            self.model.pair_friction[:, 0], self.model.pair_friction[:, 1] = new["mu_t"], new["mu_n"]
 
     def set_robot(self, r: int, *, tail_xy, yaw: float, q, v_tail=(0.0, 0.0), yaw_rate: float = 0.0,
                   qd=None) -> None:
