@@ -3,6 +3,7 @@ reset without recompiling, and the paper's controller as a policy against a rand
 
 from __future__ import annotations
 
+import itertools
 import time
 import unittest
 
@@ -15,7 +16,7 @@ from dm_env import test_utils
 from snake_mj.core import config as cfg
 from snake_mj.envs import TASKS, load
 from snake_mj.envs.policy import PaperPolicy
-from snake_mj.envs.tasks import LAMBDA_DOT_MAX, PHI_O_MAX
+from snake_mj.envs.tasks import ACTIONS, LAMBDA_DOT_MAX, PHI_O_MAX, PHI_REF_MARGIN
 
 CASES = [(task, plant) for task in TASKS for plant in ("simplified", "mujoco")]
 
@@ -25,20 +26,20 @@ def _random_actions(env, seed, n):
     return [rs.uniform(spec.minimum, spec.maximum) for _ in range(n)]
 
 
-def _conformance(task: str, plant: str):
+def _conformance(task: str, plant: str, action: str):
     class Conformance(test_utils.EnvironmentTestMixin, unittest.TestCase):
         def make_object_under_test(self):
-            return load(task, plant=plant, random=0, time_limit=0.2)   # 20 steps
+            return load(task, plant=plant, random=0, time_limit=0.2, action=action)  # 20 steps
 
         def make_action_sequence(self):   # 45 steps: past two episode ends
             yield from _random_actions(self.environment, 1, 45)
 
-    Conformance.__name__ = Conformance.__qualname__ = f"TestConformance_{task}_{plant}"
+    Conformance.__name__ = Conformance.__qualname__ = f"TestConformance_{task}_{plant}_{action}"
     return Conformance
 
 
-for _task, _plant in CASES:
-    _cls = _conformance(_task, _plant)
+for (_task, _plant), _action in itertools.product(CASES, ACTIONS):
+    _cls = _conformance(_task, _plant, _action)
     globals()[_cls.__name__] = _cls
 del _cls
 
@@ -201,3 +202,28 @@ def test_paper_policy_beats_random_policies(task, plant, margin):
         returns[name] = total
     best_random = max(returns[k] for k in (0, 1, 2))
     assert returns["paper"] > margin * best_random, returns
+
+
+@pytest.mark.parametrize("task,plant", CASES)
+def test_joint_actions_are_bounded_ramped_and_tracked(task, plant):
+    """φ_ref in ±(α + PHI_REF_MARGIN) per robot and joint; a held φ_ref is reached through
+    (13) (k_p = 20, k_d = 5: within 1 mm after 3 s on both plants;
+    measured 0.04 mm on either)."""
+    env = load(task, plant=plant, random=0, time_limit=3.0, action="joints")
+    n, k = env.physics.n_robots, env.physics.scenario.robot.n_links - 1
+    spec = env.action_spec()
+    assert spec.shape == (n, k) and np.all(spec.maximum == 0.045 + PHI_REF_MARGIN)
+    np.testing.assert_array_equal(spec.minimum, -spec.maximum)
+    target = 0.03 * np.sin(np.arange(k))[None].repeat(n, 0)
+    ts = env.reset()
+    ph = env.physics
+    ts = env.step(target)
+    np.testing.assert_array_equal(ph.phi_ref, target)            # reached at the period's end
+    while not ts.last():
+        ts = env.step(10.0 * target)                             # clipped to the bound
+        np.testing.assert_array_equal(ph.phi_ref, np.clip(10.0 * target, spec.minimum,
+                                                          spec.maximum))
+    err = np.abs(ts.observation["phi"] - ph.phi_ref).max()
+    assert err < 1e-3
+    with pytest.raises(cfg.ConfigError, match="action = 'torque': allowed values are 'gait'"):
+        load(task, action="torque")

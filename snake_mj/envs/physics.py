@@ -16,6 +16,12 @@ the paper's controller driven through held values oscillated within 1.5 s on bot
 (docs/architecture.md). The ramp gives it back exactly when the action is the
 controller's own λ̇ at the period's end.
 
+Joint-level control (:meth:`set_joint_control`, the tasks' ``action="joints"``): the action is
+φ_ref per robot and joint reached at the end of the period, ramped linearly from the previous
+action (at an episode start: the straight joints, 0): the command is φ_ref = previous action,
+φ̇_ref = the finite difference (action - previous) / dt, φ̈_ref = φ⃛_ref = 0, the exact
+reference of that ramp; λ stays 0 (no gait).
+
 Resetting never rebuilds the plant: the MuJoCo scene is compiled once, and a reset is
 ``plant.reset()`` plus ``set_robot``/``sync`` on the same MjModel for a perturbed start.
 
@@ -63,6 +69,9 @@ class SnakePhysics(control.Physics):
         self.phi_o_end, self.lam_dot_end = np.zeros(n), np.zeros(n)
         self.diverged: PlantDiverged | None = None
         self._perturbed = False
+        self.joint_level = False
+        k = scenario.robot.n_links - 1
+        self.phi_ref, self.phi_ref_end = np.zeros((n, k)), np.zeros((n, k))
 
     @property
     def n_robots(self) -> int:
@@ -77,6 +86,7 @@ class SnakePhysics(control.Physics):
         self.phi_o_end, self.lam_dot_end = np.zeros(n), np.zeros(n)
         self.diverged = None
         self._perturbed = False
+        self.phi_ref, self.phi_ref_end = np.zeros_like(self.phi_ref), np.zeros_like(self.phi_ref)
 
     def after_reset(self) -> None:
         if self._perturbed and self.plant.name == "mujoco":
@@ -88,9 +98,21 @@ class SnakePhysics(control.Physics):
         next period (and held after it, for further sub-steps)."""
         c = np.asarray(control_, dtype=float).reshape(self.n_robots, 2)
         self.phi_o_end, self.lam_dot_end = c[:, 0].copy(), c[:, 1].copy()
+        self.joint_level = False
+
+    def set_joint_control(self, phi_ref: np.ndarray) -> None:
+        """``phi_ref`` (R, N-1) [m]: the joint references to reach at the end of the next
+        period along a ramp from the previous ones (module docstring); no gait below."""
+        self.phi_ref_end = np.array(phi_ref, dtype=float).reshape(self.phi_ref.shape)
+        self.joint_level = True
 
     def command(self) -> tuple[JointCommand, np.ndarray]:
-        """(the gait (10) at the current λ ramping φ_o, λ̇ to the action over the period, λ̈)."""
+        """(the gait (10) at the current λ ramping φ_o, λ̇ to the action over the period, λ̈);
+        joint-level: (the ramp of φ_ref to the action, λ̈ = 0)."""
+        if self.joint_level:
+            z = np.zeros_like(self.phi_ref)
+            ramp = (self.phi_ref_end - self.phi_ref) / self.dt
+            return JointCommand(self.phi_ref, ramp, z, z, self._k_p, self._k_d), self._zero
         S, C = gait_vectors(self.lam, self._alpha, self._phases)
         z = self._zero
         lam_ddot = (self.lam_dot_end - self.lam_dot) / self.dt
@@ -108,6 +130,9 @@ class SnakePhysics(control.Physics):
             except PlantDiverged as exc:
                 self.diverged = exc
                 return
+            if self.joint_level:
+                self.phi_ref = self.phi_ref_end.copy()
+                continue
             self.lam = self.lam + self.lam_dot * self.dt + 0.5 * lam_ddot * self.dt ** 2
             self.lam_dot, self.phi_o = self.lam_dot_end.copy(), self.phi_o_end.copy()
 

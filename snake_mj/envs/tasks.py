@@ -32,6 +32,14 @@ random actions in these bounds run 20 s on MuJoCo without tripping mujoco.max_to
 (tests/test_envs.py)."""
 
 
+ACTIONS = ("gait", "joints")
+"""The action specs: gait-level (φ_o, λ̇ per robot) or joint-level (φ_ref per joint)."""
+PHI_REF_MARGIN = 0.05
+"""Bound of the joint-level action |φ_ref| [m] beyond the gait amplitude: |φ_ref| <= α +
+PHI_REF_MARGIN (0.095 m for α = 0.045 m, 0.7 of a 0.14 m link), the largest |α sin(.) +
+φ_o| the gait-level spec allows, so both specs reach the same joint range."""
+
+
 class PathTask(control.Task):
     """Follow the straight paths y = y_path at the speed v_d, gait-level actions.
 
@@ -47,6 +55,11 @@ class PathTask(control.Task):
     Both are the values reached at the end of the step: the env ramps to them linearly
     (:class:`~snake_mj.envs.physics.SnakePhysics` says why). Actions are clipped to these
     bounds; the joint law (12) runs below them.
+
+    With ``action="joints"`` the action is instead φ_ref (R, N-1) [m] in ±(α +
+    :data:`PHI_REF_MARGIN`), α = ``gait.amplitude``: the joint references reached at the end of
+    the step along a linear ramp (φ̇_ref the finite difference of successive actions, φ̈_ref
+    = 0; :class:`~snake_mj.envs.physics.SnakePhysics`), clipped, the joint law (12) below.
 
     Observation (OrderedDict of float64 arrays, R robots, N-1 joints):
 
@@ -85,8 +98,13 @@ class PathTask(control.Task):
     sync = False
 
     def __init__(self, *, random=None, heading_range: float = np.radians(10.0),
-                 lateral_range: float = 0.1, friction_range: float = 0.0):
+                 lateral_range: float = 0.1, friction_range: float = 0.0,
+                 action: str = "gait"):
         super().__init__()
+        if action not in ACTIONS:
+            raise ConfigError(f"action = {action!r}: allowed values are "
+                              f"{', '.join(map(repr, ACTIONS))}")
+        self.action = action
         if not 0.0 <= friction_range < 1.0:
             raise ConfigError(f"friction_range = {friction_range!r}: must be in [0, 1) "
                               "(a relative range, 0.2: ±20 %)")
@@ -129,6 +147,10 @@ class PathTask(control.Task):
 
     def action_spec(self, physics: SnakePhysics) -> specs.BoundedArray:
         n = physics.n_robots
+        if self.action == "joints":
+            k = physics.scenario.robot.n_links - 1
+            b = np.full((n, k), physics.scenario.gait.amplitude + PHI_REF_MARGIN)
+            return specs.BoundedArray((n, k), np.float64, -b, b, name="phi_ref")
         lo = np.tile([-PHI_O_MAX, 0.0], (n, 1))
         hi = np.tile([PHI_O_MAX, LAMBDA_DOT_MAX], (n, 1))
         return specs.BoundedArray((n, 2), np.float64, lo, hi, name="phi_o, lambda_dot")
@@ -136,7 +158,11 @@ class PathTask(control.Task):
     def before_step(self, action, physics: SnakePhysics) -> None:
         spec = self.action_spec(physics)
         a = np.asarray(action, dtype=float).reshape(spec.shape)
-        physics.set_control(np.clip(a, spec.minimum, spec.maximum))
+        a = np.clip(a, spec.minimum, spec.maximum)
+        if self.action == "joints":
+            physics.set_joint_control(a)
+        else:
+            physics.set_control(a)
 
     def errors(self, physics: SnakePhysics) -> dict[str, np.ndarray]:
         """cross_track, heading_error, speed_error (and sync_error) of the current state."""
