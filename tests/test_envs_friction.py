@@ -84,3 +84,17 @@ def test_friction_range_bounds_name_the_field():
     env = load("track", friction_range=0.6)        # c_n 3 (1 - 0.6) < c_t 1 (1 + 0.6)
     with pytest.raises(cfg.ConfigError, match=r"friction_range = 0.6: .*r < 0.5"):
         env.reset()
+
+
+def test_friction_range_on_mujoco_coulomb_sets_every_contact_pair():
+    sc = cfg.load(SINGLE).replace(**{"mujoco.friction": "coulomb"})
+    env = load("track", plant="mujoco", scenario=sc, random=0, friction_range=0.2)
+    model = env.physics.plant.model
+    seen = set()
+    for _ in range(3):
+        env.reset()
+        fr = env.task.friction
+        assert set(fr) == {"mu_t", "mu_n"} and 0.08 <= fr["mu_t"] <= 0.12
+        np.testing.assert_array_equal(model.pair_friction[:, :2], [[fr["mu_t"], fr["mu_n"]]] * 10)
+        seen.add(fr["mu_n"])
+    assert len(seen) == 3 and env.physics.plant.model is model

@@ -142,7 +142,7 @@ class PathTask(control.Task):
         if self.friction_range > 0:
             r = self.friction_range
             scale = self.random.uniform(1 - r, 1 + r, 2)
-            self.friction = {k: v * f for (k, v), f in zip(self._friction0.items(), scale)}
+            self.friction = {k: float(v * f) for (k, v), f in zip(self._friction0.items(), scale)}
             physics.set_friction(**self.friction)
 
     def action_spec(self, physics: SnakePhysics) -> specs.BoundedArray:
