@@ -15,6 +15,7 @@ from dm_control.utils import rewards
 from dm_env import specs
 
 from snake_mj.control.formation import FormationLaw
+from snake_mj.core.config import ConfigError
 from snake_mj.core.simplified_model import SimplifiedModel
 from snake_mj.envs.physics import SnakePhysics
 
@@ -29,6 +30,14 @@ The paper's controller asks for λ̇ up to 18-20 rad/s (track) and 22-27 rad/s (
 the first 10 s (simplified-MuJoCo); 40 rad/s leaves room for faster gaits, and uniformly
 random actions in these bounds run 20 s on MuJoCo without tripping mujoco.max_torque
 (tests/test_envs.py)."""
+
+
+ACTIONS = ("gait", "joints")
+"""The action specs: gait-level (φ_o, λ̇ per robot) or joint-level (φ_ref per joint)."""
+PHI_REF_MARGIN = 0.05
+"""Bound of the joint-level action |φ_ref| [m] beyond the gait amplitude: |φ_ref| <= α +
+PHI_REF_MARGIN (0.095 m for α = 0.045 m, 0.7 of a 0.14 m link), the largest |α sin(.) +
+φ_o| the gait-level spec allows, so both specs reach the same joint range."""
 
 
 class PathTask(control.Task):
@@ -46,6 +55,11 @@ class PathTask(control.Task):
     Both are the values reached at the end of the step: the env ramps to them linearly
     (:class:`~snake_mj.envs.physics.SnakePhysics` says why). Actions are clipped to these
     bounds; the joint law (12) runs below them.
+
+    With ``action="joints"`` the action is instead φ_ref (R, N-1) [m] in ±(α +
+    :data:`PHI_REF_MARGIN`), α = ``gait.amplitude``: the joint references reached at the end of
+    the step along a linear ramp (φ̇_ref the finite difference of successive actions, φ̈_ref
+    = 0; :class:`~snake_mj.envs.physics.SnakePhysics`), clipped, the joint law (12) below.
 
     Observation (OrderedDict of float64 arrays, R robots, N-1 joints):
 
@@ -70,16 +84,32 @@ class PathTask(control.Task):
     (gaussian sigmoids, value 0.1 at the margin), and for ``formation`` of
     ``tolerance(sync_error, bounds=(-0.05, 0.05), margin=1.0)``. 0 in a diverged step.
 
-    Episode start (from ``random``): every robot's heading turned by U(±heading_range)
-    [rad] (default 10°) and its y moved by U(±lateral_range) [m] (default 0.1 m) from the
-    scenario's pose. Termination: a diverged plant (discount 0); otherwise the time limit.
+    Episode start (from ``random``, drawn in this order): every robot's heading turned by
+    U(±heading_range) [rad] (default 10°) and its y moved by U(±lateral_range) [m] (default
+    0.1 m) from the scenario's pose; with ``friction_range`` = r > 0 (default 0: off) the
+    ground's tangential and normal friction coefficients each scaled by an independent
+    U(1 - r, 1 + r) from the scenario's (c_t, c_n on the simplified plant and MuJoCo viscous,
+    μ_t, μ_n on MuJoCo Coulomb; the same ground for every robot), set through the plant's
+    ``set_friction`` without recompiling; r must keep normal > tangential in every draw. The
+    drawn values are in :attr:`friction`. The observed cross-track error keeps the scenario's ε.
+    Termination: a diverged plant (discount 0); otherwise the time limit.
     """
 
     sync = False
 
     def __init__(self, *, random=None, heading_range: float = np.radians(10.0),
-                 lateral_range: float = 0.1):
+                 lateral_range: float = 0.1, friction_range: float = 0.0,
+                 action: str = "gait"):
         super().__init__()
+        if action not in ACTIONS:
+            raise ConfigError(f"action = {action!r}: allowed values are "
+                              f"{', '.join(map(repr, ACTIONS))}")
+        self.action = action
+        if not 0.0 <= friction_range < 1.0:
+            raise ConfigError(f"friction_range = {friction_range!r}: must be in [0, 1) "
+                              "(a relative range, 0.2: ±20 %)")
+        self.friction_range = float(friction_range)
+        self.friction: dict[str, float] | None = None
         if not isinstance(random, np.random.RandomState):
             random = np.random.RandomState(random)
         self.random = random
@@ -97,15 +127,30 @@ class PathTask(control.Task):
             self._v_d = float(sc.formation.v_d)
             self._law = FormationLaw(sc.formation.gamma_matrix(), [rb.offset_x for rb in robots],
                                      sc.formation.v_d, sc.formation.a)
+            self._friction0 = physics.nominal_friction()
+            (t, n), r = self._friction0.values(), self.friction_range
+            if not n * (1 - r) > t * (1 + r):
+                raise ConfigError(
+                    f"friction_range = {r!r}: the normal friction {n:g} x (1 - r) must exceed "
+                    f"the tangential {t:g} x (1 + r) (r < {(n - t) / (n + t):.3g} here)")
 
     def initialize_episode(self, physics: SnakePhysics) -> None:
         self._setup(physics)
         n = physics.n_robots
         physics.perturb_start(heading=self.random.uniform(-1, 1, n) * self.heading_range,
                               lateral=self.random.uniform(-1, 1, n) * self.lateral_range)
+        if self.friction_range > 0:
+            r = self.friction_range
+            scale = self.random.uniform(1 - r, 1 + r, 2)
+            self.friction = {k: float(v * f) for (k, v), f in zip(self._friction0.items(), scale)}
+            physics.set_friction(**self.friction)
 
     def action_spec(self, physics: SnakePhysics) -> specs.BoundedArray:
         n = physics.n_robots
+        if self.action == "joints":
+            k = physics.scenario.robot.n_links - 1
+            b = np.full((n, k), physics.scenario.gait.amplitude + PHI_REF_MARGIN)
+            return specs.BoundedArray((n, k), np.float64, -b, b, name="phi_ref")
         lo = np.tile([-PHI_O_MAX, 0.0], (n, 1))
         hi = np.tile([PHI_O_MAX, LAMBDA_DOT_MAX], (n, 1))
         return specs.BoundedArray((n, 2), np.float64, lo, hi, name="phi_o, lambda_dot")
@@ -113,7 +158,11 @@ class PathTask(control.Task):
     def before_step(self, action, physics: SnakePhysics) -> None:
         spec = self.action_spec(physics)
         a = np.asarray(action, dtype=float).reshape(spec.shape)
-        physics.set_control(np.clip(a, spec.minimum, spec.maximum))
+        a = np.clip(a, spec.minimum, spec.maximum)
+        if self.action == "joints":
+            physics.set_joint_control(a)
+        else:
+            physics.set_control(a)
 
     def errors(self, physics: SnakePhysics) -> dict[str, np.ndarray]:
         """cross_track, heading_error, speed_error (and sync_error) of the current state."""
