@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,7 @@ def _module():
     spec = importlib.util.spec_from_file_location(
         "learned_train", ROOT / "experiments" / "learned" / "train.py")
     mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod           # the 2-process pool pickles its functions by name
     spec.loader.exec_module(mod)
     return mod
 

@@ -2,7 +2,7 @@
 
     python experiments/learned/train.py [--out DIR] [--iterations N] [--seed S]
                                         [--train-task formation]
-                                        [--train-time 15] [--eval-time 40] [--episodes 3]
+                                        [--train-time 15] [--eval-time 60] [--episodes 3]
 
 1. **Policy**: per robot, with features f = (cross_track / 1 m, heading_error / 0.5 rad,
    speed_error / 0.1 m/s, sync_error / 1 m (0 on ``track``)) of that robot's observation,
@@ -201,20 +201,25 @@ def main(argv=None) -> str:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--train-task", choices=(*TASKS, "both"), default="formation")
     p.add_argument("--train-time", type=float, default=15.0, help="training episode [s]")
-    p.add_argument("--eval-time", type=float, default=40.0, help="evaluation episode [s]")
+    p.add_argument("--policy", type=Path, help="evaluate this policy.json, no training")
+    p.add_argument("--eval-time", type=float, default=60.0, help="evaluation episode [s]")
     p.add_argument("--episodes", type=int, default=3, help="evaluation episodes per cell")
     p.add_argument("--processes", type=int, default=min(2, os.cpu_count() or 1))
     a = p.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    theta, history = train(iterations=a.iterations, seed=a.seed, time_limit=a.train_time,
-                           task=a.train_task, processes=a.processes, log=print)
-    t_train = time.perf_counter() - t0
-    data = {**LinearPolicy(theta).to_json(), "seed": a.seed, "iterations": a.iterations,
-            "train_task": a.train_task,
-            "train_time_s": a.train_time, "wall_s": t_train, "history": history}
-    (a.out / "policy.json").write_text(json.dumps(data, indent=1))
-    policy = LinearPolicy.from_json(json.loads((a.out / "policy.json").read_text()))
+    if a.policy is None:
+        theta, history = train(iterations=a.iterations, seed=a.seed, time_limit=a.train_time,
+                               task=a.train_task, processes=a.processes, log=print)
+        t_train = time.perf_counter() - t0
+        data = {**LinearPolicy(theta).to_json(), "seed": a.seed, "iterations": a.iterations,
+                "train_task": a.train_task,
+                "train_time_s": a.train_time, "wall_s": t_train, "history": history}
+        (a.out / "policy.json").write_text(json.dumps(data, indent=1))
+    else:
+        t_train = 0.0
+    source = a.policy if a.policy is not None else a.out / "policy.json"
+    policy = LinearPolicy.from_json(json.loads(source.read_text()))
     t1 = time.perf_counter()
     rows = evaluate(np.concatenate([policy.W.ravel(), policy.b]), episodes=a.episodes,
                     time_limit=a.eval_time, processes=a.processes)
@@ -222,8 +227,8 @@ def main(argv=None) -> str:
     (a.out / "eval.json").write_text(json.dumps(rows, indent=1))
     md = table(rows)
     (a.out / "table.md").write_text(md + "\n")
-    print(f"training: {a.iterations} iterations, {t_train:.1f} s wall; "
-          f"evaluation: {t_eval:.1f} s wall; policy: {a.out / 'policy.json'}")
+    print(f"training: {0 if a.policy else a.iterations} iterations, {t_train:.1f} s wall; "
+          f"evaluation: {t_eval:.1f} s wall; policy: {source}")
     print(md)
     return md
 
