@@ -119,9 +119,10 @@ def _eval_job(args):
     policy = (PaperPolicy(env.physics.scenario, env.action_spec()) if name == "paper"
               else LinearPolicy(theta))
     ret, obs, diverged = rollout(policy, record=True, **kw)
-    dt = float(env.physics.scenario.simulation.dt)
+    sc = env.physics.scenario
     return {"policy": name, "plant": kw["plant"], "task": kw["task"], "seed": kw["seed"],
-            **metrics(obs, dt=dt, v_d=float(env.physics.scenario.formation.v_d)), "return": ret, "diverged": diverged}
+            **metrics(obs, dt=float(sc.simulation.dt), v_d=float(sc.formation.v_d)),
+            "return": ret, "diverged": diverged}
 
 
 def metrics(observations, *, dt: float, v_d: float) -> dict:
@@ -130,7 +131,7 @@ def metrics(observations, *, dt: float, v_d: float) -> dict:
     last = observations[-k:]
     ct = np.array([o["cross_track"] for o in last])
     vt = np.array([o["vt"] for o in last])
-    out = {"ct_last10": float(np.mean(np.abs(ct))),
+    out = {"ct_last10": float(np.mean(np.abs(ct))), "vt_last10": float(vt.mean()),
            "speed_rel": float(np.max(np.abs(vt.mean(axis=0) - v_d)) / v_d)}
     if "sync_error" in observations[-1]:
         out["sync_final"] = float(np.max(np.abs(observations[-1]["sync_error"])))
