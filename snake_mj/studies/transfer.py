@@ -133,23 +133,26 @@ def run_transfer(scenario: cfg.Scenario, *, out: str | Path, search: Iterable[st
         metrics = {key: compute_metrics(rec) for key, rec in records.items()}
         if calibrated is not None:
             result = _write_three(stage, records, metrics, scenario, calibrated, figure_format)
-            if traces:
-                write_text(stage / ERROR_LOG, "\n\n".join(traces))
-            done = all(m["completed"] for m in metrics.values())
-            paths = out_dir.commit(files + ([ERROR_LOG] if traces else []), completed=done)
-            return TransferResult(records, metrics, result, out_dir.path, paths)
-        result = compare.compare(metrics["simplified"], metrics["mujoco"])
-        settings = compare.mujoco_settings(records["mujoco"])
-        result["mujoco_settings"] = settings
-        write_json(result, stage / "transfer.json")
-        write_text(stage / "transfer.md", compare.markdown(result, settings))
-        write_text(stage / "scenario.toml", cfg.dumps_toml(scenario))
-        plot_overlays(records["simplified"], records["mujoco"], stage / "figures", fmt=figure_format)
+        else:
+            result = _write_two(stage, records, metrics, scenario, figure_format)
         if traces:
             write_text(stage / ERROR_LOG, "\n\n".join(traces))
         done = all(m["completed"] for m in metrics.values())
         paths = out_dir.commit(files + ([ERROR_LOG] if traces else []), completed=done)
     return TransferResult(records, metrics, result, out_dir.path, paths)
+
+
+def _write_two(stage: Path, records: dict[str, RunRecord], metrics: dict[str, dict[str, Any]],
+               scenario: cfg.Scenario, figure_format: str) -> dict[str, Any]:
+    """transfer.json, transfer.md, the scenario and the overlays of a two-plant transfer."""
+    result = compare.compare(metrics["simplified"], metrics["mujoco"])
+    settings = compare.mujoco_settings(records["mujoco"])
+    result["mujoco_settings"] = settings
+    write_json(result, stage / "transfer.json")
+    write_text(stage / "transfer.md", compare.markdown(result, settings))
+    write_text(stage / "scenario.toml", cfg.dumps_toml(scenario))
+    plot_overlays(records["simplified"], records["mujoco"], stage / "figures", fmt=figure_format)
+    return result
 
 
 def _write_three(stage: Path, records: dict[str, RunRecord], metrics: dict[str, dict[str, Any]],
