@@ -28,11 +28,14 @@ import numpy as np
 from scipy.linalg import expm
 
 from snake_mj.core.compiled import njit, warm
-from snake_mj.core.config import Scenario
+from snake_mj.core.config import ConfigError, Scenario
+from snake_mj.core.ground import patch_index
 from snake_mj.core.simplified_model import (SimplifiedModel, body_rates, coupling_row,
                                              derivatives, pack)
 from snake_mj.core.interface import JointCommand, ReducedState
+from snake_mj.plants import faults as checks
 from snake_mj.plants.base import PlantDiverged, merged_friction
+from snake_mj.plants.simplified_faults import SimplifiedFaults, advance_faults
 
 
 OK, DOMAIN, NON_FINITE, SHAPE = 0, 1, 2, 3
@@ -171,6 +174,8 @@ class SimplifiedPlant:
         self._convert = False
         self.time = 0.0
         self.x = self._initial()
+        self._faults = SimplifiedFaults(self.x.shape[0], self._k)
+        self._patch_coef = np.zeros((0, 6))
         z = np.zeros((self.x.shape[0], self._k))   # compile (or load) the kernel in use now
         warm(f"simplified plant ({scenario.simulation.integrator})",
              lambda: advance(self.x, z, z, z, z, _period_table(1.0, 1.0, 0.01), self._coef,
@@ -189,6 +194,7 @@ class SimplifiedPlant:
     def reset(self) -> ReducedState:
         self.time = 0.0
         self.x = self._initial()
+        self._faults.clear()
         return self.state()
 
     @property
@@ -229,7 +235,9 @@ class SimplifiedPlant:
         return advance(self.x, *refs, table, self._coef, self._a_dbar, dt)
 
     def step(self, command: JointCommand, dt: float) -> None:
-        if self._rk4:
+        if self._faults.active:
+            status, x = self._step_faults(command, dt)
+        elif self._rk4:
             status, x = self._advance(command, dt)
         else:   # the command's own law, literally (any JointCommand subclass)
             k = self._k
@@ -243,6 +251,90 @@ class SimplifiedPlant:
         if status == NON_FINITE:
             raise PlantDiverged(self.time, "simplified state", "non-finite value after the step")
         self.x = x
+
+    # -- faults (the contract of issue 14: docs/plant_faults.md) ------------------------------
+
+    def set_actuator_faults(self, *, gain, limit, limp) -> None:
+        """``gain`` (R, N-1) [-] multiplies each joint's ū (φ̈ = g ū) from the next period on.
+        The model has no torques: a finite ``limit`` or a True ``limp`` is a ConfigError."""
+        gain, limit, limp = checks.actuator_faults(gain, limit, limp, self._faults.shape)
+        for name, bad in (("limit", np.isfinite(limit)), ("limp", limp)):
+            if bad.any():
+                raise ConfigError(f"set_actuator_faults({name}): a joint torque {name} has no "
+                                  "meaning on the simplified plant (its joints have no torques); "
+                                  "it takes gain only")
+        self._faults.gain[:] = gain
+        self._faults.update()
+
+    def lock_joints(self, locked) -> None:
+        """Hold the True joints (R, N-1) at their φ now (φ̇ set to 0, φ̈ = 0), release the
+        False ones (their law acts again from the held state); locked joints keep their angle."""
+        f, k = self._faults, self._k
+        locked = checks.joint_array("lock_joints(locked)", locked, f.shape, dtype=bool)
+        new = locked & ~f.locked
+        f.lock_phi[new] = self.x[:, :k][new]
+        v = self.x[:, k:2 * k]
+        v[new] = 0.0
+        f.locked[:] = locked
+        f.update()
+
+    def set_ground_patches(self, patches) -> None:
+        """Ground patches (core.ground.GroundPatch, friction {"c_t", "c_n"} [kg/s]): a robot
+        whose centre of mass p is in one at a period's start is advanced with the model's
+        coefficients for that c_t, c_n (the last listed wins); empty: uniform ground."""
+        f = self._faults
+        f.patches = checks.ground_patches(patches, ("c_t", "c_n"), "simplified")
+        self._patch_coef = np.array([dataclasses.replace(self.model, c_t=float(p.friction["c_t"]),
+                                                         c_n=float(p.friction["c_n"])).coefficients
+                                     for p in f.patches]).reshape(-1, 6)
+        self._update_patches()
+        f.update()
+
+    def ground_patch_of(self) -> np.ndarray:
+        """(R, 1) index of the patch under each robot's centre of mass this period (-1: none)."""
+        return self._faults.patch_of.copy()
+
+    def set_push(self, force, link=None) -> None:
+        """Hold the force (R, 2) [N] (world x-y) on each robot's centre of mass from the next
+        period on (zeros: none); ``link`` is ignored (the model has no links)."""
+        force, _ = checks.push(force, np.zeros(self._faults.shape[0], dtype=np.int64),
+                               self._faults.shape[0], 1)
+        self._faults.push[:] = force
+        self._faults.update()
+
+    def _update_patches(self) -> None:
+        f, b = self._faults, 2 * self._k
+        f.patch_of[:, 0] = (patch_index(f.patches, self.x[:, b + 2], self.x[:, b + 3])
+                            if f.patches else -1)
+
+    def _step_faults(self, command: JointCommand, dt: float):
+        """(status, new x) of one period with the faults set."""
+        f, k = self._faults, self._k
+        self._update_patches()
+        coef = np.tile(self._coef, (self.x.shape[0], 1))
+        on = f.patch_of[:, 0] >= 0
+        coef[on] = self._patch_coef[f.patch_of[on, 0]]
+        inm = 1.0 / (self.model.n * self.model.m)
+        if not self._rk4:
+            u = np.asarray(command.accel(0.0, self.x[:, :k], self.x[:, k:2 * k]), dtype=float)
+            u = np.broadcast_to(u, f.shape) * f.gain
+            u = np.where(f.locked, 0.0, u)
+            rate = np.concatenate([derivatives(self.x[r:r + 1], np.ascontiguousarray(u[r:r + 1]),
+                                               coef[r], self._a_dbar) for r in range(f.shape[0])])
+            th = self.x[:, 2 * k]
+            rate[:, 2 * k + 4] += inm * (f.push[:, 0] * np.cos(th) + f.push[:, 1] * np.sin(th))
+            rate[:, 2 * k + 5] += inm * (f.push[:, 1] * np.cos(th) - f.push[:, 0] * np.sin(th))
+            x = self.x + dt * rate
+            x[:, :k][f.locked], x[:, k:2 * k][f.locked] = f.lock_phi[f.locked], 0.0
+            return (OK if np.isfinite(x).all() else NON_FINITE), x
+        kp_, kd_ = float(command.k_p), float(command.k_d)
+        table = _period_table(kp_, kd_, dt, self._substeps)
+        refs = tuple(np.ascontiguousarray(np.broadcast_to(np.asarray(r, dtype=float), f.shape))
+                     for r in (command.phi_ref, command.phi_dot_ref, command.phi_ddot_ref,
+                               command.phi_dddot_ref))
+        gtab = f.gain_tables(_period_table, kp_, kd_, dt, self._substeps)
+        return advance_faults(self.x, *refs, table, kp_, kd_, f.mode, f.gain, gtab, f.lock_phi,
+                              coef, self._a_dbar, f.push, inm, dt)
 
     def close(self) -> None:
         pass

@@ -19,10 +19,13 @@ SLIDE, HINGE = 0, 1
 
 
 @njit
-def viscous_qfrc(c_t, c_n, lay, dof_body, dof_kind, sensordata, xipos, xanchor, xaxis, force,
-                 qfrc):
+def viscous_qfrc(ct_link, cn_link, lay, dof_body, dof_kind, sensordata, xipos, xanchor, xaxis,
+                 force, qfrc):
     """The viscous law on every link (``force`` (R N, 3) [N], world frame) and its generalised
     forces ``qfrc`` (nv,) = Σ_i J_iᵀ f_i, J_i the Jacobian of link i's centre of mass.
+
+    ``ct_link``, ``cn_link`` (R N,): each link's c_t, c_n [kg/s] (robot-major, tail first; all
+    the nominal ones on a uniform ground, a ground patch's under a link on it).
 
     ``lay``: :meth:`.mjcf.Layout.packed`. Each robot is a serial chain of bodies (dofs
     ``r nv_r ...``):
@@ -34,13 +37,14 @@ def viscous_qfrc(c_t, c_n, lay, dof_body, dof_kind, sensordata, xipos, xanchor, 
     """
     n_robots, n_links, body0 = lay[L_R], lay[L_N], lay[L_BODY0]
     nv_r, vel_adr, axis_adr = lay[L_NV], lay[L_VEL], lay[L_AXIS]
-    dc = c_n - c_t
     for r in range(n_robots):
         fx = fy = fz = 0.0
         tx = ty = tz = 0.0
         j = nv_r - 1
         for i in range(n_links - 1, -1, -1):
             link = r * n_links + i
+            c_n = cn_link[link]
+            dc = c_n - ct_link[link]
             v = vel_adr + 3 * link
             a = axis_adr + 3 * link
             tv = (sensordata[a] * sensordata[v] + sensordata[a + 1] * sensordata[v + 1]
@@ -83,6 +87,9 @@ class ViscousFriction:
             raise ValueError("viscous friction needs the planar-root scene (no gravity, no contacts)")
         self.c_t, self.c_n = float(c_t), float(c_n)
         R, N, nv_r = layout.n_robots, layout.n_links, layout.nv_r
+        self.ct_link = np.full(R * N, self.c_t)
+        """(R N,) c_t of each link this period [kg/s] (the plant fills it: ground patches)."""
+        self.cn_link = np.full(R * N, self.c_n)
         kinds = {int(mujoco.mjtJoint.mjJNT_SLIDE): SLIDE, int(mujoco.mjtJoint.mjJNT_HINGE): HINGE}
         if (model.njnt != model.nv or (model.jnt_dofadr != np.arange(model.nv)).any()
                 or any(int(t) not in kinds for t in model.jnt_type)):
@@ -101,7 +108,7 @@ class ViscousFriction:
         """The arguments of :func:`viscous_qfrc` for this scene, up to (not including)
         ``force`` and ``qfrc``."""
         d = self.data
-        return (self.c_t, self.c_n, self.layout.packed(), self.dof_body, self.dof_kind,
+        return (self.ct_link, self.cn_link, self.layout.packed(), self.dof_body, self.dof_kind,
                 d.sensordata, d.xipos, d.xanchor, d.xaxis)
 
     def apply(self) -> None:

@@ -22,7 +22,8 @@ OK, TORQUE, WARNING, CHECK = 0, 1, 2, 3
 # actuation modes
 COMPUTED_TORQUE, SERVO_JOINT_LAW, SERVO_REFERENCE = 0, 1, 2
 # positions in `flags` (int64) and `consts` (float64)
-F_MODE, F_VISCOUS, F_LITERAL, F_TRACE, F_BADQACC, F_BADCTRL = range(6)
+F_MODE, F_VISCOUS, F_LITERAL, F_TRACE, F_BADQACC, F_BADCTRL, F_FAULTS = range(7)
+N_FLAGS = 7
 C_LIMIT, C_CT, C_CN, C_S_LAW, C_S_PHI = range(5)
 # rows of the address table (capi.table) run_period takes
 (T_FN, T_M, T_D, T_FLAGS, T_CONSTS, T_LAY,
@@ -30,8 +31,12 @@ C_LIMIT, C_CT, C_CN, C_S_LAW, C_S_PHI = range(5)
  T_ACT, T_XIPOS, T_XANCHOR, T_XAXIS, T_CVEL, T_WNUM,
  T_EXT, T_DOF_BODY, T_DOF_KIND, T_FORCE, T_FQ, T_IDX, T_B, T_X, T_MX, T_LU, T_FF, T_SPQ, T_SPQD,
  T_COEF, T_TAU, T_CPREV, T_TORQUE, T_COUNT0, T_WARN_IDS, T_WARN0, T_WEIGHTS, T_EST_STATE,
- T_ANGLES) = range(45)
-N_SLOTS = 45
+ T_ANGLES,
+ T_GAIN, T_TLIM, T_LIMP, T_CT_LINK, T_CN_LINK) = range(50)
+N_SLOTS = 50
+# (T_GAIN, T_TLIM, T_LIMP: the actuator faults, (R (N-1),) gain [-], limit [N m], limp 0 / 1;
+#  read only while flags[F_FAULTS]. T_CT_LINK, T_CN_LINK: (R N,) the viscous coefficients of
+#  each link this period [kg/s], the nominal ones unless a ground patch is under the link.)
 
 
 @njit
@@ -51,6 +56,19 @@ def _torque_ok(tau, limit):
         if not abs(tau[i]) <= limit:          # NaN fails too
             return False
     return True
+
+
+@njit
+def actuator_faults(tau, gain, tlim, limp):
+    """The actuator faults on the commanded hinge torques ``tau`` (in place): τ ← 0 where
+    ``limp`` (a limp or locked joint), else clip(gain τ, ±limit)."""
+    for i in range(tau.shape[0]):
+        if limp[i] != 0.0:
+            tau[i] = 0.0
+        else:
+            t = gain[i] * tau[i]
+            lim = tlim[i]
+            tau[i] = lim if t > lim else (-lim if t < -lim else t)
 
 
 @njit
@@ -92,6 +110,9 @@ def run_period(tab, k0, k1, n, h, t_end, k_p, k_d, c0, c1, c2, c3, est_out, trac
     torque_out, count0 = f1(tab[T_TORQUE]), i1(tab[T_COUNT0])
     warn_ids, warn0 = i1(tab[T_WARN_IDS]), i1(tab[T_WARN0])
     weights, est_state, angles = f2(tab[T_WEIGHTS]), f1(tab[T_EST_STATE]), f2(tab[T_ANGLES])
+    gain, tlim, limp = f1(tab[T_GAIN]), f1(tab[T_TLIM]), f1(tab[T_LIMP])
+    ct_link, cn_link = f1(tab[T_CT_LINK]), f1(tab[T_CN_LINK])
+    faults = flags[F_FAULTS] != 0
     s_phi = consts[C_S_PHI]
     R, K = lay[L_R], lay[L_N] - 1
     nq_r, nv_r, rq, rv = lay[L_NQ], lay[L_NV], lay[L_ROOT_NQ], lay[L_ROOT_NV]
@@ -111,7 +132,7 @@ def run_period(tab, k0, k1, n, h, t_end, k_p, k_d, c0, c1, c2, c3, est_out, trac
         if k:
             stage1(fn, m, d)                  # (the first one ran at the end of the last period)
         if viscous:
-            viscous_qfrc(consts[C_CT], consts[C_CN], lay, dof_body, dof_kind, sensordata, xipos,
+            viscous_qfrc(ct_link, cn_link, lay, dof_body, dof_kind, sensordata, xipos,
                          xanchor, xaxis, force, fq)
         for i in range(nv):
             applied[i] = fq[i] if viscous else 0.0
@@ -130,6 +151,8 @@ def run_period(tab, k0, k1, n, h, t_end, k_p, k_d, c0, c1, c2, c3, est_out, trac
             pfl_torque(fn, m, d, M, idx, b, x, mx, lu, tau)
             if not _torque_ok(tau, limit):
                 return TORQUE, k
+            if faults:                        # after the guard: it checks the commanded torque
+                actuator_faults(tau, gain, tlim, limp)
             for r in range(R):
                 for j in range(K):
                     applied[r * nv_r + rv + j] += tau[r * K + j]

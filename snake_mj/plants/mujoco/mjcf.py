@@ -140,6 +140,23 @@ def add_servos(spec: mujoco.MjSpec, n_joints: int, *, kp: float, kv: float, limi
         act.forcerange = [-float(limit), float(limit)]
 
 
+LOCK_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
+"""solimp of the joint locks: impedance 0.99 .. 0.999 (MuJoCo's default 0.9 .. 0.95)."""
+
+
+def add_locks(spec: mujoco.MjSpec, n_joints: int, *, timestep: float, prefix: str = "") -> None:
+    """Add one inactive joint equality ``{prefix}lock{i}`` per hinge ``{prefix}joint{i}``: while
+    active (``data.eq_active``) it holds the hinge at q = ``eq_data[0]`` (relative to qpos0, 0
+    here), as stiff as MuJoCo's soft constraints allow at this step (solref time constant
+    2 ``timestep``, the smallest MuJoCo keeps, critically damped; :data:`LOCK_SOLIMP`). The
+    plant's joint-lock fault (docs/plant_faults.md); default scenes have none."""
+    for i in range(1, n_joints + 1):
+        spec.add_equality(name=f"{prefix}lock{i}", type=mujoco.mjtEq.mjEQ_JOINT,
+                          objtype=mujoco.mjtObj.mjOBJ_JOINT, name1=f"{prefix}joint{i}",
+                          active=False, solref=[2.0 * timestep, 1.0], solimp=list(LOCK_SOLIMP),
+                          data=[0.0] * 11)
+
+
 def _new_spec(model_name: str, timestep: float) -> mujoco.MjSpec:
     spec = mujoco.MjSpec()
     spec.modelname = model_name
@@ -160,10 +177,10 @@ def robot_spec(geom: SnakeGeometry, root: str = "free", timestep: float = 0.001)
 
 
 def scene_spec(scenario: Scenario, friction: str | None = None,
-               actuation: str | None = None) -> mujoco.MjSpec:
+               actuation: str | None = None, *, lockable: bool = False) -> mujoco.MjSpec:
     """The scene of ``scenario``: one snake per robot, floor, path markers, cameras, and for
     ``actuation = "servo"`` the joint servos (``friction`` / ``actuation`` default to the
-    scenario's own)."""
+    scenario's own); ``lockable``: one inactive joint lock per hinge (:func:`add_locks`)."""
     mj = scenario.mujoco
     friction = mj.friction if friction is None else friction
     actuation = mj.actuation if actuation is None else actuation
@@ -221,6 +238,9 @@ def scene_spec(scenario: Scenario, friction: str | None = None,
         if actuation == "servo":
             add_servos(spec, geom.n_links - 1, kp=mj.servo_kp, kv=mj.servo_kd,
                        limit=mj.torque_limit, prefix=f"r{rb.id}_")
+    if lockable:
+        for rb in robots:
+            add_locks(spec, geom.n_links - 1, timestep=mj.timestep, prefix=f"r{rb.id}_")
 
     # per-link sensors the plant reads every physics step (contiguous blocks, robot-major):
     # centre-of-mass linear velocity and link axis (tail -> head), both in the world frame

@@ -21,6 +21,7 @@ from snake_mj.plants.base import PlantDiverged, merged_friction
 from snake_mj.plants.mujoco import capi, kernel
 from snake_mj.plants.mujoco.actuation import ComputedTorque, JointLaw, JointLawSetPoint, Servo
 from snake_mj.plants.mujoco.estimator import Estimator
+from snake_mj.plants.mujoco.faults import MujocoFaults
 from snake_mj.plants.mujoco.friction import ViscousFriction
 from snake_mj.plants.mujoco.mjcf import Layout, SnakeGeometry, scene_spec, tail_pose
 
@@ -47,13 +48,14 @@ class MujocoPlant:
 
     name = "mujoco"
 
-    def __init__(self, scenario: Scenario):
+    def __init__(self, scenario: Scenario, *, lockable: bool | None = None):
         self.scenario = scenario
         mj = scenario.mujoco
         self.friction_model, self.actuation = mj.friction, mj.actuation
         self.joint_map = JointMap.from_scenario(scenario)
         self.geometry = SnakeGeometry.from_scenario(scenario)
-        self.spec = scene_spec(scenario)
+        self.lockable = has_lock_faults(scenario) if lockable is None else bool(lockable)
+        self.spec = scene_spec(scenario, lockable=self.lockable)
         try:
             self.model = self.spec.compile()
         except ValueError as exc:  # values each valid alone that MuJoCo cannot build
@@ -92,7 +94,7 @@ class MujocoPlant:
         """The address table of :func:`.kernel.run_period`: mjData's arrays and the buffers."""
         lay, m, d, K_ = self.layout, self.model, self.data, kernel
         R, K, nv = lay.n_robots, lay.n_joints, m.nv
-        self._flags = np.zeros(6, dtype=np.int64)
+        self._flags = np.zeros(K_.N_FLAGS, dtype=np.int64)
         self._flags[[K_.F_MODE, K_.F_VISCOUS, K_.F_BADQACC, K_.F_BADCTRL]] = (
             mode, self.friction is not None, _BADQACC, _BADCTRL)
         self._consts = consts = np.zeros(5)
@@ -131,6 +133,11 @@ class MujocoPlant:
             K_.T_TORQUE: self.torque.reshape(-1), K_.T_COUNT0: np.zeros(2, dtype=np.int64),
             K_.T_WARN_IDS: self._warn_ids, K_.T_WARN0: self._warn0, K_.T_WEIGHTS: est.weights,
             K_.T_EST_STATE: est.state, K_.T_ANGLES: est.angles})
+        self._faults = faults = MujocoFaults(self)
+        ct_link = fr.ct_link if fr is not None else np.zeros(R * lay.n_links)
+        cn_link = fr.cn_link if fr is not None else np.zeros(R * lay.n_links)
+        slots.update({K_.T_GAIN: faults.gain, K_.T_TLIM: faults.limit, K_.T_LIMP: faults.limp,
+                      K_.T_CT_LINK: ct_link, K_.T_CN_LINK: cn_link})
         assert sorted(slots) == list(range(K_.N_SLOTS))
         self._arrays = [slots[i] for i in range(K_.N_SLOTS)]   # kept alive with the table
         self._table = capi.table(self._arrays)
@@ -154,6 +161,7 @@ class MujocoPlant:
         its heading, joints at rest."""
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
+        self._faults.clear()
         for r, rb in enumerate(self.scenario.formation.robots):
             th = self.theta0[r]
             self.set_robot(r, tail_xy=tail_pose(self.geometry, rb.x0, rb.y0, th), yaw=th,
@@ -175,8 +183,8 @@ class MujocoPlant:
         (coulomb: the contact pairs' two tangential coefficients)."""
         if self.friction is not None:
             return {"c_t": float(self._consts[kernel.C_CT]), "c_n": float(self._consts[kernel.C_CN])}
-        f = self.model.pair_friction
-        return {"mu_t": float(f[0, 0]), "mu_n": float(f[0, 1])}
+        f = self._faults.mu_nominal
+        return {"mu_t": float(f[0]), "mu_n": float(f[1])}
 
     def set_friction(self, *, c_t: float | None = None, c_n: float | None = None,
                      mu_t: float | None = None, mu_n: float | None = None) -> None:
@@ -191,6 +199,36 @@ class MujocoPlant:
             self.friction.c_t, self.friction.c_n = new["c_t"], new["c_n"]
         else:
             self.model.pair_friction[:, 0], self.model.pair_friction[:, 1] = new["mu_t"], new["mu_n"]
+        self._faults.nominal_changed(new)
+
+    # -- faults (the contract of issue 14: docs/plant_faults.md; held in .faults) -------------
+
+    def set_actuator_faults(self, *, gain, limit, limp) -> None:
+        """From the next period on: per joint (R, N-1) ``gain`` [-] on the actuator torque,
+        saturation ±``limit`` [N m] (np.inf: none), ``limp`` (no actuator torque). Computed
+        torque: τ ← clip(gain τ_PFL, ±limit) after the mujoco.max_torque guard on τ_PFL; servo:
+        kp, kv scaled by gain, force range min(torque_limit, limit)."""
+        self._faults.set_actuator_faults(gain, limit, limp)
+
+    def lock_joints(self, locked) -> None:
+        """Hold the True joints (R, N-1) at their angles now (a joint equality of the lockable
+        scene, actuator off), release the False ones; locked joints keep their lock angle."""
+        self._faults.lock_joints(locked)
+
+    def set_ground_patches(self, patches) -> None:
+        """Ground patches (core.ground.GroundPatch, friction {"c_t", "c_n"} viscous or
+        {"mu_t", "mu_n"} coulomb): each link whose centre of mass is in one at a period's start
+        gets its coefficients for the period (the last listed wins); empty: uniform ground."""
+        self._faults.set_ground_patches(patches)
+
+    def ground_patch_of(self) -> np.ndarray:
+        """(R, N) index of the patch under each link this period, -1: the nominal ground."""
+        return self._faults.patch_of.copy()
+
+    def set_push(self, force, link) -> None:
+        """Hold a force (R, 2) [N] (world x-y) on the centre of mass of link ``link[r]``
+        (0-based) of each robot (data.xfrc_applied) from now on; zeros: none."""
+        self._faults.set_push(force, link)
 
     def set_robot(self, r: int, *, tail_xy, yaw: float, q, v_tail=(0.0, 0.0), yaw_rate: float = 0.0,
                   qd=None) -> None:
@@ -251,6 +289,8 @@ class MujocoPlant:
             if n < 1 or abs(n * self.h - dt) > 1e-9 * max(1.0, dt):
                 raise ValueError(f"dt = {dt!r}: must be a positive multiple of mujoco.timestep = {self.h!r}")
             self._dt, self._n = dt, n
+        if self._faults.patches:
+            self._faults.before_period()           # the patch under each link, at the start
         law, h, t0 = self.law, self.h, self.time
         law.set(command, coefficients=False)       # the kernel computes them
         literal = law.literal
@@ -343,6 +383,18 @@ class MujocoPlant:
 
     def close(self) -> None:
         pass
+
+
+def has_lock_faults(scenario: Scenario) -> bool:
+    """Whether ``scenario`` has a joint-lock fault (``scenario.faults`` entries of kind
+    ``"lock"``; scenarios without faults have none), so its scene needs the joint locks."""
+    faults = getattr(scenario, "faults", None) or ()
+    items = faults.values() if isinstance(faults, dict) else faults
+    try:
+        return any(getattr(f, "kind", None) == "lock" or
+                   (isinstance(f, dict) and f.get("kind") == "lock") for f in items)
+    except TypeError:                             # not a collection of entries
+        return False
 
 
 def _stage1(m: mujoco.MjModel, d: mujoco.MjData) -> None:
