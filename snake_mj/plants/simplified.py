@@ -176,6 +176,7 @@ class SimplifiedPlant:
         self.x = self._initial()
         self._faults = SimplifiedFaults(self.x.shape[0], self._k)
         self._patch_coef = np.zeros((0, 6))
+        self._coef_rows = np.zeros((self.x.shape[0], 6))     # each robot's coefficients
         z = np.zeros((self.x.shape[0], self._k))   # compile (or load) the kernel in use now
         warm(f"simplified plant ({scenario.simulation.integrator})",
              lambda: advance(self.x, z, z, z, z, _period_table(1.0, 1.0, 0.01), self._coef,
@@ -311,9 +312,11 @@ class SimplifiedPlant:
         """(status, new x) of one period with the faults set."""
         f, k = self._faults, self._k
         self._update_patches()
-        coef = np.tile(self._coef, (self.x.shape[0], 1))
-        on = f.patch_of[:, 0] >= 0
-        coef[on] = self._patch_coef[f.patch_of[on, 0]]
+        coef = self._coef_rows
+        coef[:] = self._coef
+        if f.patches:
+            on = f.patch_of[:, 0] >= 0
+            coef[on] = self._patch_coef[f.patch_of[on, 0]]
         inm = 1.0 / (self.model.n * self.model.m)
         if not self._rk4:
             u = np.asarray(command.accel(0.0, self.x[:, :k], self.x[:, k:2 * k]), dtype=float)
@@ -329,9 +332,11 @@ class SimplifiedPlant:
             return (OK if np.isfinite(x).all() else NON_FINITE), x
         kp_, kd_ = float(command.k_p), float(command.k_d)
         table = _period_table(kp_, kd_, dt, self._substeps)
-        refs = tuple(np.ascontiguousarray(np.broadcast_to(np.asarray(r, dtype=float), f.shape))
-                     for r in (command.phi_ref, command.phi_dot_ref, command.phi_ddot_ref,
-                               command.phi_dddot_ref))
+        refs = (command.phi_ref, command.phi_dot_ref, command.phi_ddot_ref, command.phi_dddot_ref)
+        if not all(type(r) is np.ndarray and r.dtype == np.float64 and r.shape == f.shape
+                   and r.flags.c_contiguous for r in refs):
+            refs = tuple(np.ascontiguousarray(np.broadcast_to(np.asarray(r, dtype=float), f.shape))
+                         for r in refs)
         gtab = f.gain_tables(_period_table, kp_, kd_, dt, self._substeps)
         return advance_faults(self.x, *refs, table, kp_, kd_, f.mode, f.gain, gtab, f.lock_phi,
                               coef, self._a_dbar, f.push, inm, dt)

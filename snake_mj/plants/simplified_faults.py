@@ -166,6 +166,7 @@ class SimplifiedFaults:
         self.patch_of = np.full((R, 1), -1, dtype=np.int64)
         self.push = np.zeros((R, 2))
         self.active = False
+        self._gtab_key, self._gtab = None, None
 
     def update(self) -> None:
         """:attr:`mode` and :attr:`active` from the faults set."""
@@ -176,13 +177,16 @@ class SimplifiedFaults:
     def gain_tables(self, table_of, k_p: float, k_d: float, dt: float, substeps: int) -> np.ndarray:
         """(R, K, 2 substeps, 4) exp(A_g τ) entries of the GAIN joints (``table_of`` is
         simplified._period_table, cached per gain); zeros elsewhere."""
-        n_stage = 2 * substeps
-        out = np.zeros(self.shape + (n_stage, 4))
+        key = (k_p, k_d, dt, substeps, self.mode.tobytes(), self.gain.tobytes())
+        if key == self._gtab_key:
+            return self._gtab
+        out = np.zeros(self.shape + (2 * substeps, 4))
         gain_joints = self.mode == GAIN
         if gain_joints.any() and not k_p > 0:
             raise ValueError(f"a joint gain fault needs the command's k_p > 0, got {k_p!r}")
         for g in np.unique(self.gain[gain_joints]):
             out[gain_joints & (self.gain == g)] = table_of(g * k_p, g * k_d, dt, substeps)[:, 3:]
+        self._gtab_key, self._gtab = key, out
         return out
 
     def clear(self) -> None:

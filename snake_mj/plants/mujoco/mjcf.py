@@ -154,7 +154,7 @@ def add_locks(spec: mujoco.MjSpec, n_joints: int, *, timestep: float, prefix: st
         spec.add_equality(name=f"{prefix}lock{i}", type=mujoco.mjtEq.mjEQ_JOINT,
                           objtype=mujoco.mjtObj.mjOBJ_JOINT, name1=f"{prefix}joint{i}",
                           active=False, solref=[2.0 * timestep, 1.0], solimp=list(LOCK_SOLIMP),
-                          data=[0.0] * 11)
+                          data=[0.0] * 12)
 
 
 def _new_spec(model_name: str, timestep: float) -> mujoco.MjSpec:
