@@ -292,3 +292,59 @@ def test_push_changes_momentum_by_f_dt(plant):
     p.reset()
     p.step(hold, DT)
     assert np.abs(_momentum(p.state(), nm)).max() < 1e-9     # reset removed the push
+
+
+# -- reset, the Euler integrator, lock detection -------------------------------------------
+
+
+def test_mujoco_reset_clears_every_fault():
+    sc = scenario(1)
+    ctl = OpenLoopGait(sc, omega=8.0)
+    ref = MujocoPlant(sc, lockable=True)
+    ref.reset()
+    a = trajectory(run(ref, ctl, 80))
+    p = MujocoPlant(sc, lockable=True)
+    p.reset()
+    R, K = p.torque.shape
+    run(p, ctl, 30)
+    gain = np.full((R, K), 0.7)
+    p.set_actuator_faults(gain=gain, limit=np.full((R, K), 0.5), limp=np.eye(R, K, dtype=bool))
+    p.lock_joints(np.eye(R, K, k=3, dtype=bool))
+    x = p.state().px[0]
+    p.set_ground_patches([GroundPatch(x - 9, x + 9, -9, 9, {"c_t": 1.0, "c_n": 20.0})])
+    p.set_push(np.array([[1.0, 2.0]]), np.array([5]))
+    run(p, ctl, 30, t0=0.3)
+    p.reset()
+    assert (p.ground_patch_of() == -1).all() and not p.data.eq_active.any()
+    assert np.array_equal(a, trajectory(run(p, ctl, 80)))
+
+
+def test_simplified_euler_integrator_faults():
+    sc = scenario(1, **{"simulation.integrator": "euler"})
+    ctl = OpenLoopGait(sc, omega=8.0)
+    a, b = SimplifiedPlant(sc), SimplifiedPlant(sc)
+    for p in (a, b):
+        p.reset()
+        run(p, ctl, 50)
+    K = b._k
+    locked = np.zeros((1, K), dtype=bool)
+    locked[0, 1] = True
+    phi0 = b.state().phi[0, 1]
+    b.lock_joints(locked)
+    b.set_push(np.array([[0.0, 5.0]]), np.array([0]))
+    sa, sb = run(a, ctl, 100, t0=0.5), run(b, ctl, 100, t0=0.5)
+    assert all(s.phi[0, 1] == phi0 and s.v_phi[0, 1] == 0.0 for s in sb)
+    dy = sb[-1].py[0] - sa[-1].py[0]
+    assert dy > 0.1 * 0.5 * 5.0 / (sc.robot.n_links * sc.robot.link_mass)   # pushed towards +y
+
+
+def test_lockable_from_the_scenario_faults():
+    from types import SimpleNamespace
+
+    from snake_mj.plants.mujoco.plant import has_lock_faults
+    sc = scenario(1)
+    assert not has_lock_faults(sc)
+    assert has_lock_faults(SimpleNamespace(faults=(SimpleNamespace(kind="gain"),
+                                                   SimpleNamespace(kind="lock"))))
+    assert has_lock_faults(SimpleNamespace(faults=[{"kind": "lock"}]))
+    assert not has_lock_faults(SimpleNamespace(faults=[{"kind": "limp"}]))
