@@ -348,3 +348,22 @@ def test_lockable_from_the_scenario_faults():
                                                    SimpleNamespace(kind="lock"))))
     assert has_lock_faults(SimpleNamespace(faults=[{"kind": "lock"}]))
     assert not has_lock_faults(SimpleNamespace(faults=[{"kind": "limp"}]))
+
+
+def test_mujoco_push_accelerates_the_centre_of_mass_by_f_over_nm():
+    """At the first instant (robot at rest), Σ m_i a_i over the links = F (xfrc_applied at the
+    link's centre of mass, nothing else acting)."""
+    import mujoco
+    sc = scenario(1, **{"formation.robots": [{"id": 1, "y_path": 0.0, "vt0": 0.0}]})
+    p = MujocoPlant(sc)
+    p.reset()
+    f = np.array([[3.0, -2.0]])
+    p.set_push(f, np.array([3]))
+    m, d, lay = p.model, p.data, p.layout
+    d.qfrc_applied[:] = 0.0
+    mujoco.mj_forward(m, d)
+    jp, jr, total = np.zeros((3, m.nv)), np.zeros((3, m.nv)), np.zeros(3)
+    for b in range(lay.body0, lay.body0 + lay.n_links):
+        mujoco.mj_jacBodyCom(m, d, jp, jr, b)
+        total += m.body_mass[b] * jp @ d.qacc
+    assert total == pytest.approx([3.0, -2.0, 0.0], abs=1e-12)
