@@ -284,7 +284,12 @@ def test_push_changes_momentum_by_f_dt(plant):
     p.set_push(f, np.array([3]))
     p.step(hold, DT)
     p1 = _momentum(p.state(), nm)
-    assert p1 - p0 == pytest.approx(f[0] * DT, rel=1e-3, abs=1e-9)
+    dp, fdt = p1 - p0, f[0] * DT
+    # the semi-implicit Euler's first-order error while the pushed body turns: measured
+    # 7e-4 |F| dt on MuJoCo at h = 1 ms (along the body, x), 1e-11 on the simplified plant
+    assert np.linalg.norm(dp - fdt) < (2e-3 if plant == "mujoco" else 1e-9) * np.linalg.norm(fdt)
+    if plant == "mujoco":
+        assert dp[1] == pytest.approx(fdt[1], rel=1e-6)     # across the body: exact
     p.set_push(np.zeros((1, 2)), np.array([3]))
     p.step(hold, DT)
     assert _momentum(p.state(), nm) == pytest.approx(p1, rel=1e-3, abs=1e-9)
@@ -350,13 +355,22 @@ def test_lockable_from_the_scenario_faults():
     assert not has_lock_faults(SimpleNamespace(faults=[{"kind": "limp"}]))
 
 
-def test_mujoco_push_accelerates_the_centre_of_mass_by_f_over_nm():
-    """At the first instant (robot at rest), Σ m_i a_i over the links = F (xfrc_applied at the
-    link's centre of mass, nothing else acting)."""
+@pytest.mark.parametrize("friction", ["viscous", "coulomb"])
+def test_mujoco_push_accelerates_the_centre_of_mass_by_f_over_nm(friction):
+    """At the first instant (robot at rest), Σ m_i a_i over the links = F in x-y
+    (xfrc_applied at the link's centre of mass; on the Coulomb floor with μ ≈ 0, so that only
+    the contacts' normal forces, along z, act besides)."""
     import mujoco
-    sc = scenario(1, **{"formation.robots": [{"id": 1, "y_path": 0.0, "vt0": 0.0}]})
+    sc = scenario(1, **{"formation.robots": [{"id": 1, "y_path": 0.0, "vt0": 0.0}],
+                        "mujoco.friction": friction})
     p = MujocoPlant(sc)
+    if friction == "coulomb":
+        p.set_friction(mu_t=1e-9, mu_n=2e-9)
     p.reset()
+    if friction == "coulomb":                 # settle on the floor first
+        z = np.zeros((1, sc.robot.n_links - 1))
+        for _ in range(50):
+            p.step(JointCommand(z, z, z, z, 20.0, 5.0), DT)
     f = np.array([[3.0, -2.0]])
     p.set_push(f, np.array([3]))
     m, d, lay = p.model, p.data, p.layout
@@ -366,4 +380,7 @@ def test_mujoco_push_accelerates_the_centre_of_mass_by_f_over_nm():
     for b in range(lay.body0, lay.body0 + lay.n_links):
         mujoco.mj_jacBodyCom(m, d, jp, jr, b)
         total += m.body_mass[b] * jp @ d.qacc
-    assert total == pytest.approx([3.0, -2.0, 0.0], abs=1e-12)
+    if friction == "viscous":
+        assert total == pytest.approx([3.0, -2.0, 0.0], abs=1e-12)
+    else:
+        assert total[:2] == pytest.approx([3.0, -2.0], abs=2e-3)   # measured 8e-4

@@ -30,14 +30,14 @@ def joint_array(name: str, value, shape: tuple[int, int], *, dtype=float) -> np.
 
 
 def actuator_faults(gain, limit, limp, shape: tuple[int, int]):
-    """Checked (gain, limit, limp): gain finite >= 0 [-], limit > 0 or inf [N m], limp bool."""
+    """Checked (gain, limit, limp): gain finite >= 0 [-], limit >= 0 or inf [N m], limp bool."""
     gain = joint_array("set_actuator_faults(gain)", gain, shape)
     limit = joint_array("set_actuator_faults(limit)", limit, shape)
     limp = joint_array("set_actuator_faults(limp)", limp, shape, dtype=bool)
     if not (np.isfinite(gain).all() and (gain >= 0).all()):
         raise ConfigError(f"set_actuator_faults(gain): must be finite and >= 0, got {gain.tolist()}")
-    if np.isnan(limit).any() or not (limit > 0).all():
-        raise ConfigError(f"set_actuator_faults(limit): must be > 0 [N m] (np.inf: none), "
+    if np.isnan(limit).any() or not (limit >= 0).all():
+        raise ConfigError(f"set_actuator_faults(limit): must be >= 0 [N m] (np.inf: none), "
                           f"got {limit.tolist()}")
     return gain, limit, limp
 
