@@ -1,6 +1,7 @@
 """The numbers docs/plant_faults.md quotes: joint-lock rigidity, push momentum, default-path cost.
 
     python experiments/plant_faults_numbers.py [--repeat 7] [--steps 1000] [--speed-only]
+                                               [--lock-study]
 
 - lock: on the default single snake (N = 10) under the open-loop gait (ω = 8 rad/s), joint 5
   is locked at t = 1 s; the largest |q - q_lock| over the next 5 s [rad] and over 0.1 .. 5 s
@@ -38,10 +39,16 @@ def _scenario(**changes) -> config.Scenario:
     return config.Scenario().replace(**{"formation.robots": [{"id": 1, "y_path": 0.0}], **changes})
 
 
-def lock_drift(kind: dict) -> tuple[float, float]:
+def lock_drift(kind: dict, solimp=None, integrator=None) -> tuple[float, float]:
+    """(max |q - q_lock| over 5 s, the same from 0.1 s on) [rad]; ``solimp`` and ``integrator``
+    (a mujoco.mjtIntegrator) replace the scene's (the lock study)."""
     from snake_mj.control.paper import OpenLoopGait
     sc = _scenario(**kind)
     p = MujocoPlant(sc, lockable=True)
+    if solimp is not None:
+        p.model.eq_solimp[:] = solimp
+    if integrator is not None:
+        p.model.opt.integrator = integrator
     ctl = OpenLoopGait(sc, omega=8.0)
     p.reset()
     t = 0.0
@@ -134,6 +141,8 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--steps", type=int, default=1000)
     ap.add_argument("--speed-only", action="store_true")
+    ap.add_argument("--lock-study", action="store_true",
+                    help="also the lock's give with a softer solimp, other servo kv, Euler")
     args = ap.parse_args()
     sc = config.load(HERE / "paper_formation.toml")
     simp = per_period(SimplifiedPlant(sc), sc, args.steps, args.repeat)
@@ -152,6 +161,18 @@ def main() -> None:
                        ("servo", {"mujoco.actuation": "servo"})):
         worst, settled = lock_drift(kind)
         print(f"lock, {name}: max |q - q_lock| over 5 s {worst:.2e} rad, after 0.1 s {settled:.2e} rad")
+    if args.lock_study:
+        import mujoco
+        euler = mujoco.mjtIntegrator.mjINT_EULER
+        for name, kind, kw in (
+                ("viscous, solimp (0.99, 0.999)", {}, {"solimp": (0.99, 0.999, 0.001, 0.5, 2)}),
+                ("servo, solimp (0.99, 0.999)", {"mujoco.actuation": "servo"},
+                 {"solimp": (0.99, 0.999, 0.001, 0.5, 2)}),
+                ("servo, kv = 2", {"mujoco.actuation": "servo", "mujoco.servo_kd": 2.0}, {}),
+                ("servo, kv = 2, Euler", {"mujoco.actuation": "servo", "mujoco.servo_kd": 2.0},
+                 {"integrator": euler})):
+            worst, settled = lock_drift(kind, **kw)
+            print(f"lock study, {name}: max over 5 s {worst:.2e} rad, after 0.1 s {settled:.2e} rad")
     for plant in ("mujoco", "simplified"):
         err = push_error(plant)
         print(f"push, {plant}: momentum change - F dt = ({err[0]:.1e}, {err[1]:.1e}) N s "

@@ -140,8 +140,8 @@ def add_servos(spec: mujoco.MjSpec, n_joints: int, *, kp: float, kv: float, limi
         act.forcerange = [-float(limit), float(limit)]
 
 
-LOCK_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
-"""solimp of the joint locks: impedance 0.99 .. 0.999 (MuJoCo's default 0.9 .. 0.95)."""
+LOCK_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
+"""solimp of the joint locks: impedance 0.9999, the hardest MuJoCo allows (its default 0.9 .. 0.95)."""
 
 
 def add_locks(spec: mujoco.MjSpec, n_joints: int, *, timestep: float, prefix: str = "") -> None:
