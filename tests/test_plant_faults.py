@@ -168,7 +168,11 @@ def test_mujoco_locked_joint_holds_its_angle(kind):
     q0 = p._q[0, 4]
     p.lock_joints(locked)
     q = run_q(p, ctl, 200, 1.0)
-    assert np.abs(q[:, 4] - q0).max() < (5e-3 if kind == "servo" else 1e-3)   # measured 4.5e-3, 3e-4
+    err = np.abs(q[:, 4] - q0)
+    # measured (docs/plant_faults.md): the stop 2.6e-4 / 2.2e-4 / 4.6e-3 rad, then 1.3e-6 /
+    # 2.1e-6 / 1.1e-3 rad (viscous, Coulomb, servo)
+    assert err.max() < (1e-2 if kind == "servo" else 1e-3)
+    assert err[10:].max() < (3e-3 if kind == "servo" else 1e-5)
     assert np.ptp(q[:, 3]) > 0.3                      # its neighbours keep the gait
     assert p.torque[0, 4] == 0.0                       # its actuator is off
     p.lock_joints(np.zeros((1, K), dtype=bool))       # released: it moves again
