@@ -20,7 +20,20 @@ import sys
 import threading
 from pathlib import Path
 
-from snake_mj.core import config as cfg
+
+def _early_signal(signum, frame):
+    _EARLY_SIGNALS.append(signum)
+
+
+_EARLY_SIGNALS: list[int] = []
+"""Signals that came while this module imported its (heavy) dependencies, as the executable:
+:func:`main` answers them as it would during a run (exit 1, nothing written)."""
+if (__name__ == "__main__" or os.path.basename(sys.argv[0]) == "snake-mj") \
+        and threading.current_thread() is threading.main_thread():
+    for _name in ("SIGTERM", "SIGHUP", "SIGINT"):
+        signal.signal(getattr(signal, _name), _early_signal)
+
+from snake_mj.core import config as cfg  # noqa: E402 - after the early signal handlers
 from snake_mj.plants import PLANTS
 from snake_mj.presentation.figures.style import FIGURE_FORMATS
 from snake_mj.presentation.video import select_gl_backend
@@ -543,12 +556,14 @@ def main(argv: list[str] | None = None, *, restore_signals: bool = True) -> int:
     if threading.current_thread() is threading.main_thread():
         for name in _SIGNALS:
             handlers[name] = signal.signal(getattr(signal, name), _on_signal)
-        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        if signal.getsignal(signal.SIGINT) in (signal.default_int_handler, _early_signal):
             handlers["SIGINT"] = signal.signal(signal.SIGINT, _on_sigint)
     log_handler = _StderrHandler()
     library_log = logging.getLogger("snake_mj")
     library_log.addHandler(log_handler)
     try:
+        if _EARLY_SIGNALS:   # a signal before main: nothing ran, nothing is written
+            raise KeyboardInterrupt(signal.Signals(_EARLY_SIGNALS[0]).name)
         args = build_parser().parse_args(argv)
         if args.debug:
             log_handler.setLevel(logging.DEBUG)
