@@ -2,7 +2,8 @@
 returns, and the joint law (12) every plant evaluates on that command.
 
 Both plants (the simplified model and MuJoCo, through its estimator) produce a
-:class:`ReducedState` every control step, and every controller consumes one. Arrays carry a
+:class:`ReducedState` every control step, and every controller consumes one; a plant's
+``reset(initial)`` starts from an :class:`InitialState` (the same coordinates, p_t = 0). Arrays carry a
 leading robot axis ``R`` so one object describes the whole formation. Units are the simplified
 model's: ``phi`` is a transversal link displacement in metres, not an angle (NOTES.md).
 """
@@ -13,6 +14,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from snake_mj.core.params import ConfigError
 
 
 @dataclass(frozen=True)
@@ -49,6 +51,58 @@ class ReducedState:
             if not np.all(np.isfinite(getattr(self, f.name))):
                 return f.name
         return None
+
+
+_INITIAL_FIELDS = ("theta", "px", "py", "vt", "vn", "v_theta", "phi", "v_phi")
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """A full initial state of ``R`` snakes, in :class:`ReducedState`'s coordinates and units.
+
+    ``plant.reset(initial)`` starts there (p_t = 0): the simplified plant packs it, the MuJoCo
+    plant places each chain so that its estimator reads it back (heading = mean link angle,
+    p and (v_t, v_n) = the mass-weighted centre of mass and its velocity). Arrays broadcast
+    to their shapes; None is zero.
+
+    Attributes:
+      theta: (R,) heading [rad]; px, py: (R,) centre-of-mass position [m].
+      vt, vn: (R,) centre-of-mass velocity along / across the heading [m/s] (None: 0).
+      v_theta: (R,) heading rate [rad/s] (None: 0).
+      phi, v_phi: (R, N-1) joint coordinates [m] and rates [m/s] (None: straight, at rest).
+    """
+
+    theta: np.ndarray
+    px: np.ndarray
+    py: np.ndarray
+    vt: np.ndarray | None = None
+    vn: np.ndarray | None = None
+    v_theta: np.ndarray | None = None
+    phi: np.ndarray | None = None
+    v_phi: np.ndarray | None = None
+
+    @classmethod
+    def of(cls, state: ReducedState) -> "InitialState":
+        """The state ``state`` is in (copies; p_t is not kept)."""
+        return cls(*(np.array(getattr(state, f), dtype=float) for f in _INITIAL_FIELDS))
+
+    def resolved(self, n_robots: int, n_joints: int) -> "InitialState":
+        """Every field as a fresh float array of its shape ((R,) or (R, N-1)), None as zeros.
+        ConfigError naming the field unless it broadcasts to that shape and is finite."""
+        out = {}
+        for f in _INITIAL_FIELDS:
+            shape = (n_robots, n_joints) if f in ("phi", "v_phi") else (n_robots,)
+            value = getattr(self, f)
+            try:
+                a = np.zeros(shape) if value is None else \
+                    np.array(np.broadcast_to(np.asarray(value, dtype=float), shape))
+            except (TypeError, ValueError):
+                raise ConfigError(f"initial.{f}: shape {np.shape(value)} does not broadcast to "
+                                  f"{shape} (R robots, N-1 joints)") from None
+            if not np.all(np.isfinite(a)):
+                raise ConfigError(f"initial.{f} = {value!r}: must be finite")
+            out[f] = a
+        return InitialState(**out)
 
 
 @dataclass(frozen=True)

@@ -5,8 +5,10 @@ from __future__ import annotations
 import math
 from typing import Protocol
 
+import numpy as np
+
 from snake_mj.core.config import ConfigError
-from snake_mj.core.interface import JointCommand, ReducedState
+from snake_mj.core.interface import InitialState, JointCommand, ReducedState
 
 
 class PlantDiverged(RuntimeError):
@@ -26,8 +28,11 @@ class Plant(Protocol):
     name: str
     time: float
 
-    def reset(self) -> ReducedState:
-        """Put every robot in its initial state (from the scenario) and return it."""
+    def reset(self, initial: InitialState | None = None) -> ReducedState:
+        """Put every robot in its initial state (the scenario's, or ``initial``) and return it.
+
+        Physical parameters changed by ``set_friction`` / ``set_link_mass`` (and MuJoCo's
+        ``set_servo_gains``) stay; nothing is recompiled."""
 
     def state(self) -> ReducedState:
         """The current reduced state (on MuJoCo: estimated from the full state).
@@ -59,3 +64,23 @@ def merged_friction(current: dict[str, float], changes: dict[str, float | None])
     if not out[n] > out[t]:
         raise ConfigError(f"set_friction: {n} = {out[n]!r} must be greater than {t} = {out[t]!r}")
     return out
+
+
+def per_robot(method: str, name: str, value, full: tuple[int, ...], unit: str, *,
+              zero: bool = False) -> np.ndarray:
+    """``value`` (a number, (R,) per robot, or up to ``full`` = (R, ...) itself) as a fresh
+    float array of shape ``full``, each entry finite and > 0 (``zero``: >= 0). ConfigError
+    naming ``method(name=...)``, the shapes allowed and the range."""
+    if isinstance(full, int):
+        full = (full,)
+    a = np.array(value, dtype=float)
+    if a.ndim > len(full) or a.shape != tuple(full[:a.ndim]):
+        allowed = ", ".join(str(tuple(full[:k])) for k in range(len(full) + 1))
+        raise ConfigError(f"{method}({name}=...): shape {a.shape}; allowed {allowed} "
+                          "(a number, per robot, ...)")
+    a = np.array(np.broadcast_to(a.reshape(a.shape + (1,) * (len(full) - a.ndim)), full))
+    bad = ~np.isfinite(a) | ((a < 0) if zero else (a <= 0))
+    if bad.any():
+        raise ConfigError(f"{method}({name}={value!r}): must be finite and {'>=' if zero else '>'} 0 "
+                          f"[{unit}]")
+    return a

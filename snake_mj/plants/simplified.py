@@ -31,8 +31,8 @@ from snake_mj.core.compiled import njit, warm
 from snake_mj.core.config import Scenario
 from snake_mj.core.simplified_model import (SimplifiedModel, body_rates, coupling_row,
                                              derivatives, pack)
-from snake_mj.core.interface import JointCommand, ReducedState
-from snake_mj.plants.base import PlantDiverged, merged_friction
+from snake_mj.core.interface import InitialState, JointCommand, ReducedState
+from snake_mj.plants.base import PlantDiverged, merged_friction, per_robot
 
 
 OK, DOMAIN, NON_FINITE, SHAPE = 0, 1, 2, 3
@@ -169,6 +169,8 @@ class SimplifiedPlant:
         self._coef = self.model.coefficients
         self._a_dbar = np.ascontiguousarray(self.model.A_Dbar)
         self._convert = False
+        self._coefs = None   # (R, 6) per robot when their link masses differ (set_link_mass)
+        self._mass = np.full(len(scenario.formation.robots), float(self.model.m))
         self.time = 0.0
         self.x = self._initial()
         z = np.zeros((self.x.shape[0], self._k))   # compile (or load) the kernel in use now
@@ -186,10 +188,42 @@ class SimplifiedPlant:
                     np.array([rb.x0 for rb in robots]), np.array([rb.y0 for rb in robots]),
                     np.array([rb.vt0 for rb in robots]), z.copy(), z.copy())
 
-    def reset(self) -> ReducedState:
+    def reset(self, initial: InitialState | None = None) -> ReducedState:
+        """The scenario's start (straight, at rest, v_t0 along the heading) or ``initial``
+        (:class:`~snake_mj.core.interface.InitialState`, exactly), p_t = 0, t = 0."""
         self.time = 0.0
-        self.x = self._initial()
+        if initial is None:
+            self.x = self._initial()
+        else:
+            s = initial.resolved(self.x.shape[0], self._k)
+            self.x = pack(s.phi, s.v_phi, s.theta, s.v_theta, s.px, s.py, s.vt, s.vn,
+                          np.zeros(self.x.shape[0]))
         return self.state()
+
+    @property
+    def link_mass(self) -> np.ndarray:
+        """(R,) each robot's link mass m [kg] now."""
+        return self._mass.copy()
+
+    def set_link_mass(self, mass) -> None:
+        """Change the link mass m [kg] (a number: every robot; (R,): per robot) from the next
+        step on; it stays over :meth:`reset`. The kernels read the model's coefficients
+        (c_t/m, c_n/m, c_p/(N m): no recompile); robots of different masses are stepped one
+        by one. The controller's model keeps its own m. ConfigError unless finite, > 0, and
+        a number or (R,) (the model has one mass per robot)."""
+        m = per_robot("set_link_mass", "mass", mass, self.x.shape[0], "kg")
+        self._mass = m
+        self.model = dataclasses.replace(self.model, m=float(m[0]))
+        self._refresh_coefficients()
+
+    def _refresh_coefficients(self) -> None:
+        """The kernels' coefficients from the model (friction) and the link masses."""
+        self._coef = self.model.coefficients
+        if np.all(self._mass == self._mass[0]):
+            self._coefs = None
+        else:
+            self._coefs = np.stack([dataclasses.replace(self.model, m=float(m)).coefficients
+                                    for m in self._mass])
 
     @property
     def ground_friction(self) -> dict[str, float]:
@@ -202,7 +236,7 @@ class SimplifiedPlant:
         coefficients (c_p, ε follow). ConfigError unless c_n > c_t > 0."""
         new = merged_friction(self.ground_friction, {"c_t": c_t, "c_n": c_n})
         self.model = dataclasses.replace(self.model, **new)
-        self._coef = self.model.coefficients
+        self._refresh_coefficients()
 
     def state(self) -> ReducedState:
         x, k = self.x, self._k
@@ -214,6 +248,8 @@ class SimplifiedPlant:
         """(status, new x) of :func:`advance` for ``command``'s reference and gains."""
         table = _period_table(command.k_p, command.k_d, dt, self._substeps)
         refs = (command.phi_ref, command.phi_dot_ref, command.phi_ddot_ref, command.phi_dddot_ref)
+        if self._coefs is not None:
+            return self._each_robot(advance, refs, table, dt)
         if not self._convert:
             try:
                 out = advance(self.x, *refs, table, self._coef, self._a_dbar, dt)
@@ -228,6 +264,25 @@ class SimplifiedPlant:
                      for r in refs)
         return advance(self.x, *refs, table, self._coef, self._a_dbar, dt)
 
+    def _each_robot(self, kernel, arrays, table, dt: float):
+        """(status, new x) of ``kernel`` (:func:`advance` or :func:`euler`) run robot by robot
+        with each robot's coefficients (link masses that differ): DOMAIN before NON_FINITE,
+        as one call over every robot reports them."""
+        shape = (self.x.shape[0], self._k)
+        arrays = [np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), shape))
+                  for a in arrays]
+        out, statuses = np.empty_like(self.x), []
+        for r, coef in enumerate(self._coefs):
+            rows = [a[r:r + 1] for a in arrays]
+            args = ((self.x[r:r + 1], *rows, table, coef, self._a_dbar, dt) if table is not None
+                    else (self.x[r:r + 1], *rows, coef, self._a_dbar, dt))
+            status, out[r:r + 1] = kernel(*args)
+            statuses.append(status)
+        for code in (DOMAIN, NON_FINITE):
+            if code in statuses:
+                return code, out
+        return OK, out
+
     def step(self, command: JointCommand, dt: float) -> None:
         if self._rk4:
             status, x = self._advance(command, dt)
@@ -236,7 +291,8 @@ class SimplifiedPlant:
             u = np.asarray(command.accel(0.0, self.x[:, :k], self.x[:, k:2 * k]), dtype=float)
             if u.shape != (self.x.shape[0], k):
                 u = np.broadcast_to(u, (self.x.shape[0], k))
-            status, x = euler(self.x, np.ascontiguousarray(u), self._coef, self._a_dbar, dt)
+            status, x = (euler(self.x, np.ascontiguousarray(u), self._coef, self._a_dbar, dt)
+                         if self._coefs is None else self._each_robot(euler, (u,), None, dt))
         if status == DOMAIN:
             raise PlantDiverged(self.time + dt, "simplified state", "overflow (math domain error)")
         self.time += dt

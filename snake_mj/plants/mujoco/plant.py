@@ -15,9 +15,9 @@ import numpy as np
 
 from snake_mj.core.compiled import warm
 from snake_mj.core.config import ConfigError, Scenario
-from snake_mj.core.interface import JointCommand, ReducedState
+from snake_mj.core.interface import InitialState, JointCommand, ReducedState
 from snake_mj.core.joint_map import JointMap
-from snake_mj.plants.base import PlantDiverged, merged_friction
+from snake_mj.plants.base import PlantDiverged, merged_friction, per_robot
 from snake_mj.plants.mujoco import capi, kernel
 from snake_mj.plants.mujoco.actuation import ComputedTorque, JointLaw, JointLawSetPoint, Servo
 from snake_mj.plants.mujoco.estimator import Estimator
@@ -149,16 +149,26 @@ class MujocoPlant:
 
     # -- state ----------------------------------------------------------------------------------
 
-    def reset(self) -> ReducedState:
+    def reset(self, initial: InitialState | None = None) -> ReducedState:
         """Every robot straight at its initial pose (the model's qpos0), moving with v_t0 along
-        its heading, joints at rest."""
+        its heading, joints at rest; or at ``initial``
+        (:class:`~snake_mj.core.interface.InitialState`: each chain placed by
+        :meth:`place_robot` so that the estimate reads it back). The model (friction, masses,
+        gains as set) is kept: nothing is recompiled."""
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
-        for r, rb in enumerate(self.scenario.formation.robots):
-            th = self.theta0[r]
-            self.set_robot(r, tail_xy=tail_pose(self.geometry, rb.x0, rb.y0, th), yaw=th,
-                           q=np.zeros(self.layout.n_joints),
-                           v_tail=(rb.vt0 * math.cos(th), rb.vt0 * math.sin(th)))
+        theta0 = self.theta0
+        if initial is not None:
+            s = initial.resolved(self.layout.n_robots, self.layout.n_joints)
+            theta0 = s.theta
+            for r in range(self.layout.n_robots):
+                self.place_robot(r, s)
+        else:
+            for r, rb in enumerate(self.scenario.formation.robots):
+                th = self.theta0[r]
+                self.set_robot(r, tail_xy=tail_pose(self.geometry, rb.x0, rb.y0, th), yaw=th,
+                               q=np.zeros(self.layout.n_joints),
+                               v_tail=(rb.vt0 * math.cos(th), rb.vt0 * math.sin(th)))
         self._constraint_prev[:] = 0.0
         self.torque[:] = 0.0
         self.time = 0.0
@@ -166,8 +176,34 @@ class MujocoPlant:
         self._forward()
         if self.setpoint is not None:
             self.setpoint.start(self._q, self._qd)
-        self._state = self.estimator.reset(self.theta0, 0.0)
+        self._state = self.estimator.reset(theta0, 0.0)
         return self._state
+
+    def place_robot(self, r: int, s: InitialState) -> None:
+        """Set robot ``r``'s configuration (:meth:`set_robot`) to the reduced state of row
+        ``r`` of ``s`` (resolved: :meth:`InitialState.resolved`): hinge angles and rates from
+        φ, v_φ through the joint map; link 1's angle and rate such that the mean link angle
+        and rate are θ, v_θ; the tail such that the mass-weighted link centres (the
+        estimator's weights) have their mean at p and its velocity (v_t, v_n) in the heading
+        frame. Call :meth:`sync` afterwards (reset does)."""
+        jm, w, l = self.joint_map, self.estimator.weights[r], self.geometry.link_length
+        q = np.asarray(jm.to_q(s.phi[r]), dtype=float)
+        qd = np.asarray(jm.to_q(s.v_phi[r]), dtype=float)
+        rel = np.concatenate([[0.0], np.cumsum(q)])          # link angles from link 1's (N,)
+        rel_d = np.concatenate([[0.0], np.cumsum(qd)])
+        yaw = float(s.theta[r] - rel.mean())
+        yaw_rate = float(s.v_theta[r] - rel_d.mean())
+        a, ad = yaw + rel, yaw_rate + rel_d
+        ux, uy = np.cos(a), np.sin(a)
+        # link centres and their velocities relative to the tail end of link 1
+        cx = l * (np.cumsum(ux) - 0.5 * ux)
+        cy = l * (np.cumsum(uy) - 0.5 * uy)
+        vx = -l * (np.cumsum(ad * uy) - 0.5 * ad * uy)
+        vy = l * (np.cumsum(ad * ux) - 0.5 * ad * ux)
+        c, sn = math.cos(s.theta[r]), math.sin(s.theta[r])
+        v_cm = (c * s.vt[r] - sn * s.vn[r], sn * s.vt[r] + c * s.vn[r])
+        self.set_robot(r, tail_xy=(s.px[r] - w @ cx, s.py[r] - w @ cy), yaw=yaw, q=q,
+                       v_tail=(v_cm[0] - w @ vx, v_cm[1] - w @ vy), yaw_rate=yaw_rate, qd=qd)
 
     @property
     def ground_friction(self) -> dict[str, float]:
@@ -191,6 +227,80 @@ class MujocoPlant:
             self.friction.c_t, self.friction.c_n = new["c_t"], new["c_n"]
         else:
             self.model.pair_friction[:, 0], self.model.pair_friction[:, 1] = new["mu_t"], new["mu_n"]
+
+    # -- physical parameters on the same model (no recompile) ------------------------------------
+
+    @property
+    def link_mass(self) -> np.ndarray:
+        """(R, N) each link's mass [kg] now (``model.body_mass``)."""
+        lay = self.layout
+        return self.model.body_mass[lay.bodies].reshape(lay.n_robots, lay.n_links).copy()
+
+    def set_link_mass(self, mass) -> None:
+        """Change the link masses [kg] (a number: every link; (R,): per robot; (R, N): per
+        link, tail to head) on the same MjModel; they stay over :meth:`reset`. Each link keeps
+        the rod's inertia (m r²/2, m l²/12, m l²/12, as mjcf builds it) and everything
+        compiled or cached from the masses is refreshed: ``mj_setConst`` (subtree masses,
+        dof_M0, inverse weights), ``stat.meaninertia`` / ``meanmass`` (the solver's scales),
+        the estimator's centre-of-mass weights, the current state's mass matrix and estimate.
+        Computed torque reads M every step; servos keep their gains. A fresh compile of the
+        scenario with these masses runs the same trajectory. ConfigError unless finite, > 0."""
+        lay, m = self.layout, self.model
+        R, N = lay.n_robots, lay.n_links
+        new = per_robot("set_link_mass", "mass", mass, (R, N), "kg").reshape(-1)
+        g = self.geometry
+        m.body_mass[lay.bodies] = new
+        m.body_inertia[lay.bodies] = np.stack(
+            [0.5 * new * g.link_radius * g.link_radius, new * g.link_length * g.link_length / 12.0,
+             new * g.link_length * g.link_length / 12.0], axis=1)
+        self._refresh_mass()
+
+    def _refresh_mass(self) -> None:
+        """What the model and the plant derive from the body masses (see set_link_mass)."""
+        m, lay = self.model, self.layout
+        if getattr(self, "_const_data", None) is None:
+            self._const_data = mujoco.MjData(m)   # mj_setConst's scratch (not the plant's data)
+        mujoco.mj_setConst(m, self._const_data)
+        m.stat.meaninertia = float(np.sum(m.dof_M0) / m.nv) if m.nv else 1.0
+        total = 0.0
+        for x in m.body_mass[1:]:                 # the compiler's order of summation
+            total += x
+        m.stat.meanmass = total / (m.nbody - 1)
+        mass = m.body_mass[lay.bodies].reshape(lay.n_robots, lay.n_links)
+        self.estimator.weights[:] = mass / mass.sum(-1, keepdims=True)   # in place: the kernel's
+        self._forward()
+        self._state = self.estimator.update(self.time)
+
+    @property
+    def servo_gains(self) -> dict[str, np.ndarray]:
+        """{"kp": (R, N-1) [N m/rad], "kd": (R, N-1) [N m s/rad]}: the servos' gains now
+        (``mujoco.actuation = "servo"`` only; ConfigError otherwise)."""
+        sv = self._servo_or_error("servo_gains")
+        return {"kp": sv.kp.copy(), "kd": sv.kv.copy()}
+
+    def set_servo_gains(self, *, kp=None, kd=None) -> None:
+        """Change the servo gains (None: keep) from the next physics step on, on the same
+        MjModel (``actuator_gainprm`` / ``biasprm``, and the servos' kp, kv and velocity
+        feed-forward kv/kp); they stay over :meth:`reset`. ``kp`` [N m/rad] > 0, ``kd``
+        [N m s/rad] >= 0: a number, (R,) per robot or (R, N-1) per joint. A fresh compile with
+        ``mujoco.servo_kp`` / ``servo_kd`` runs the same trajectory. ConfigError unless
+        ``mujoco.actuation = "servo"`` (computed torque has no servos: a recompile)."""
+        sv, lay, m = self._servo_or_error("set_servo_gains"), self.layout, self.model
+        shape = (lay.n_robots, lay.n_joints)
+        new_kp = sv.kp if kp is None else per_robot("set_servo_gains", "kp", kp, shape, "N m/rad")
+        new_kv = sv.kv if kd is None else per_robot("set_servo_gains", "kd", kd, shape,
+                                                    "N m s/rad", zero=True)
+        m.actuator_gainprm[:, 0] = new_kp.reshape(-1)
+        m.actuator_biasprm[:, 1] = -new_kp.reshape(-1)
+        m.actuator_biasprm[:, 2] = -new_kv.reshape(-1)
+        sv.kp, sv.kv = new_kp.copy(), new_kv.copy()
+        sv.ff[:] = (sv.kv / sv.kp).reshape(-1)    # in place: the kernel's buffer
+
+    def _servo_or_error(self, what: str) -> Servo:
+        if self.servo is None:
+            raise ConfigError(f"{what}: needs mujoco.actuation = 'servo' (this plant has "
+                              f"{self.actuation!r}; another actuation is a new scene)")
+        return self.servo
 
     def set_robot(self, r: int, *, tail_xy, yaw: float, q, v_tail=(0.0, 0.0), yaw_rate: float = 0.0,
                   qd=None) -> None:
