@@ -23,7 +23,11 @@ action (at an episode start: the straight joints, 0): the command is φ_ref = pr
 reference of that ramp; λ stays 0 (no gait).
 
 Resetting never rebuilds the plant: the MuJoCo scene is compiled once, and a reset is
-``plant.reset()`` plus ``set_robot``/``sync`` on the same MjModel for a perturbed start.
+``plant.reset()`` plus ``set_robot``/``sync`` on the same MjModel for a perturbed start, or
+``plant.reset(initial)`` for a given full state (:meth:`reset_to`). Ground friction, link
+masses and servo gains change on the same model too (:meth:`set_friction`,
+:meth:`set_link_mass`, :meth:`set_servo_gains`); N, the friction kind and the actuation kind
+are the scene's structure (a new env: ``load(..., scenario=...)`` compiles once).
 
 Divergence: a :class:`~snake_mj.plants.base.PlantDiverged` in a step is kept in
 :attr:`diverged` (the plant's state stays at the last valid period), further steps do nothing,
@@ -39,8 +43,8 @@ import numpy as np
 from dm_control.rl import control
 
 from snake_mj.control.gait import gait_phases, gait_reference, gait_vectors
-from snake_mj.core.config import Scenario
-from snake_mj.core.interface import JointCommand, ReducedState
+from snake_mj.core.config import ConfigError, Scenario
+from snake_mj.core.interface import InitialState, JointCommand, ReducedState
 from snake_mj.plants import make_plant
 from snake_mj.plants.base import PlantDiverged
 
@@ -80,7 +84,19 @@ class SnakePhysics(control.Physics):
     # -- dm_control's Physics interface ------------------------------------------------------
 
     def reset(self) -> None:
-        self.plant.reset()
+        self._reset(None)
+
+    def reset_to(self, initial: InitialState) -> None:
+        """Start the episode from ``initial`` (every robot's heading, CM position and
+        velocity, heading rate, joints and joint rates; p_t = 0) on the same plant: call inside
+        ``reset_context`` (the tasks' ``initial`` does). The gait phase λ starts at 0; the
+        joint-level ramp starts from the initial joints."""
+        self._reset(initial)
+        self.phi_ref[:] = self.plant.state().phi
+        self.phi_ref_end[:] = self.phi_ref
+
+    def _reset(self, initial: InitialState | None) -> None:
+        self.plant.reset(initial)
         n = self.n_robots
         self.lam, self.phi_o, self.lam_dot = np.zeros(n), np.zeros(n), np.zeros(n)
         self.phi_o_end, self.lam_dot_end = np.zeros(n), np.zeros(n)
@@ -163,6 +179,27 @@ class SnakePhysics(control.Physics):
     def set_friction(self, **coefficients: float) -> None:
         """The plant's ``set_friction`` (same model, nothing recompiled); it stays over resets."""
         self.plant.set_friction(**coefficients)
+
+    def nominal_link_mass(self) -> float:
+        """The scenario's link mass [kg] (``robot.link_mass``)."""
+        return float(self.scenario.robot.link_mass)
+
+    def set_link_mass(self, mass) -> None:
+        """The plant's ``set_link_mass`` [kg] (a number or (R,); MuJoCo also (R, N)): same
+        model, nothing recompiled; it stays over resets. The controller's model keeps m."""
+        self.plant.set_link_mass(mass)
+
+    def nominal_servo_gains(self) -> dict[str, float]:
+        """The scenario's servo gains {"kp" [N m/rad], "kd" [N m s/rad]}."""
+        mj = self.scenario.mujoco
+        return {"kp": float(mj.servo_kp), "kd": float(mj.servo_kd)}
+
+    def set_servo_gains(self, **gains) -> None:
+        """The MuJoCo plant's ``set_servo_gains(kp=, kd=)`` (``mujoco.actuation = "servo"``)."""
+        if self.plant.name != "mujoco":
+            raise ConfigError("set_servo_gains: needs plant = 'mujoco' with mujoco.actuation = "
+                              "'servo' (the simplified plant has no servos)")
+        self.plant.set_servo_gains(**gains)
 
     def perturb_start(self, *, heading: np.ndarray, lateral: np.ndarray) -> None:
         """Start every robot rotated by ``heading`` [rad] and moved by ``lateral`` [m] in y

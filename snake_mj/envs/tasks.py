@@ -8,6 +8,7 @@ scenario and in the synchronisation terms :class:`Formation` adds.
 from __future__ import annotations
 
 import collections
+import dataclasses
 
 import numpy as np
 from dm_control.rl import control
@@ -16,6 +17,7 @@ from dm_env import specs
 
 from snake_mj.control.formation import FormationLaw
 from snake_mj.core.config import ConfigError
+from snake_mj.core.interface import InitialState
 from snake_mj.core.simplified_model import SimplifiedModel
 from snake_mj.envs.physics import SnakePhysics
 
@@ -91,7 +93,20 @@ class PathTask(control.Task):
     U(1 - r, 1 + r) from the scenario's (c_t, c_n on the simplified plant and MuJoCo viscous,
     μ_t, μ_n on MuJoCo Coulomb; the same ground for every robot), set through the plant's
     ``set_friction`` without recompiling; r must keep normal > tangential in every draw. The
-    drawn values are in :attr:`friction`. The observed cross-track error keeps the scenario's ε.
+    drawn values are in :attr:`friction`. With ``mass_range`` = r > 0 (default 0: off) each
+    robot's link mass is the scenario's ``robot.link_mass`` times an independent U(1 - r, 1 + r)
+    (drawn next, R values; in :attr:`link_mass` [kg]); with ``servo_gain_range`` = r > 0
+    (default 0: off; MuJoCo with ``mujoco.actuation = "servo"`` only) each robot's servo k_p
+    and k_d are the scenario's ``servo_kp``, ``servo_kd`` times independent U(1 - r, 1 + r)
+    (drawn last, R k_p factors then R k_d factors; in :attr:`servo_gains`). Both through the
+    plant's setters, on the same model. The controller's model, and the observed cross-track
+    error, keep the scenario's values (ε).
+
+    ``initial`` (an :class:`~snake_mj.core.interface.InitialState`, also settable as the
+    attribute before a reset) replaces the scenario's start: every robot at that heading, CM
+    position and velocity, heading rate, joints and joint rates (p_t = 0), the heading and
+    lateral draws applied on top (θ + Δθ with (v_t, v_n) kept in the heading frame, p_y + Δy;
+    ``heading_range=0, lateral_range=0`` to start exactly there).
     Termination: a diverged plant (discount 0); otherwise the time limit.
     """
 
@@ -99,7 +114,8 @@ class PathTask(control.Task):
 
     def __init__(self, *, random=None, heading_range: float = np.radians(10.0),
                  lateral_range: float = 0.1, friction_range: float = 0.0,
-                 action: str = "gait"):
+                 mass_range: float = 0.0, servo_gain_range: float = 0.0,
+                 initial: InitialState | None = None, action: str = "gait"):
         super().__init__()
         if action not in ACTIONS:
             raise ConfigError(f"action = {action!r}: allowed values are "
@@ -110,6 +126,15 @@ class PathTask(control.Task):
                               "(a relative range, 0.2: ±20 %)")
         self.friction_range = float(friction_range)
         self.friction: dict[str, float] | None = None
+        for name, r in (("mass_range", mass_range), ("servo_gain_range", servo_gain_range)):
+            if not 0.0 <= r < 1.0:
+                raise ConfigError(f"{name} = {r!r}: must be in [0, 1) (a relative range, 0.2: ±20 %)")
+        self.mass_range, self.servo_gain_range = float(mass_range), float(servo_gain_range)
+        self.link_mass: np.ndarray | None = None
+        self.servo_gains: dict[str, np.ndarray] | None = None
+        if initial is not None and not isinstance(initial, InitialState):
+            raise ConfigError(f"initial = {initial!r}: must be an InitialState or None")
+        self.initial = initial
         if not isinstance(random, np.random.RandomState):
             random = np.random.RandomState(random)
         self.random = random
@@ -133,17 +158,35 @@ class PathTask(control.Task):
                 raise ConfigError(
                     f"friction_range = {r!r}: the normal friction {n:g} x (1 - r) must exceed "
                     f"the tangential {t:g} x (1 + r) (r < {(n - t) / (n + t):.3g} here)")
+            if self.servo_gain_range > 0 and (physics.plant.name != "mujoco"
+                                              or sc.mujoco.actuation != "servo"):
+                raise ConfigError(f"servo_gain_range = {self.servo_gain_range!r}: needs plant = "
+                                  "'mujoco' with mujoco.actuation = 'servo'")
 
     def initialize_episode(self, physics: SnakePhysics) -> None:
         self._setup(physics)
-        n = physics.n_robots
-        physics.perturb_start(heading=self.random.uniform(-1, 1, n) * self.heading_range,
-                              lateral=self.random.uniform(-1, 1, n) * self.lateral_range)
+        n, rand = physics.n_robots, self.random
+        heading = rand.uniform(-1, 1, n) * self.heading_range
+        lateral = rand.uniform(-1, 1, n) * self.lateral_range
         if self.friction_range > 0:
             r = self.friction_range
-            scale = self.random.uniform(1 - r, 1 + r, 2)
+            scale = rand.uniform(1 - r, 1 + r, 2)
             self.friction = {k: float(v * f) for (k, v), f in zip(self._friction0.items(), scale)}
             physics.set_friction(**self.friction)
+        if self.mass_range > 0:
+            r = self.mass_range
+            self.link_mass = physics.nominal_link_mass() * rand.uniform(1 - r, 1 + r, n)
+            physics.set_link_mass(self.link_mass)
+        if self.servo_gain_range > 0:
+            r, g = self.servo_gain_range, physics.nominal_servo_gains()
+            scale = rand.uniform(1 - r, 1 + r, (2, n))
+            self.servo_gains = {"kp": g["kp"] * scale[0], "kd": g["kd"] * scale[1]}
+            physics.set_servo_gains(**self.servo_gains)
+        if self.initial is None:
+            physics.perturb_start(heading=heading, lateral=lateral)
+        else:
+            s = self.initial.resolved(n, physics.scenario.robot.n_links - 1)
+            physics.reset_to(dataclasses.replace(s, theta=s.theta + heading, py=s.py + lateral))
 
     def action_spec(self, physics: SnakePhysics) -> specs.BoundedArray:
         n = physics.n_robots
