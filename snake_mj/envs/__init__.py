@@ -12,8 +12,9 @@ experiments/paper_formation.toml). ``scenario`` replaces the task's scenario (a 
 :class:`~snake_mj.core.config.Scenario`); ``task_kwargs`` go to the task
 (:class:`~snake_mj.envs.tasks.PathTask`: specs, observations, reward, randomisation).
 One environment step is one control period ``scenario.simulation.dt`` (0.01 s).
-Task kwargs include ``action="gait"|"joints"`` (the action spec) and ``friction_range``
-(seeded ground friction per episode). :mod:`snake_mj.envs.gym` adapts these environments to
+Task kwargs include ``action="gait"|"joints"`` (the action spec), ``friction_range``,
+``mass_range``, ``servo_gain_range`` (seeded ground friction, link masses, servo gains per
+episode, off by default) and ``initial`` (an InitialState every episode starts from). :mod:`snake_mj.envs.gym` adapts these environments to
 Gymnasium (optional extra ``[gym]``; not imported here).
 """
 

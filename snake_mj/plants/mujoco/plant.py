@@ -38,6 +38,14 @@ _MODES = {("computed_torque", "joint_law"): kernel.COMPUTED_TORQUE,
 class MujocoPlant:
     """``R`` snakes in one MuJoCo scene; see the module docstring.
 
+    On the same MjModel (no recompile, each kept over :meth:`reset`): the start
+    (``reset(initial)``), the ground friction (:meth:`set_friction`), the link masses
+    (:meth:`set_link_mass`), the servo gains (:meth:`set_servo_gains`). The scene's structure
+    needs a new plant (one compile): ``robot.n_links``, ``link_length``, ``mujoco.link_radius``,
+    the robots, ``mujoco.friction`` (planar root and forces, or free root and contacts),
+    ``mujoco.actuation`` (actuators or none) and ``servo_setpoint`` (the kernel's mode),
+    ``mujoco.timestep``.
+
     Attributes:
       model, data: the MuJoCo model and data (read them, do not step them from outside).
       layout: where each robot's bodies and coordinates are (:class:`.mjcf.Layout`).
