@@ -148,7 +148,7 @@ def test_simplified_heavier_links_slow_the_same_gait_and_equal_a_plant_built_wit
 @pytest.mark.parametrize("actuation", ["computed_torque", "servo"])
 def test_mujoco_changed_masses_and_gains_equal_a_freshly_compiled_plant(friction, actuation):
     """The real test that no cache was missed: qpos, qvel bit for bit over 40 periods (a
-    missing mj_setConst moves Coulomb runs by metres, viscous ones by 1e-13). Under Coulomb
+    missing mj_setConst changed Coulomb runs by up to 3.8 in qpos / qvel, viscous ones by 1e-13). Under Coulomb
     friction with computed torque the motion does not depend on the mass (every force scales
     with it: measured 5e-12 m); elsewhere 1.7 kg links move differently (0.03-1.9)."""
     sc = _scenario(friction, actuation)
