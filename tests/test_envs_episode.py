@@ -144,6 +144,19 @@ def test_simplified_heavier_links_slow_the_same_gait_and_equal_a_plant_built_wit
     np.testing.assert_array_equal(plant.link_mass, [1.0, 2.0, 4.0])
 
 
+def test_simplified_euler_steps_robots_of_other_masses_as_plants_built_with_them():
+    sc = _scenario(**{"simulation.integrator": "euler"})
+    plant = make_plant(sc, "simplified")
+    plant.set_link_mass([1.0, 2.0, 1.0])
+    mixed, _ = _gait(plant, 9, steps=30)
+    heavy, _ = _gait(make_plant(sc.replace(**{"robot.link_mass": 2.0}), "simplified"), 9, steps=30)
+    light, _ = _gait(make_plant(sc, "simplified"), 9, steps=30)
+    w = mixed.shape[1] // 3
+    np.testing.assert_array_equal(mixed[:, w:2 * w], heavy[:, w:2 * w])
+    np.testing.assert_array_equal(mixed[:, :w], light[:, :w])
+    assert np.abs(heavy - light).max() > 1e-3
+
+
 @pytest.mark.parametrize("friction", ["viscous", "coulomb"])
 @pytest.mark.parametrize("actuation", ["computed_torque", "servo"])
 def test_mujoco_changed_masses_and_gains_equal_a_freshly_compiled_plant(friction, actuation):
