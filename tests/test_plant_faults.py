@@ -388,3 +388,49 @@ def test_mujoco_push_accelerates_the_centre_of_mass_by_f_over_nm(friction):
         assert total == pytest.approx([3.0, -2.0, 0.0], abs=1e-12)
     else:
         assert total[:2] == pytest.approx([3.0, -2.0], abs=2e-3)   # measured 8e-4
+
+
+# -- with the episode setters (per-robot masses, servo gains) -------------------------------
+
+
+def test_simplified_push_and_patch_with_per_robot_masses():
+    sc = scenario(2, **{"formation.robots": [{"id": 1, "y_path": 0.0, "y0": 0.0, "vt0": 0.0},
+                                             {"id": 2, "y_path": 3.0, "y0": 3.0, "vt0": 0.0}]})
+    p = SimplifiedPlant(sc)
+    p.set_friction(c_t=1e-9, c_n=2e-9)
+    p.set_link_mass([1.0, 2.5])
+    p.reset()
+    K = p._k
+    z = np.zeros((2, K))
+    f = np.array([[3.0, -2.0], [1.0, 4.0]])
+    p.set_push(f, np.zeros(2, dtype=int))
+    p.step(JointCommand(z, z, z, z, 20.0, 5.0), DT)
+    s = p.state()
+    for r, m in enumerate((1.0, 2.5)):
+        v = np.array([s.vt[r] * np.cos(s.theta[r]) - s.vn[r] * np.sin(s.theta[r]),
+                      s.vt[r] * np.sin(s.theta[r]) + s.vn[r] * np.cos(s.theta[r])])
+        assert sc.robot.n_links * m * v == pytest.approx(f[r] * DT, rel=1e-9)
+    # a patch under robot 2: its coefficients are the patch's with its own mass
+    p.set_ground_patches([GroundPatch(-1e3, 1e3, 2.0, 4.0, {"c_t": 1.0, "c_n": 3.0})])
+    p.step(JointCommand(z, z, z, z, 20.0, 5.0), DT)
+    import dataclasses
+    want = dataclasses.replace(p.model, m=2.5, c_t=1.0, c_n=3.0).coefficients
+    assert np.array_equal(p._coef_rows[1], want)
+    assert np.array_equal(p._coef_rows[0], p._coefs[0])
+
+
+def test_mujoco_servo_gain_fault_scales_the_servo_gains_set():
+    sc = scenario(1, **MJ_KINDS["servo"])
+    p = MujocoPlant(sc)
+    p.reset()
+    R, K = p.torque.shape
+    p.set_servo_gains(kp=2000.0, kd=10.0)
+    gain = np.ones((R, K))
+    gain[0, 2] = 0.5
+    p.set_actuator_faults(gain=gain, limit=np.full((R, K), np.inf), limp=np.zeros((R, K), bool))
+    m = p.model
+    assert m.actuator_gainprm[2, 0] == 1000.0 and m.actuator_biasprm[2, 2] == -5.0
+    p.set_servo_gains(kp=1000.0)              # new nominal gains, the fault still on
+    assert m.actuator_gainprm[2, 0] == 500.0 and m.actuator_gainprm[1, 0] == 1000.0
+    p.reset()                                  # healthy again, the gains set stay
+    assert (m.actuator_gainprm[:, 0] == 1000.0).all() and (m.actuator_biasprm[:, 2] == -10.0).all()

@@ -32,9 +32,9 @@ from snake_mj.core.config import ConfigError, Scenario
 from snake_mj.core.ground import patch_index
 from snake_mj.core.simplified_model import (SimplifiedModel, body_rates, coupling_row,
                                              derivatives, pack)
-from snake_mj.core.interface import JointCommand, ReducedState
+from snake_mj.core.interface import InitialState, JointCommand, ReducedState
 from snake_mj.plants import faults as checks
-from snake_mj.plants.base import PlantDiverged, merged_friction
+from snake_mj.plants.base import PlantDiverged, merged_friction, per_robot
 from snake_mj.plants.simplified_faults import SimplifiedFaults, advance_faults
 
 
@@ -172,10 +172,12 @@ class SimplifiedPlant:
         self._coef = self.model.coefficients
         self._a_dbar = np.ascontiguousarray(self.model.A_Dbar)
         self._convert = False
+        self._coefs = None   # (R, 6) per robot when their link masses differ (set_link_mass)
+        self._mass = np.full(len(scenario.formation.robots), float(self.model.m))
         self.time = 0.0
         self.x = self._initial()
         self._faults = SimplifiedFaults(self.x.shape[0], self._k)
-        self._patch_coef = np.zeros((0, 6))
+        self._patch_coef, self._patch_key = np.zeros((0, 0, 6)), None
         self._coef_rows = np.zeros((self.x.shape[0], 6))     # each robot's coefficients
         z = np.zeros((self.x.shape[0], self._k))   # compile (or load) the kernel in use now
         warm(f"simplified plant ({scenario.simulation.integrator})",
@@ -192,11 +194,43 @@ class SimplifiedPlant:
                     np.array([rb.x0 for rb in robots]), np.array([rb.y0 for rb in robots]),
                     np.array([rb.vt0 for rb in robots]), z.copy(), z.copy())
 
-    def reset(self) -> ReducedState:
+    def reset(self, initial: InitialState | None = None) -> ReducedState:
+        """The scenario's start (straight, at rest, v_t0 along the heading) or ``initial``
+        (:class:`~snake_mj.core.interface.InitialState`, exactly), p_t = 0, t = 0."""
         self.time = 0.0
-        self.x = self._initial()
+        if initial is None:
+            self.x = self._initial()
+        else:
+            s = initial.resolved(self.x.shape[0], self._k)
+            self.x = pack(s.phi, s.v_phi, s.theta, s.v_theta, s.px, s.py, s.vt, s.vn,
+                          np.zeros(self.x.shape[0]))
         self._faults.clear()
         return self.state()
+
+    @property
+    def link_mass(self) -> np.ndarray:
+        """(R,) each robot's link mass m [kg] now."""
+        return self._mass.copy()
+
+    def set_link_mass(self, mass) -> None:
+        """Change the link mass m [kg] (a number: every robot; (R,): per robot) from the next
+        step on; it stays over :meth:`reset`. The kernels read the model's coefficients
+        (c_t/m, c_n/m, c_p/(N m): no recompile); robots of different masses are stepped one
+        by one. The controller's model keeps its own m. ConfigError unless finite, > 0, and
+        a number or (R,) (the model has one mass per robot)."""
+        m = per_robot("set_link_mass", "mass", mass, self.x.shape[0], "kg")
+        self._mass = m
+        self.model = dataclasses.replace(self.model, m=float(m[0]))
+        self._refresh_coefficients()
+
+    def _refresh_coefficients(self) -> None:
+        """The kernels' coefficients from the model (friction) and the link masses."""
+        self._coef = self.model.coefficients
+        if np.all(self._mass == self._mass[0]):
+            self._coefs = None
+        else:
+            self._coefs = np.stack([dataclasses.replace(self.model, m=float(m)).coefficients
+                                    for m in self._mass])
 
     @property
     def ground_friction(self) -> dict[str, float]:
@@ -209,7 +243,7 @@ class SimplifiedPlant:
         coefficients (c_p, ε follow). ConfigError unless c_n > c_t > 0."""
         new = merged_friction(self.ground_friction, {"c_t": c_t, "c_n": c_n})
         self.model = dataclasses.replace(self.model, **new)
-        self._coef = self.model.coefficients
+        self._refresh_coefficients()
 
     def state(self) -> ReducedState:
         x, k = self.x, self._k
@@ -221,6 +255,8 @@ class SimplifiedPlant:
         """(status, new x) of :func:`advance` for ``command``'s reference and gains."""
         table = _period_table(command.k_p, command.k_d, dt, self._substeps)
         refs = (command.phi_ref, command.phi_dot_ref, command.phi_ddot_ref, command.phi_dddot_ref)
+        if self._coefs is not None:
+            return self._each_robot(advance, refs, table, dt)
         if not self._convert:
             try:
                 out = advance(self.x, *refs, table, self._coef, self._a_dbar, dt)
@@ -235,6 +271,25 @@ class SimplifiedPlant:
                      for r in refs)
         return advance(self.x, *refs, table, self._coef, self._a_dbar, dt)
 
+    def _each_robot(self, kernel, arrays, table, dt: float):
+        """(status, new x) of ``kernel`` (:func:`advance` or :func:`euler`) run robot by robot
+        with each robot's coefficients (link masses that differ): DOMAIN before NON_FINITE,
+        as one call over every robot reports them."""
+        shape = (self.x.shape[0], self._k)
+        arrays = [np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), shape))
+                  for a in arrays]
+        out, statuses = np.empty_like(self.x), []
+        for r, coef in enumerate(self._coefs):
+            rows = [a[r:r + 1] for a in arrays]
+            args = ((self.x[r:r + 1], *rows, table, coef, self._a_dbar, dt) if table is not None
+                    else (self.x[r:r + 1], *rows, coef, self._a_dbar, dt))
+            status, out[r:r + 1] = kernel(*args)
+            statuses.append(status)
+        for code in (DOMAIN, NON_FINITE):
+            if code in statuses:
+                return code, out
+        return OK, out
+
     def step(self, command: JointCommand, dt: float) -> None:
         if self._faults.active:
             status, x = self._step_faults(command, dt)
@@ -245,7 +300,8 @@ class SimplifiedPlant:
             u = np.asarray(command.accel(0.0, self.x[:, :k], self.x[:, k:2 * k]), dtype=float)
             if u.shape != (self.x.shape[0], k):
                 u = np.broadcast_to(u, (self.x.shape[0], k))
-            status, x = euler(self.x, np.ascontiguousarray(u), self._coef, self._a_dbar, dt)
+            status, x = (euler(self.x, np.ascontiguousarray(u), self._coef, self._a_dbar, dt)
+                         if self._coefs is None else self._each_robot(euler, (u,), None, dt))
         if status == DOMAIN:
             raise PlantDiverged(self.time + dt, "simplified state", "overflow (math domain error)")
         self.time += dt
@@ -285,9 +341,7 @@ class SimplifiedPlant:
         coefficients for that c_t, c_n (the last listed wins); empty: uniform ground."""
         f = self._faults
         f.patches = checks.ground_patches(patches, ("c_t", "c_n"), "simplified")
-        self._patch_coef = np.array([dataclasses.replace(self.model, c_t=float(p.friction["c_t"]),
-                                                         c_n=float(p.friction["c_n"])).coefficients
-                                     for p in f.patches]).reshape(-1, 6)
+        self._patch_key = None                 # the patches' coefficients: _patch_coefficients
         self._update_patches()
         f.update()
 
@@ -303,6 +357,18 @@ class SimplifiedPlant:
         self._faults.push[:] = force
         self._faults.update()
 
+    def _patch_coefficients(self) -> np.ndarray:
+        """(P, R, 6): the model's rate coefficients on each patch for each robot (its link
+        mass, the patch's c_t, c_n), recomputed when the patches or the masses change."""
+        key = (self._faults.patches, self._mass.tobytes())
+        if key != self._patch_key:
+            self._patch_coef = np.array([[dataclasses.replace(
+                self.model, m=float(m), c_t=float(p.friction["c_t"]),
+                c_n=float(p.friction["c_n"])).coefficients for m in self._mass]
+                for p in self._faults.patches]).reshape(-1, self.x.shape[0], 6)
+            self._patch_key = key
+        return self._patch_coef
+
     def _update_patches(self) -> None:
         f, b = self._faults, 2 * self._k
         f.patch_of[:, 0] = (patch_index(f.patches, self.x[:, b + 2], self.x[:, b + 3])
@@ -313,11 +379,11 @@ class SimplifiedPlant:
         f, k = self._faults, self._k
         self._update_patches()
         coef = self._coef_rows
-        coef[:] = self._coef
+        coef[:] = self._coef if self._coefs is None else self._coefs
         if f.patches:
-            on = f.patch_of[:, 0] >= 0
-            coef[on] = self._patch_coef[f.patch_of[on, 0]]
-        inm = 1.0 / (self.model.n * self.model.m)
+            on = np.nonzero(f.patch_of[:, 0] >= 0)[0]
+            coef[on] = self._patch_coefficients()[f.patch_of[on, 0], on]
+        inm = 1.0 / (self.model.n * self._mass)       # (R,) 1 / (N m) per robot
         if not self._rk4:
             u = np.asarray(command.accel(0.0, self.x[:, :k], self.x[:, k:2 * k]), dtype=float)
             u = np.broadcast_to(u, f.shape) * f.gain

@@ -81,7 +81,7 @@ def advance_faults(x, phi_ref, phi_dot_ref, phi_ddot_ref, phi_dddot_ref, table, 
     per joint (module docstring), ``gtab`` (R, N-1, 2 substeps, 4) the exp(A_g τ) entries of
     GAIN joints at the stage times, ``lock_phi`` (R, N-1) LOCKED joints' φ [m]; ``coef``
     (R, 6) each robot's rate coefficients (SimplifiedModel.coefficients); ``push`` (R, 2) [N];
-    ``inm`` 1/(N m) [1/kg].
+    ``inm`` (R,) each robot's 1/(N m) [1/kg].
     """
     n_r, w = x.shape
     k = (w - 7) // 2
@@ -139,7 +139,7 @@ def advance_faults(x, phi_ref, phi_dot_ref, phi_ddot_ref, phi_dddot_ref, table, 
         fx, fy = push[r, 0], push[r, 1]
         for st in range(0, n_stage, 2):
             ok, y = _rk4(y, sg[st], sg[st + 1], sg[st + 2], kp[st], kp[st + 1], kp[st + 2], h,
-                         coef[r], fx, fy, inm)
+                         coef[r], fx, fy, inm[r])
             if not ok:
                 return DOMAIN, out
         for i in range(7):

@@ -50,8 +50,7 @@ class MujocoFaults:
         self.force = np.zeros((R, 2))
         self.push_link = np.zeros(R, dtype=np.int64)
         if self.servo is not None:
-            self._servo0 = (m.actuator_gainprm[:, 0].copy(), m.actuator_biasprm[:, 1:3].copy(),
-                            m.actuator_forcerange.copy())
+            self._range0 = m.actuator_forcerange.copy()
 
     # -- actuators and locks --------------------------------------------------------------------
 
@@ -88,17 +87,18 @@ class MujocoFaults:
         self._flags[kernel.F_FAULTS] = active
         if self.servo is None:
             return
-        m = self.model
-        kp0, bias0, range0 = self._servo0
-        g = np.where(off.reshape(-1), 0.0, self.gain)
+        m, sv = self.model, self.servo
+        kp, kv = sv.kp.reshape(-1), sv.kv.reshape(-1)   # the nominal gains (set_servo_gains')
         if active:
-            m.actuator_gainprm[:, 0] = kp0 * g
-            m.actuator_biasprm[:, 1:3] = bias0 * g[:, None]
-            lim = np.minimum(range0[:, 1], self.limit)
+            g = np.where(off.reshape(-1), 0.0, self.gain)
+            m.actuator_gainprm[:, 0] = kp * g
+            m.actuator_biasprm[:, 1], m.actuator_biasprm[:, 2] = -(kp * g), -(kv * g)
+            lim = np.minimum(self._range0[:, 1], self.limit)
             m.actuator_forcerange[:] = np.stack([-lim, lim], axis=1)
-        else:                                         # exactly the model's own numbers
-            m.actuator_gainprm[:, 0], m.actuator_biasprm[:, 1:3] = kp0, bias0
-            m.actuator_forcerange[:] = range0
+        else:                                         # exactly the numbers set_servo_gains writes
+            m.actuator_gainprm[:, 0] = kp
+            m.actuator_biasprm[:, 1], m.actuator_biasprm[:, 2] = -kp, -kv
+            m.actuator_forcerange[:] = self._range0
 
     # -- ground -----------------------------------------------------------------------------------
 
@@ -146,6 +146,11 @@ class MujocoFaults:
         self.force, self.push_link = force, link
 
     # -- all --------------------------------------------------------------------------------------
+
+    def servo_gains_changed(self) -> None:
+        """The plant's ``set_servo_gains`` wrote new nominal gains: scale them again."""
+        if self.servo is not None and self._flags[kernel.F_FAULTS]:
+            self._apply_actuators()
 
     def nominal_changed(self, new: dict[str, float]) -> None:
         """The plant's ``set_friction`` changed the nominal ground: rewrite the links off patches."""
