@@ -1,8 +1,10 @@
 """The compiled control period of the MuJoCo plant: all its physics steps in one call.
 
 :func:`run_period` is the loop :meth:`.plant.MujocoPlant.step` drives: per physics step the
-first stage (:func:`stage1`), the viscous friction (friction.py), the joint law, the PFL or the
-servo set point (actuation.py), the torque and warning checks, ``mj_step2``; after the last
+first stage (:func:`stage1`), the viscous friction (friction.py, per-link coefficients), the
+joint law, the PFL or the servo set point (actuation.py), the torque check, the actuator faults
+(:func:`actuator_faults`, only while set: docs/plant_faults.md), ``mj_step2``, the warning
+checks; after the last
 one the period's checks, the next step's first stage and the estimator (estimator.py). The
 MuJoCo calls go through capi.py by address. The step sequence: docs/mujoco_plant.md.
 """
