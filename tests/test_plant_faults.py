@@ -434,3 +434,26 @@ def test_mujoco_servo_gain_fault_scales_the_servo_gains_set():
     assert m.actuator_gainprm[2, 0] == 500.0 and m.actuator_gainprm[1, 0] == 1000.0
     p.reset()                                  # healthy again, the gains set stay
     assert (m.actuator_gainprm[:, 0] == 1000.0).all() and (m.actuator_biasprm[:, 2] == -10.0).all()
+
+
+def test_mujoco_viscous_patch_acts_link_by_link():
+    """Half the body on a patch: each link's friction force is the law with its own link's
+    coefficients (the kernel's per-link arrays), after a step on the patch."""
+    from snake_mj.plants.mujoco.friction import link_force
+    (p, _), ctl = mj_pair("viscous")
+    xs = p.link_poses()[0, :, 0]
+    nominal = p.ground_friction
+    patch = {"c_t": 3.0 * nominal["c_t"], "c_n": 0.5 * nominal["c_n"]}
+    p.set_ground_patches([GroundPatch(float(xs.mean()), 1e3, -50.0, 50.0, patch)])
+    run(p, ctl, 1, t0=1.0)
+    on = p.ground_patch_of()[0] == 0
+    assert 0 < on.sum() < 10
+    p.friction.apply()                          # the law on the current sensors
+    lay = p.layout
+    axis, vel = lay.link_axis(p.data)[0], lay.link_velocity(p.data)[0]
+    angle = np.arctan2(axis[:, 1], axis[:, 0])
+    ct = np.where(on, patch["c_t"], nominal["c_t"])
+    cn = np.where(on, patch["c_n"], nominal["c_n"])
+    want = link_force(ct, cn, angle, vel[:, :2])
+    assert np.allclose(p.friction.force[0, :, :2], want, rtol=1e-9, atol=1e-12)
+    assert not np.allclose(want, link_force(nominal["c_t"], nominal["c_n"], angle, vel[:, :2]))
