@@ -25,12 +25,13 @@ from pathlib import Path
 from typing import Any, Literal
 
 from snake_mj.core import params
+from snake_mj.core.faults import FaultConfig, check_faults, describe_faults
 from snake_mj.core.params import ConfigError, FieldSpec, Range, param, to_dict
 
 __all__ = [
     "ConfigError", "FieldSpec", "Range", "param", "to_dict", "RobotConfig", "GaitConfig",
     "GainsConfig", "GuidanceConfig", "FilterConfig", "RobotInit", "FormationConfig",
-    "SimulationConfig", "MujocoConfig", "ModelConfig", "Scenario", "field_specs", "from_dict", "validate", "load",
+    "SimulationConfig", "MujocoConfig", "ModelConfig", "FaultConfig", "Scenario", "field_specs", "from_dict", "validate", "load",
     "read_toml", "dumps_toml",
 ]
 
@@ -199,7 +200,10 @@ class SimulationConfig:
     """RK4 steps per control period on the simplified plant (the MuJoCo plant's step is
     ``mujoco.timestep``)."""
     seed: int = param(0, unit="-", ge=0, le=2**32 - 1)
-    """Seed recorded with the run (the simulation itself is deterministic)."""
+    """Seed of the run's one random generator (numpy ``default_rng(seed)``), from which every
+    random fault (noise, drop, jitter) draws in a fixed order: the same seed gives a
+    bit-identical run, another seed another draw. Recorded with the run; without random
+    faults nothing draws from it."""
     record_every: int = param(1, unit="-", ge=1, le=10**6)
     """Record every k-th control step, and the last one: long runs fit in memory (the
     controller still runs every step; metrics and sinks read the recorded samples)."""
@@ -266,6 +270,9 @@ class Scenario:
     mujoco: MujocoConfig = field(default_factory=MujocoConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     """The controller's model where it is not the robot's (``[model]``; defaults: the robot's)."""
+    faults: tuple[FaultConfig, ...] = ()
+    """Faults and disturbances (``[[faults]]``, snake_mj.core.faults; docs/faults.md); none by
+    default."""
 
     @property
     def n_robots(self) -> int:
@@ -374,6 +381,9 @@ def _cross_checks(sc: Scenario) -> None:
     if abs(periods - round(periods)) > 1e-6 * max(1.0, periods):
         raise ConfigError(f"simulation.duration = {sim.duration!r}: must be a whole number of "
                           f"control periods (simulation.dt = {sim.dt!r})")
+    if sc.faults:
+        check_faults(sc.faults, n_robots=n, n_links=r.n_links, dt=sim.dt,
+                     robot_friction=(r.c_t, r.c_n), coulomb=(mj.mu_t, mj.mu_n))
 
 
 def _connected(gamma: tuple[tuple[float, ...], ...]) -> bool:
@@ -432,5 +442,12 @@ def read_toml(path: Path, what: str = "scenario file") -> dict[str, Any]:
 
 
 def dumps_toml(sc: Scenario) -> str:
-    """The resolved scenario as TOML text (every field, defaults included)."""
-    return params.dumps_toml(to_dict(sc))
+    """The resolved scenario as TOML text (every field, defaults included; ``faults`` only
+    when there are some, so a fault-free scenario's text is what it was before faults)."""
+    data = to_dict(sc)
+    if data["faults"]:   # each entry with the fields of its kind
+        data["faults"] = [{k: v for k, v in d.items() if k != "index"}
+                          for d in describe_faults(sc.faults)]
+    else:
+        del data["faults"]
+    return params.dumps_toml(data)

@@ -24,10 +24,12 @@ from typing import NamedTuple
 import numpy as np
 
 from snake_mj.core.config import ConfigError, Scenario
+from snake_mj.core.faults import check_plant, describe_faults
 from snake_mj.control.base import ControlOutput, Controller
 from snake_mj.plants import Plant, make_plant
 from snake_mj.plants.base import PlantDiverged
 from snake_mj.simulation.derived import derive
+from snake_mj.simulation.faults import FaultRuntime
 from snake_mj.simulation.record import RunRecord
 from snake_mj.core.interface import JointCommand, ReducedState
 
@@ -259,9 +261,12 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
     n_steps = int(round(duration / dt))
     check_record_size(scenario, n_steps, links=link_poses and (
         plant == "mujoco" if isinstance(plant, str) else hasattr(plant, "link_poses")))
+    if scenario.faults:   # a fault with no meaning on the plant: before anything is built
+        check_plant(scenario, plant if isinstance(plant, str) else plant.name)
     if isinstance(plant, str):
         plant = make_plant(scenario, plant)
     controller = controller if controller is not None else make_controller(scenario)
+    faults = FaultRuntime(scenario, plant) if scenario.faults else None
     every = scenario.simulation.record_every
     observers = tuple(observers)
     rec = _Recorder()
@@ -275,12 +280,17 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
     t = 0.0
     try:
         state = plant.reset()
-        controller.reset(state)
+        seen = faults.measure(0.0, state) if faults is not None else state
+        controller.reset(seen)
         for k in range(n_steps + 1):
             t = k * dt
-            out = controller.step(t, state)
+            if faults is not None and k:
+                seen = faults.measure(t, state)
+            out = controller.step(t, seen if faults is not None else state)
             if k == 0:
                 check_output(out, state, scenario.robot.n_links - 1, name)
+            if faults is not None:   # what the plant gets: drops, stops; plant faults at edges
+                out = ControlOutput(faults.command(t, out.command), out.signals)
             u_bar = out.command.accel(0.0, state.phi, state.v_phi)
             if not math.isfinite(float(u_bar.sum())):
                 bad = state.is_finite()
@@ -288,6 +298,8 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
                 raise PlantDiverged(t, signal, "non-finite value")
             if k % every == 0 or k == n_steps:
                 extra = {"link_pose": poses()} if poses else {}
+                if faults is not None:
+                    extra.update(faults.extra(seen))
                 row = rec.k
                 rec.add(t, state, out, u_bar, extra)
                 if observers:
@@ -296,7 +308,10 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
                         observe(sample)
             if k == n_steps:
                 break
-            plant.step(out.command, dt)
+            if faults is None:
+                plant.step(out.command, dt)
+            else:
+                faults.advance(out.command, dt)
             state = plant.state()
             if progress is not None and t + dt >= next_report:
                 progress(t + dt, _time.perf_counter() - wall0)
@@ -322,7 +337,10 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
     t = np.array(rec.times[:rec.k], dtype=float)
     if rec.k:
         signals.update(derive(scenario, signals))
-    meta = {"wall_s": wall, "completed": failure is None, "failure": failure, "controller": name}
+    meta = {"wall_s": wall, "completed": failure is None, "failure": failure, "controller": name,
+            "seed": scenario.simulation.seed}
+    if scenario.faults:
+        meta["faults"] = describe_faults(scenario.faults)
     if where is not None:
         meta["failure_time_s"], meta["failure_signal"] = float(where[0]), where[1]
     if trace is not None:
