@@ -83,6 +83,8 @@ def _metrics(record: RunRecord) -> dict[str, Any]:
                            if "failure_time_s" in record.meta else None),
         "failure_signal": record.meta.get("failure_signal"),
         "controller": record.meta.get("controller"),
+        "seed": sc.simulation.seed,
+        "faults": record.meta.get("faults", []),
         "robots": robots,
         "formation": {"max_abs_sync_err_final": _f(max(sync_final)) if sync_final else None},
     }

@@ -51,6 +51,7 @@ SIGNAL_GROUPS: dict[str, str] = {
 }
 JOINT_GROUP = "joints"
 SCENE_SIGNALS = ("link_pose",)  # drawn under world/, not plotted
+FAULT_SIGNALS = ("fault_active", "ground_patch")  # drawn under faults/, not per robot
 OTHER_GROUP = "other"
 REFERENCES = ("theta_los", "phi_o_cmd")  # drawn like references (name *_ref): lighter, thinner
 
@@ -223,7 +224,7 @@ def _plan(record: RunRecord) -> list[_Entity]:
     usable: dict[str, np.ndarray] = {}
     for name, values in record.signals.items():
         values = np.asarray(values)
-        if name in SCENE_SIGNALS or values.dtype.kind not in "biuf" or values.ndim not in (2, 3) \
+        if name in SCENE_SIGNALS or name in FAULT_SIGNALS or values.dtype.kind not in "biuf" or values.ndim not in (2, 3) \
                 or values.shape[:2] != shape:
             continue
         values = values.astype(np.float64, copy=False)
@@ -277,6 +278,24 @@ def _send_series(rr, rec, entities: list[_Entity], t: np.ndarray) -> None:
     for e in entities:
         rec.send_columns(e.path, [times], rr.Scalars.columns(scalars=e.values), strict=True)
         rec.log(e.path, _style(rr, e), static=True, strict=True)
+
+
+def _faults(rr, rec, record: RunRecord) -> None:
+    """``faults/<i>_<kind>``: 1 while fault i acts, 0 otherwise (from ``fault_active``), and
+    ``faults/list``: the fault entries as a text document (docs/faults.md)."""
+    active = record.signals.get("fault_active")
+    listed = record.meta.get("faults") or []
+    if active is None or not listed:
+        return
+    times = _time_column(rr, record.t)
+    for f in listed:
+        i = int(f["index"])
+        path = f"faults/{i}_{f['kind']}"
+        rec.send_columns(path, [times], rr.Scalars.columns(
+            scalars=np.asarray(active[:, i], dtype=np.float64)), strict=True)
+        rec.log(path, rr.SeriesLines(names=[f"faults[{i}] {f['kind']}"]), static=True, strict=True)
+    rec.log("faults/list", rr.TextDocument(json.dumps(listed, indent=1), media_type="text/plain"),
+            static=True, strict=True)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -471,6 +490,7 @@ def write_rrd(record: RunRecord, path: str | Path, *, provenance: Mapping[str, A
                                                       media_type=rr.MediaType.MARKDOWN),
                     static=True, strict=True)
             _send_series(rr, rec, entities, np.asarray(record.t))
+            _faults(rr, rec, record)
             if with_scene:
                 sel = np.arange(n_t)
                 if scene_hz is not None:

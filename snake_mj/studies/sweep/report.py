@@ -36,6 +36,7 @@ MAX_LISTED = 30
 MAX_FLIPS = 6
 """Flips of one axis named at most per plant (the figures and the table have them all)."""
 _ROBOT_KEY = re.compile(r"formation\.robots\[(\d+|\*)\]\.")
+_FAULT_KEY = re.compile(r"faults\[(\d+)\]\.(\w+)$")
 _CRITERION_TEXT = {"completed": "the run completes",
                    "sync_err": "sync_err < {sync_err_max:g} m (max over robots, final |sync_err|)",
                    "cross_track": "cross_track < {cross_track_max:g} m (max over robots, |mean over the last 10 s|)",
@@ -65,7 +66,7 @@ def axis_unit(key: str, scale_of: str | None = None) -> str:
     """The unit of an axis value: the field's declared unit, ``-`` for a factor (scale_of)."""
     if scale_of:
         return "-"
-    generic = _ROBOT_KEY.sub("formation.robots[].", key)
+    generic = _FAULT_KEY.sub(r"faults[].\2", _ROBOT_KEY.sub("formation.robots[].", key))
     for spec in cfg.field_specs():
         if spec.path == generic:
             return spec.unit or ""

@@ -26,6 +26,7 @@ import numpy as np
 from snake_mj.analysis.envelope import Criteria
 from snake_mj.core import config as cfg
 from snake_mj.core import params
+from snake_mj.core.faults import check_plant
 from snake_mj.core.params import ConfigError, param
 
 PLANTS = ("simplified", "mujoco")
@@ -33,6 +34,8 @@ MAX_POINTS = 100_000
 """Upper bound of a design's points (a typo in a range should not queue a year of runs)."""
 
 _ROBOT_KEY = re.compile(r"formation\.robots\[(\d+|\*)\]\.(\w+)$")
+_FAULT_KEY = re.compile(r"faults\[(\d+)\]\.(\w+)$")
+"""``faults[0].sigma``: a field of one ``[[faults]]`` entry, by its 0-based place in the list."""
 
 
 @dataclass(frozen=True)
@@ -205,7 +208,7 @@ def from_dict(data: dict[str, Any], *, root: Path = Path("."), name: str = "swee
         dup = next(k for k in keys if keys.count(k) > 1)
         raise ConfigError(f"sweep.axis: {dup} is swept twice")
     for i, a in enumerate(axes):
-        _check_axis_refs(a, i, axes, base.n_robots)
+        _check_axis_refs(a, i, axes, base.n_robots, len(base.faults))
     if design.kind != "grid" and design.size < 1:
         raise ConfigError(f"sweep.design.size = {design.size}: a {design.kind} design needs "
                           f"size >= 1 (allowed range is [1, {MAX_POINTS}])")
@@ -303,13 +306,19 @@ def _axis(raw: Any, i: int, design: Design) -> Axis:
                 log, scale_of, group)
 
 
-def _check_axis_refs(a: Axis, i: int, axes: tuple[Axis, ...], n_robots: int) -> None:
+def _check_axis_refs(a: Axis, i: int, axes: tuple[Axis, ...], n_robots: int,
+                     n_faults: int = 0) -> None:
     """Robot ids of the base scenario; no coupling to another coupled axis."""
     where = f"sweep.axis[{i}] ({a.key})"
     for k in (a.key, a.scale_of):
         m = _ROBOT_KEY.match(k) if k else None
         if m:
             _robot_indices(m[1], n_robots, where)
+        f = _FAULT_KEY.match(k) if k else None
+        if f and int(f[1]) >= n_faults:
+            raise ConfigError(f"{where}: fault {f[1]}; allowed range is [0, {n_faults - 1}] "
+                              f"(0-based place in the base scenario's {n_faults} [[faults]])"
+                              if n_faults else f"{where}: the base scenario has no [[faults]]")
     coupled = {b.key for b in axes if b.scale_of is not None and b is not a}
     if a.scale_of in coupled:
         raise ConfigError(f"{where}.scale_of: {a.scale_of} is itself a scale_of axis; couple "
@@ -360,12 +369,12 @@ def _check_key(key: str, where: str) -> params.FieldSpec:
         raise ConfigError(f"{where}: {key!r} is not a scenario key (one robot's field is "
                           "formation.robots[2].x0 with its 1-based id, every robot's "
                           "formation.robots[*].x0)")
-    generic = _ROBOT_KEY.sub(r"formation.robots[].\2", key)
+    generic = _FAULT_KEY.sub(r"faults[].\2", _ROBOT_KEY.sub(r"formation.robots[].\2", key))
     for spec in cfg.field_specs():
         if spec.path == generic:
             return spec
     raise ConfigError(f"{where}: {key!r} is not a scenario key (e.g. robot.n_links, "
-                      "formation.v_d, formation.robots[1].theta0_deg)")
+                      "formation.v_d, formation.robots[1].theta0_deg, faults[0].sigma)")
 
 
 def _robot_indices(selector: str, n: int, where: str) -> list[int]:
@@ -381,6 +390,9 @@ def _get(data: dict, key: str) -> Any:
     m = _ROBOT_KEY.match(key)
     if m:
         return data["formation"]["robots"][0 if m[1] == "*" else int(m[1]) - 1][m[2]]
+    f = _FAULT_KEY.match(key)
+    if f:
+        return data["faults"][int(f[1])][f[2]]
     node = data
     for part in key.split("."):
         node = node[part]
@@ -392,6 +404,14 @@ def _assign(data: dict, key: str, value: Any, n_robots: int, where: str) -> None
     if m:
         for i in _robot_indices(m[1], n_robots, where):
             data["formation"]["robots"][i][m[2]] = value
+        return
+    f = _FAULT_KEY.match(key)
+    if f:
+        faults = data.get("faults") or []
+        if int(f[1]) >= len(faults):
+            raise ConfigError(f"{where}: {key}: the scenario has {len(faults)} [[faults]] "
+                              f"(0-based places 0..{len(faults) - 1})")
+        faults[int(f[1])][f[2]] = value
         return
     node = data
     parts = key.split(".")
@@ -483,6 +503,12 @@ def points(spec: SweepSpec) -> list[Point]:
         except ConfigError as exc:
             desc = ", ".join(f"{k}={_fmt(v)}" for k, v in shown.items())
             raise ConfigError(f"sweep point {i} ({desc}): {exc}") from None
+        for plant in spec.plants if sc.faults else ():
+            try:
+                check_plant(sc, plant)
+            except ConfigError as exc:
+                desc = ", ".join(f"{k}={_fmt(v)}" for k, v in shown.items())
+                raise ConfigError(f"sweep point {i} ({desc}): {exc}") from None
         out.append(Point(i, shown, sc))
     return out
 
