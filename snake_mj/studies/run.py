@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from snake_mj.core.faults import check_plant
 from snake_mj.analysis.metrics import compute_metrics
 from snake_mj.control.base import Controller
 from snake_mj.core import config as cfg
@@ -215,6 +216,7 @@ def run(scenario: cfg.Scenario | str | Path, *, out: str | Path, plant: str = "s
     sc = cfg.load(scenario) if isinstance(scenario, (str, Path)) else scenario
     opts = outputs if outputs is not None else OutputOptions()
     opts.check(sc)
+    check_plant(sc, plant)   # a fault with no meaning on the plant: before anything is written
     if controller is None:  # a user's controller that fails to load is bad input
         controller = make_controller(sc, [str(s) for s in search])
     out_dir = OutputDir(Path(out), planned=planned_files(opts), force=force)

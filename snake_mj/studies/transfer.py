@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from snake_mj.core.faults import check_plant
 from snake_mj.analysis import compare
 from snake_mj.analysis.metrics import compute_metrics
 from snake_mj.core import config as cfg
@@ -116,6 +117,8 @@ def run_transfer(scenario: cfg.Scenario, *, out: str | Path, search: Iterable[st
                  (PREDICTION, prediction_scenario(calibrated), "simplified")]
     search = [str(s) for s in search]
     controllers = {key: make_controller(sc, search) for key, sc, _ in runs}
+    for _, sc, plant in runs:   # a fault with no meaning on a plant: before anything is written
+        check_plant(sc, plant)
     out_dir = OutputDir(Path(out), planned=files, force=force)
     records: dict[str, RunRecord] = {}
     traces = []

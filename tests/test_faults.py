@@ -1,0 +1,134 @@
+"""The ``[[faults]]`` configuration: parsing, the resolved TOML, every bad-entry case as a
+ConfigError naming the dotted field (exit 2 from the CLI), faults that have no meaning on a
+plant, and sweep axes over ``faults[i].<field>``."""
+
+from __future__ import annotations
+
+import tomllib
+
+import pytest
+
+from snake_mj.cli import main
+from snake_mj.core import config as cfg
+from snake_mj.core.faults import check_plant
+from snake_mj.studies.sweep.spec import from_dict as sweep_from_dict, points
+
+
+def _with(faults, **changes):
+    data = cfg.to_dict(cfg.Scenario())
+    data["formation"]["robots"] = [{"id": i + 1, "y_path": 1.0 - i} for i in range(3)]
+    data["faults"] = faults
+    for key, value in changes.items():
+        section, name = key.split(".")
+        data[section][name] = value
+    return cfg.from_dict(data)
+
+
+def test_a_fault_parses_and_round_trips_through_the_resolved_toml():
+    sc = _with([{"kind": "noise", "field": "theta", "sigma": 0.05, "start_s": 5.0, "robot": 2}])
+    f = sc.faults[0]
+    assert (f.kind, f.field, f.sigma, f.start_s, f.end_s, f.robot) == ("noise", "theta", 0.05, 5.0, 0.0, 2)
+    text = cfg.dumps_toml(sc)
+    table = tomllib.loads(text)["faults"][0]
+    assert set(table) == {"kind", "start_s", "end_s", "robot", "joint", "field", "sigma"}
+    assert cfg.from_dict(tomllib.loads(text)) == sc
+
+
+def test_a_fault_free_scenario_writes_no_faults_key():
+    assert "faults" not in cfg.dumps_toml(cfg.Scenario())
+
+
+BAD = [
+    ("unknown kind", {"kind": "gremlin"}, "faults[0].kind"),
+    ("field of another kind", {"kind": "noise", "sigma": 0.1, "periods": 3}, "faults[0].periods"),
+    ("negative sigma", {"kind": "noise", "sigma": -0.1}, "faults[0].sigma"),
+    ("joint out of range", {"kind": "lock", "joint": 10}, "faults[0].joint = 10: allowed range is [0, 9]"),
+    ("robot out of range", {"kind": "stop", "robot": 4}, "faults[0].robot = 4: allowed range is [0, 3]"),
+    ("window ends before it starts", {"kind": "bias", "value": 0.1, "start_s": 5.0, "end_s": 4.0},
+     "faults[0].end_s = 4.0: must be greater than faults[0].start_s"),
+    ("joint of a robot-level field", {"kind": "noise", "field": "theta", "joint": 2, "sigma": 0.1},
+     "faults[0].joint"),
+    ("quantise step 0", {"kind": "quantise", "field": "px"}, "faults[0].step"),
+    ("jitter not below dt", {"kind": "jitter", "max_s": 0.01}, "faults[0].max_s"),
+    ("jitter of one robot", {"kind": "jitter", "max_s": 0.005, "robot": 1}, "faults[0].robot"),
+    ("drop probability above 1", {"kind": "drop", "probability": 1.5}, "faults[0].probability"),
+    ("empty ground patch", {"kind": "ground", "x_min": 1.0, "x_max": 1.0, "y_max": 1.0, "c_t": 2.0},
+     "faults[0].x_max"),
+    ("ground c_n not above c_t", {"kind": "ground", "x_max": 1.0, "y_max": 1.0, "c_t": 4.0},
+     "faults[0].c_n"),
+    ("force and impulse", {"kind": "push", "force_x_n": 1.0, "impulse_y_ns": 1.0}, "faults[0].impulse_x_ns"),
+    ("stop of every robot", {"kind": "stop"}, "faults[0].robot = 0"),
+    ("unknown key", {"kind": "noise", "sigmaa": 0.1}, "faults[0].sigmaa"),
+]
+
+
+@pytest.mark.parametrize("entry, needle", [b[1:] for b in BAD], ids=[b[0] for b in BAD])
+def test_bad_entries_are_config_errors_naming_the_field(entry, needle):
+    with pytest.raises(cfg.ConfigError) as info:
+        _with([entry])
+    assert needle in str(info.value)
+
+
+def test_the_cli_exits_2_naming_the_field_and_writes_nothing(tmp_path, capsys):
+    path = tmp_path / "bad.toml"
+    path.write_text('[[faults]]\nkind = "noise"\nfield = "theta"\nsigma = -0.5\n')
+    out = tmp_path / "out"
+    code = main(["run", str(path), "--out", str(out), "--duration", "1"])
+    err = capsys.readouterr().err
+    assert code == 2 and "faults[0].sigma = -0.5: allowed range is [0, inf)" in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("entry", [{"kind": "limp", "joint": 3}, {"kind": "torque_limit", "limit_nm": 2.0}])
+def test_actuator_torque_faults_have_no_meaning_on_the_simplified_plant(tmp_path, capsys, entry):
+    sc = _with([entry])
+    with pytest.raises(cfg.ConfigError, match=r"faults\[0\] \((limp|torque_limit)\): has no meaning "
+                                              r"on the simplified plant"):
+        check_plant(sc, "simplified")
+    check_plant(sc, "mujoco")
+    path = tmp_path / "limp.toml"
+    path.write_text(cfg.dumps_toml(sc))
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--plant", "simplified", "--out", str(out), "--duration", "1"]) == 2
+    assert "simplified plant" in capsys.readouterr().err and not out.exists()
+
+
+def test_a_ground_patch_needs_coefficients_of_the_plants_ground():
+    sc = _with([{"kind": "ground", "x_max": 2.0, "y_max": 2.0, "mu_t": 0.2, "mu_n": 0.5}])
+    with pytest.raises(cfg.ConfigError, match=r"faults\[0\] \(ground\).*simplified plant"):
+        check_plant(sc, "simplified")
+    with pytest.raises(cfg.ConfigError, match=r"mujoco.friction = 'viscous'"):
+        check_plant(sc, "mujoco")
+    check_plant(sc.replace(**{"mujoco.friction": "coulomb"}), "mujoco")
+
+
+def _sweep(axis_key, values, faults):
+    base = cfg.to_dict(_with(faults))
+    return sweep_from_dict({"scenario": base, "plants": ["simplified"], "duration": 2.0,
+                            "axis": [{"key": axis_key, "values": values}]})
+
+
+def test_a_fault_field_is_a_sweep_axis():
+    spec = _sweep("faults[1].sigma", [0.0, 0.02, 0.1],
+                  [{"kind": "bias", "value": 0.1}, {"kind": "noise", "field": "theta"}])
+    got = [p.scenario.faults[1].sigma for p in points(spec)]
+    assert got == [0.0, 0.02, 0.1]
+    assert all(p.scenario.faults[0].value == 0.1 for p in points(spec))
+    assert [p.values for p in points(spec)][1] == {"faults[1].sigma": 0.02}
+
+
+def test_a_sweep_axis_out_of_the_fault_list_or_range_is_named():
+    with pytest.raises(cfg.ConfigError, match=r"fault 3; allowed range is \[0, 0\]"):
+        _sweep("faults[3].sigma", [0.1], [{"kind": "noise"}])
+    with pytest.raises(cfg.ConfigError, match=r"sweep point 1 .*faults\[0\].sigma = -1.0"):
+        points(_sweep("faults[0].sigma", [0.1, -1.0], [{"kind": "noise"}]))
+    with pytest.raises(cfg.ConfigError, match=r"not a scenario key"):
+        _sweep("faults[0].sigmaa", [0.1], [{"kind": "noise"}])
+
+
+def test_a_sweep_refuses_a_fault_without_meaning_on_one_of_its_plants():
+    base = cfg.to_dict(_with([{"kind": "torque_limit", "limit_nm": 5.0}]))
+    spec = sweep_from_dict({"scenario": base, "plants": ["simplified", "mujoco"], "duration": 2.0,
+                            "axis": [{"key": "faults[0].limit_nm", "values": [5.0]}]})
+    with pytest.raises(cfg.ConfigError, match=r"sweep point 0 .*simplified plant"):
+        points(spec)

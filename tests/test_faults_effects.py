@@ -1,0 +1,169 @@
+"""What each fault kind does to a closed-loop run: inactive outside its window, seeded draws
+(same seed identical, another seed another draw with the same statistics) and the measured
+effect in the expected direction and order of size. Plant-side kinds are tested against the
+contract of docs/faults.md and skipped until the plants implement it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import snake_mj
+from snake_mj.core import config as cfg
+from snake_mj.plants.simplified import SimplifiedPlant
+from snake_mj.simulation.runner import RunFailed
+
+plant_api = pytest.mark.skipif(not hasattr(SimplifiedPlant, "set_actuator_faults"),
+                               reason="needs faults-plant")
+FAULT_SIGNALS = ("fault_active",)
+
+
+@pytest.fixture(scope="module")
+def triangle(experiments_dir):
+    return snake_mj.load(experiments_dir / "paper_formation.toml")
+
+
+def run(sc, faults, *, duration=30.0, seed=0, plant="simplified"):
+    data = cfg.to_dict(sc)
+    data["faults"], data["simulation"]["seed"] = faults, seed
+    return snake_mj.simulate(cfg.from_dict(data), plant=plant, duration=duration)
+
+
+def rms(r, name, since):
+    w = r.t >= since - 1e-9
+    return float(np.sqrt(np.mean(r[name][w] ** 2)))
+
+
+@pytest.fixture(scope="module")
+def healthy(triangle):
+    return {30.0: run(triangle, []), 60.0: run(triangle, [], duration=60.0)}
+
+
+def test_a_fault_is_inactive_before_its_window_and_a_measurement_fault_stops_at_its_end(triangle, healthy):
+    r0 = healthy[30.0]
+    r = run(triangle, [{"kind": "noise", "field": "theta", "sigma": 0.1, "start_s": 10.0, "end_s": 20.0}])
+    before, during, after = r.t < 10.0 - 1e-9, (r.t >= 10.0 - 1e-9) & (r.t < 20.0 - 1e-9), r.t >= 20.0 - 1e-9
+    for name in r0.signals:
+        np.testing.assert_array_equal(r[name][before], r0[name][before], err_msg=name)
+    assert not np.array_equal(r["theta"][after], r0["theta"][after])
+    np.testing.assert_array_equal(r["fault_active"][:, 0], during)
+    noise = r["measured_theta"] - r["theta"]
+    assert np.all(noise[~during] == 0) and np.all(noise[during] != 0)
+    assert r.meta["faults"][0]["sigma"] == 0.1 and r.meta["seed"] == 0
+
+
+@pytest.mark.slow
+def test_same_seed_identical_other_seed_another_draw_with_the_same_statistics(triangle):
+    faults = [{"kind": "noise", "field": "theta", "sigma": 0.05},
+              {"kind": "drop", "probability": 0.2}, {"kind": "jitter", "max_s": 0.005}]
+    a, b, c = (run(triangle, faults, duration=20.0, seed=s) for s in (7, 7, 8))
+    assert set(a.signals) == set(b.signals)
+    for name in a.signals:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    na, nc = a["measured_theta"] - a["theta"], c["measured_theta"] - c["theta"]
+    assert not np.allclose(na, nc)
+    for n in (na, nc):
+        assert abs(n.std() / 0.05 - 1) < 0.05 and abs(n.mean()) < 0.005
+    assert abs(rms(a, "vt_err", 10.0) / rms(c, "vt_err", 10.0) - 1) < 0.3
+
+
+def test_heading_noise_raises_the_rms_heading_error_in_proportion_to_sigma(triangle, healthy):
+    base = rms(healthy[60.0], "heading_err", 40.0)
+    excess = []
+    for sigma in (0.05, 0.1):
+        r = run(triangle, [{"kind": "noise", "field": "theta", "sigma": sigma, "start_s": 30.0}],
+                duration=60.0)
+        excess.append(np.sqrt(rms(r, "heading_err", 40.0) ** 2 - base ** 2))
+    assert excess[0] > 2 * base                 # noise dominates the healthy error
+    assert 1.6 < excess[1] / excess[0] < 2.4    # in proportion to sigma
+
+
+def test_a_heading_bias_shifts_the_mean_heading_error_by_minus_the_bias(triangle):
+    r = run(triangle, [{"kind": "bias", "field": "theta", "value": 0.05}], duration=60.0)
+    mean = r["heading_err"][r.t >= 50.0].mean(0)
+    np.testing.assert_allclose(mean, -0.05, rtol=0.1)
+
+
+def test_an_estimate_delay_lags_the_tangential_position_and_raises_the_heading_error(triangle, healthy):
+    pt, he = [rms(healthy[60.0], "pt_err", 50.0)], [rms(healthy[60.0], "heading_err", 50.0)]
+    for k in (5, 10, 15):
+        r = run(triangle, [{"kind": "delay", "periods": k}], duration=60.0)
+        pt.append(rms(r, "pt_err", 50.0))
+        he.append(rms(r, "heading_err", 50.0))
+        # the controller's p_t,ref follows the p_t it reads: k periods at v_d behind
+        assert abs(pt[-1] / (k * 0.01 * 0.2) - 1) < 0.15
+    assert pt == sorted(pt) and he == sorted(he)
+    with pytest.raises(RunFailed):   # 0.18 s of delay: the loop goes unstable
+        run(triangle, [{"kind": "delay", "periods": 18}], duration=60.0)
+
+
+def test_dropped_updates_degrade_speed_tracking_monotonically(triangle, healthy):
+    errs = [rms(healthy[30.0], "vt_err", 20.0)]
+    for p in (0.1, 0.2, 0.4):
+        errs.append(rms(run(triangle, [{"kind": "drop", "probability": p}]), "vt_err", 20.0))
+    assert errs == sorted(errs) and errs[-1] > 1.5 * errs[0]
+
+
+@pytest.mark.slow
+def test_control_period_jitter_degrades_speed_tracking_with_its_size(triangle, healthy):
+    errs = [rms(healthy[30.0], "vt_err", 20.0)]
+    for m in (0.003, 0.009):
+        errs.append(rms(run(triangle, [{"kind": "jitter", "max_s": m}]), "vt_err", 20.0))
+    assert errs == sorted(errs) and errs[-1] > 1.1 * errs[0]
+
+
+def test_a_stopped_robot_leaves_the_others_within_the_bound_of_g(triangle):
+    a, v_d = triangle.formation.a, triangle.formation.v_d
+    r = run(triangle, [{"kind": "stop", "robot": 2, "start_s": 20.0}], duration=60.0)
+    after = r.t >= 20.0
+    others = r["vt_ref"][:, [0, 2]]
+    assert np.all(others > v_d - a - 1e-9) and np.all(others < v_d + a + 1e-9)
+    assert np.all(r["vt"][r.t >= 30.0][:, [0, 2]] > 0.5 * (v_d - a))    # they keep going
+    late = r.t >= 50.0
+    assert np.all(np.abs(r["px"][late, 0] - r["px"][late, 2]) < 0.05)   # and keep together
+    assert r["px"][-1, 1] - r["px"][after, 1][0] < 0.3                   # robot 2 stands
+    assert np.all(r["phi_dot_ref"][after, 1] == 0)                        # its gait frozen
+    assert r["sync_err"][-1, 1] < -5.0                                    # far behind
+
+
+@pytest.mark.slow
+def test_mujoco_jitter_is_quantised_to_the_physics_step(triangle):
+    r0 = run(triangle, [], duration=3.0, plant="mujoco")
+    r = run(triangle, [{"kind": "jitter", "max_s": 0.0009}], duration=3.0, plant="mujoco")
+    for name in r0.signals:   # below one 1 ms step: no delay at all
+        np.testing.assert_array_equal(r[name], r0[name], err_msg=name)
+    r = run(triangle, [{"kind": "jitter", "max_s": 0.009}], duration=3.0, plant="mujoco")
+    assert not np.array_equal(r["px"], r0["px"])
+
+
+# -- plant-side kinds, against the contract (docs/faults.md) ------------------------------------
+
+
+@plant_api
+def test_a_locked_joint_lowers_vt_at_a_fixed_gait_frequency_and_the_speed_loop_answers(triangle):
+    from snake_mj.control.paper import OpenLoopGait
+    sc = cfg.from_dict({**cfg.to_dict(triangle), "faults": [{"kind": "lock", "joint": 5, "start_s": 0.0}]})
+    healthy = snake_mj.simulate(triangle, controller=OpenLoopGait(triangle, omega=11.0), duration=30.0)
+    locked = snake_mj.simulate(sc, controller=OpenLoopGait(sc, omega=11.0), duration=30.0)
+    w = healthy.t >= 20.0
+    assert locked["vt"][w].mean() < 0.95 * healthy["vt"][w].mean()
+    closed0, closed = run(triangle, [], duration=40.0), run(triangle, [{"kind": "lock", "joint": 5}], duration=40.0)
+    w = closed.t >= 30.0
+    assert closed["lambda_dot"][w].mean() > 1.02 * closed0["lambda_dot"][w].mean()
+
+
+@plant_api
+def test_a_push_is_recovered_within_10_s(triangle, healthy):
+    r = run(triangle, [{"kind": "push", "robot": 1, "start_s": 30.0, "impulse_y_ns": 2.0}], duration=60.0)
+    kick = np.abs(r["cross_track"][(r.t >= 30.0) & (r.t < 35.0), 0]).max()
+    assert kick > 0.05
+    assert abs(r["cross_track"][-1, 0] - healthy[60.0]["cross_track"][-1, 0]) < 0.2 * kick
+
+
+@plant_api
+def test_a_ground_patch_of_higher_c_t_slows_the_robot_while_on_it(triangle, healthy):
+    r = run(triangle, [{"kind": "ground", "x_min": 2.0, "x_max": 3.0, "y_min": -5.0, "y_max": 5.0,
+                        "c_t": 2.0, "c_n": 4.0}], duration=30.0)
+    on = (r["px"][:, 0] > 2.2) & (r["px"][:, 0] < 2.8)
+    before = (r["px"][:, 0] > 1.0) & (r["px"][:, 0] < 1.8)
+    assert r["vt"][on, 0].mean() < r["vt"][before, 0].mean()
