@@ -237,7 +237,7 @@ def test_every_numeric_field_declares_a_unit_and_a_range_and_every_string_its_ch
             assert spec.unit and isinstance(spec.range, cfg.Range), spec.path
         elif spec.path not in ("name", "controller"):
             assert spec.choices, f"{spec.path}: a string setting needs a Literal[...] type"
-            assert spec.default in spec.choices, spec.path
+            assert spec.default is dataclasses.MISSING or spec.default in spec.choices, spec.path
 
 
 def _set(path: str, value) -> cfg.Scenario:
@@ -247,6 +247,8 @@ def _set(path: str, value) -> cfg.Scenario:
     node = data
     for part in section.split("."):
         node = node[part.removesuffix("[]")]
+        if part == "faults[]" and not node:   # one entry of a kind ([[faults]] is empty by default)
+            node.append({"kind": "noise"})
         node = node[0] if part.endswith("[]") else node
     node[key] = value
     return params.build(cfg.Scenario, data)
@@ -270,7 +272,8 @@ def test_each_range_is_enforced_at_its_ends_as_declared(spec):
                 continue
             with pytest.raises(cfg.ConfigError) as info:
                 cfg.validate(_set(path, value))
-            assert str(info.value) == f"{path} = {value!r}: allowed range is {rng}"
+            where = path.replace("[]", "[0]")   # a list's field is named by its first entry
+            assert str(info.value) == f"{where} = {value!r}: allowed range is {rng}"
 
 
 def test_readme_scenario_block_names_real_keys_with_their_declared_units():

@@ -39,6 +39,8 @@ PERTURB: dict[str, tuple[object, dict]] = {
     "simulation.dt": (0.02, {}),
     "simulation.integrator": ("euler", {}),
     "simulation.substeps": (2, {}),
+    # the seed of the run's generator: it acts through a random fault (tests/test_faults_effects.py)
+    "simulation.seed": (1, {"faults": [{"kind": "noise", "field": "theta", "sigma": 0.01}]}),
     "formation.gamma": (0.5, {}),
     "mujoco.friction": ("coulomb", {}),
     "mujoco.actuation": ("servo", {}),
@@ -59,8 +61,6 @@ PERTURB: dict[str, tuple[object, dict]] = {
 MUJOCO_ONLY = "MuJoCo plant setting"
 NO_EFFECT: dict[tuple[str, str], str] = {
     **{("simplified", f"mujoco.{f.name}"): MUJOCO_ONLY for f in dataclasses.fields(cfg.MujocoConfig)},
-    ("simplified", "simulation.seed"): "recorded with the run; nothing random exists yet",
-    ("mujoco", "simulation.seed"): "recorded with the run; nothing random exists yet",
     ("mujoco", "simulation.integrator"): "the simplified plant's integrator (MuJoCo's is its own)",
     ("mujoco", "simulation.substeps"): "the simplified plant's RK4 steps (MuJoCo's step is mujoco.timestep)",
     ("simplified", "mujoco.joint_map"): "one choice only ('linear')",

@@ -167,3 +167,53 @@ def test_a_ground_patch_of_higher_c_t_slows_the_robot_while_on_it(triangle, heal
     on = (r["px"][:, 0] > 2.2) & (r["px"][:, 0] < 2.8)
     before = (r["px"][:, 0] > 1.0) & (r["px"][:, 0] < 1.8)
     assert r["vt"][on, 0].mean() < r["vt"][before, 0].mean()
+
+
+def test_quantised_heading_is_read_on_the_grid(triangle):
+    r = run(triangle, [{"kind": "quantise", "field": "theta", "step": 0.02, "robot": 3}], duration=5.0)
+    q = r["measured_theta"][:, 2] / 0.02
+    np.testing.assert_allclose(q, np.round(q), atol=1e-9)
+    np.testing.assert_array_equal(r["measured_theta"][:, :2], r["theta"][:, :2])
+
+
+def test_the_record_metrics_and_recording_say_which_faults_act(triangle, tmp_path):
+    from snake_mj.analysis.metrics import compute_metrics
+    from snake_mj.presentation.rrd import read_scalars, write_rrd
+    from snake_mj.simulation.record import RunRecord
+    r = run(triangle, [{"kind": "bias", "field": "vt", "value": 0.01, "start_s": 1.0, "end_s": 2.0},
+                       {"kind": "stop", "robot": 1, "start_s": 2.5}], duration=3.0, seed=5)
+    assert r["fault_active"].shape == (len(r.t), 2) and r["fault_active"].dtype == bool
+    m = compute_metrics(r)
+    assert m["seed"] == 5 and [f["kind"] for f in m["faults"]] == ["bias", "stop"]
+    assert m["faults"][0] == {"index": 0, "kind": "bias", "start_s": 1.0, "end_s": 2.0, "robot": 0,
+                              "joint": 0, "field": "vt", "value": 0.01}
+    r.save(tmp_path / "timeseries.npz")
+    back = RunRecord.load(tmp_path / "timeseries.npz")
+    np.testing.assert_array_equal(back["fault_active"], r["fault_active"])
+    np.testing.assert_array_equal(back["measured_vt"], r["measured_vt"])
+    assert back.scenario.faults == r.scenario.faults
+    path = write_rrd(r, tmp_path / "run.rrd", scene=False)
+    for i, kind in enumerate(("bias", "stop")):
+        _, _, on = read_scalars(path, f"faults/{i}_{kind}")
+        np.testing.assert_array_equal(on, r["fault_active"][:, i].astype(float))
+
+
+CORE_KINDS = [{"kind": "noise", "field": "vt", "sigma": 0.01}, {"kind": "bias", "field": "py", "value": 0.1},
+              {"kind": "quantise", "field": "theta", "step": 0.05}, {"kind": "delay", "periods": 5},
+              {"kind": "drop", "probability": 0.3}, {"kind": "jitter", "max_s": 0.005},
+              {"kind": "stop", "robot": 2}]
+
+
+@pytest.mark.parametrize("entry", CORE_KINDS, ids=[e["kind"] for e in CORE_KINDS])
+def test_every_core_kind_is_inactive_before_its_window_and_acts_in_it(triangle, entry):
+    r0 = run(triangle, [], duration=4.0)
+    r = run(triangle, [{**entry, "start_s": 2.0, "end_s": 3.0}], duration=4.0)
+    before = r.t < 2.0 - 1e-9
+    for name in r0.signals:
+        np.testing.assert_array_equal(r[name][before], r0[name][before], err_msg=name)
+    assert not np.array_equal(r["px"], r0["px"])          # it acts in its window
+    np.testing.assert_array_equal(r["fault_active"][:, 0], (r.t >= 2.0 - 1e-9) & (r.t < 3.0 - 1e-9))
+    after = r.t >= 3.0 - 1e-9
+    for name in ("vt", "py", "theta"):                    # stateless: the estimate is true again
+        if f"measured_{name}" in r.signals:
+            np.testing.assert_array_equal(r[f"measured_{name}"][after], r[name][after])

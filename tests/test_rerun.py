@@ -302,7 +302,8 @@ def test_provenance_value_may_change_type(run, tmp_path):
 def test_entity_table_in_sync():
     doc = (ROOT / "docs" / "rerun.md").read_text(encoding="utf-8")
     assert rerun_sink.entity_table() in doc
-    missing = sorted(set(SIGNALS) - set(rerun_sink.SIGNAL_GROUPS) - set(rerun_sink.SCENE_SIGNALS))
+    missing = sorted(set(SIGNALS) - set(rerun_sink.SIGNAL_GROUPS) - set(rerun_sink.SCENE_SIGNALS)
+                     - set(rerun_sink.FAULT_SIGNALS))
     assert not missing, f"signals without an entity group (add to SIGNAL_GROUPS): {missing}"
 
 

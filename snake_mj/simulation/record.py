@@ -62,6 +62,10 @@ SIGNALS: dict[str, tuple[str, str]] = {
     "pt_err": ("m", "p_t - p_t,ref"),
     "joint_err": ("m", "max over joints |φ - φ_ref|"),
     "sync_err": ("m", "argument of g in (51)"),
+    # runs with [[faults]] (docs/faults.md); measured_<field> (the unit of <field>) holds what
+    # the controller read where a measurement or delay fault changes it
+    "fault_active": ("bool", "(T, F): fault i acts at the sample (the order of [[faults]])"),
+    "ground_patch": ("-", "index of the ground patch each robot or link is on, -1 none"),
 }
 
 
