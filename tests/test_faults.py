@@ -132,3 +132,15 @@ def test_a_sweep_refuses_a_fault_without_meaning_on_one_of_its_plants():
                             "axis": [{"key": "faults[0].limit_nm", "values": [5.0]}]})
     with pytest.raises(cfg.ConfigError, match=r"sweep point 0 .*simplified plant"):
         points(spec)
+
+
+def test_every_fault_experiment_loads_and_its_sweep_resolves(experiments_dir):
+    from snake_mj.studies.sweep.spec import load_sweep
+    folder = experiments_dir / "faults"
+    scenarios = sorted(folder.glob("[!s]*.toml")) + [folder / "stop.toml"]
+    assert len(scenarios) >= 11
+    for path in scenarios:
+        assert len(cfg.load(path).faults) == 1, path
+    for path in sorted(folder.glob("sweep_*.toml")):
+        spec = load_sweep(path)
+        assert spec.plants == ("simplified", "mujoco") and len(points(spec)) >= 3, path

@@ -15,7 +15,6 @@ from snake_mj.simulation.runner import RunFailed
 
 plant_api = pytest.mark.skipif(not hasattr(SimplifiedPlant, "set_actuator_faults"),
                                reason="needs faults-plant")
-FAULT_SIGNALS = ("fault_active",)
 
 
 @pytest.fixture(scope="module")
@@ -127,6 +126,15 @@ def test_a_stopped_robot_leaves_the_others_within_the_bound_of_g(triangle):
 
 
 @pytest.mark.slow
+def test_a_heading_bias_shifts_the_mean_heading_error_on_mujoco_too(triangle):
+    r0 = run(triangle, [], duration=30.0, plant="mujoco")
+    r = run(triangle, [{"kind": "bias", "field": "theta", "value": 0.1}], duration=30.0, plant="mujoco")
+    w = r.t >= 20.0
+    shift = r["heading_err"][w].mean(0) - r0["heading_err"][w].mean(0)
+    np.testing.assert_allclose(shift, -0.1, rtol=0.05)
+
+
+@pytest.mark.slow
 def test_mujoco_jitter_is_quantised_to_the_physics_step(triangle):
     r0 = run(triangle, [], duration=3.0, plant="mujoco")
     r = run(triangle, [{"kind": "jitter", "max_s": 0.0009}], duration=3.0, plant="mujoco")
@@ -153,21 +161,29 @@ def test_a_locked_joint_lowers_vt_at_a_fixed_gait_frequency_and_the_speed_loop_a
 
 
 @plant_api
-def test_a_push_is_recovered_within_10_s(triangle, healthy):
-    r = run(triangle, [{"kind": "push", "robot": 1, "start_s": 30.0, "impulse_y_ns": 2.0}], duration=60.0)
-    kick = np.abs(r["cross_track"][(r.t >= 30.0) & (r.t < 35.0), 0]).max()
+def test_a_push_is_recovered_within_40_s(triangle, healthy):
+    # 5 N s across robot 1 (10 kg) at t = 20 s: 0.5 m/s sideways; the LOS law's time constant
+    # is about look_ahead / v_d = 14 s, so 40 s later the offset is a small part of the kick
+    r = run(triangle, [{"kind": "push", "robot": 1, "start_s": 20.0, "impulse_y_ns": 5.0}], duration=60.0)
+    h = healthy[60.0]
+    off = np.abs(r["cross_track"][:, 0] - h["cross_track"][:, 0])
+    assert np.all(off[r.t < 20.0 - 1e-9] == 0)
+    kick = off[(r.t >= 20.0) & (r.t < 30.0)].max()
     assert kick > 0.05
-    assert abs(r["cross_track"][-1, 0] - healthy[60.0]["cross_track"][-1, 0]) < 0.2 * kick
+    assert off[-1] < 0.2 * kick
+    assert np.all(off[:, None] >= 0) and r["fault_active"][:, 0].sum() == 1   # one period
 
 
 @plant_api
 def test_a_ground_patch_of_higher_c_t_slows_the_robot_while_on_it(triangle, healthy):
     r = run(triangle, [{"kind": "ground", "x_min": 2.0, "x_max": 3.0, "y_min": -5.0, "y_max": 5.0,
                         "c_t": 2.0, "c_n": 4.0}], duration=30.0)
+    h = healthy[30.0]
     on = (r["px"][:, 0] > 2.2) & (r["px"][:, 0] < 2.8)
-    before = (r["px"][:, 0] > 1.0) & (r["px"][:, 0] < 1.8)
-    assert r["vt"][on, 0].mean() < r["vt"][before, 0].mean()
-
+    assert on.sum() > 100
+    assert r["vt"][on, 0].mean() < h["vt"][on, 0].mean() - 0.005
+    if "ground_patch" in r.signals:
+        assert np.all(r["ground_patch"][on, 0] == 0)
 
 def test_quantised_heading_is_read_on_the_grid(triangle):
     r = run(triangle, [{"kind": "quantise", "field": "theta", "step": 0.02, "robot": 3}], duration=5.0)

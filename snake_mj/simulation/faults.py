@@ -79,6 +79,7 @@ class FaultRuntime:
                          for i, f in enumerate(self.faults) if f.kind == "ground"]
         self.active = np.zeros(len(self.faults), dtype=bool)
         self._prev: JointCommand | None = None
+        self._held: JointCommand | None = None
         self._age = 0.0
         self._delta = 0.0
         self._frozen: dict[int, np.ndarray] = {}

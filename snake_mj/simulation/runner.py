@@ -233,6 +233,11 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
              link_poses: bool = True) -> RunRecord:
     """Run ``scenario`` in closed loop and return the record.
 
+    The scenario's ``[[faults]]`` act through a :class:`~snake_mj.simulation.faults.FaultRuntime`
+    (docs/faults.md): the controller reads the measured state, the plant gets the command after
+    drops and stops, the record keeps the true state plus ``fault_active`` and
+    ``measured_<field>``. Without faults the loop is the fault-free one.
+
     Args:
       scenario: the resolved scenario.
       plant: a :class:`~snake_mj.plants.Plant` or its name.
