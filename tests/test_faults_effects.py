@@ -171,7 +171,7 @@ def test_a_push_is_recovered_within_40_s(triangle, healthy):
     kick = off[(r.t >= 20.0) & (r.t < 30.0)].max()
     assert kick > 0.05
     assert off[-1] < 0.2 * kick
-    assert np.all(off[:, None] >= 0) and r["fault_active"][:, 0].sum() == 1   # one period
+    assert r["fault_active"][:, 0].sum() == 1   # one control period
 
 
 @plant_api
@@ -233,3 +233,59 @@ def test_every_core_kind_is_inactive_before_its_window_and_acts_in_it(triangle, 
     for name in ("vt", "py", "theta"):                    # stateless: the estimate is true again
         if f"measured_{name}" in r.signals:
             np.testing.assert_array_equal(r[f"measured_{name}"][after], r[name][after])
+
+
+class CallLog(SimplifiedPlant):
+    """The simplified plant with the plant-side fault API as a log of calls (no physics): what
+    the runtime asks of a plant, independent of the plants' implementation."""
+
+    def __init__(self, scenario):
+        super().__init__(scenario)
+        self.calls = []
+
+    def _log(self, name, **values):
+        self.calls.append((round(self.time, 9), name, {k: (v.copy() if isinstance(v, np.ndarray) else v)
+                                                       for k, v in values.items()}))
+
+    def set_actuator_faults(self, *, gain, limit, limp):
+        self._log("actuators", gain=gain, limit=limit, limp=limp)
+
+    def lock_joints(self, locked):
+        self._log("lock", locked=locked)
+
+    def set_ground_patches(self, patches):
+        self._log("ground", patches=list(patches))
+
+    def ground_patch_of(self):
+        return np.full((self.x.shape[0], 1), -1)
+
+    def set_push(self, force, link):
+        self._log("push", force=force, link=link)
+
+
+def test_plant_faults_are_applied_at_their_window_edges_with_combined_values(triangle):
+    faults = [{"kind": "gain_loss", "robot": 1, "joint": 2, "gain": 0.5, "start_s": 0.5, "end_s": 1.0},
+              {"kind": "gain_loss", "robot": 1, "gain": 0.8, "start_s": 0.7},
+              {"kind": "lock", "robot": 3, "joint": 9, "start_s": 0.3},
+              {"kind": "push", "robot": 2, "impulse_x_ns": 0.5, "start_s": 0.2, "link": 4},
+              {"kind": "ground", "x_min": 0.0, "x_max": 1.0, "y_min": -1.0, "y_max": 1.0, "c_t": 2.0, "c_n": 5.0}]
+    sc = cfg.from_dict({**cfg.to_dict(triangle), "faults": faults})
+    plant = CallLog(sc)
+    r = snake_mj.simulate(sc, plant=plant, duration=1.5)
+    calls = [(t, name) for t, name, _ in plant.calls]
+    assert calls == [(0.0, "ground"), (0.2, "push"), (0.21, "push"), (0.3, "lock"),
+                     (0.5, "actuators"), (0.7, "actuators"), (1.0, "actuators")]
+    by = {(t, name): v for t, name, v in plant.calls}
+    patch = by[0.0, "ground"]["patches"][0]
+    assert patch.friction == {"c_t": 2.0, "c_n": 5.0} and (patch.x_max, patch.y_min) == (1.0, -1.0)
+    push = by[0.2, "push"]
+    np.testing.assert_array_equal(push["force"], [[0, 0], [0.5 / 0.01, 0], [0, 0]])
+    assert push["link"][1] == 3 and push["link"][0] == 4    # 1-based link 4; default: the middle
+    assert not by[0.21, "push"]["force"].any()
+    locked = by[0.3, "lock"]["locked"]
+    assert locked.sum() == 1 and locked[2, 8]
+    g = by[0.7, "actuators"]["gain"]
+    assert g[0, 1] == 0.5 * 0.8 and g[0, 0] == 0.8 and np.all(g[1:] == 1)
+    assert np.all(by[1.0, "actuators"]["gain"][0] == 0.8)
+    assert np.all(np.isinf(by[0.5, "actuators"]["limit"])) and not by[0.5, "actuators"]["limp"].any()
+    assert r["ground_patch"].shape == (len(r.t), 3, 1)
