@@ -98,9 +98,13 @@ class FaultConfig:
     def impulse(self) -> bool:
         return self.impulse_x_ns != 0 or self.impulse_y_ns != 0
 
-    def active(self, t: float) -> bool:
-        """Whether the fault acts at time ``t`` [s] (an impulse: in its one period; see runtime)."""
-        return t >= self.start_s and (self.end_s == 0 or t < self.end_s)
+    def active(self, t: float, dt: float) -> bool:
+        """Whether the fault acts in the control period starting at ``t`` [s] (period ``dt``):
+        from start_s until end_s (exclusive; 0: never ends), an impulse in one period only.
+        Times within 1e-9 s of an edge count as on it (t = k dt is not exact in floats)."""
+        if self.kind == "push" and self.impulse:
+            return self.start_s - 1e-9 <= t < self.start_s + dt - 1e-9
+        return t >= self.start_s - 1e-9 and (self.end_s == 0 or t < self.end_s - 1e-9)
 
     def label(self, i: int) -> str:
         """``faults[i] (kind)``, how errors and records name the entry."""

@@ -88,12 +88,7 @@ class FaultRuntime:
     # -- which faults act -----------------------------------------------------------------------
 
     def _update_active(self, t: float) -> None:
-        act = self.active = np.empty(len(self.faults), dtype=bool)
-        for i, f in enumerate(self.faults):
-            if f.kind == "push" and f.impulse:
-                act[i] = f.start_s - _EPS <= t < f.start_s + self.dt - _EPS
-            else:
-                act[i] = t >= f.start_s - _EPS and (f.end_s == 0 or t < f.end_s - _EPS)
+        self.active = np.array([f.active(t, self.dt) for f in self.faults], dtype=bool)
 
     def _robots(self, f) -> slice | int:
         return slice(None) if f.robot == 0 else f.robot - 1
