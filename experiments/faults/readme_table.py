@@ -2,7 +2,10 @@
 
     for f in noise bias quantise delay drop jitter stop; do
         snake-mj sweep experiments/faults/sweep_$f.toml --out out/faults/$f --workers 2; done
-    python experiments/faults/readme_table.py [out/faults]
+    python experiments/faults/readme_table.py [out/faults]   # default: the committed docs/faults/
+
+The tables README quotes are committed as docs/faults/<family>/sweep.parquet (copied from
+out/faults/<family>/); tests/test_faults.py checks that README holds this script's output.
 
 Prints markdown: one row per fault and severity with the triangle's tracking metrics on both
 plants (``simplified / MuJoCo``): the largest over the three robots of the rms cross-track and
@@ -20,6 +23,7 @@ from pathlib import Path
 from snake_mj.analysis.envelope import failed_criteria, transfers
 from snake_mj.studies.sweep.table import read_table
 
+TABLES = Path(__file__).resolve().parents[2] / "docs" / "faults"
 FAMILIES = ("noise", "bias", "quantise", "delay", "drop", "jitter", "stop", "lock", "gain_loss",
             "ground", "push")
 PLANTS = ("simplified", "mujoco")
@@ -82,5 +86,5 @@ def readme_text(root: Path) -> str:
 
 
 if __name__ == "__main__":
-    root = Path(sys.argv[1]) if len(sys.argv) > 1 else Path("out/faults")
+    root = Path(sys.argv[1]) if len(sys.argv) > 1 else TABLES
     sys.stdout.write(readme_text(root) + "\n")
