@@ -1,0 +1,291 @@
+"""What each fault kind does to a closed-loop run: inactive outside its window, seeded draws
+(same seed identical, another seed another draw with the same statistics) and the measured
+effect in the expected direction and order of size. Plant-side kinds are tested against the
+contract of docs/faults.md and skipped until the plants implement it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import snake_mj
+from snake_mj.core import config as cfg
+from snake_mj.plants.simplified import SimplifiedPlant
+from snake_mj.simulation.runner import RunFailed
+
+plant_api = pytest.mark.skipif(not hasattr(SimplifiedPlant, "set_actuator_faults"),
+                               reason="needs faults-plant")
+
+
+@pytest.fixture(scope="module")
+def triangle(experiments_dir):
+    return snake_mj.load(experiments_dir / "paper_formation.toml")
+
+
+def run(sc, faults, *, duration=30.0, seed=0, plant="simplified"):
+    data = cfg.to_dict(sc)
+    data["faults"], data["simulation"]["seed"] = faults, seed
+    return snake_mj.simulate(cfg.from_dict(data), plant=plant, duration=duration)
+
+
+def rms(r, name, since):
+    w = r.t >= since - 1e-9
+    return float(np.sqrt(np.mean(r[name][w] ** 2)))
+
+
+@pytest.fixture(scope="module")
+def healthy(triangle):
+    return {30.0: run(triangle, []), 60.0: run(triangle, [], duration=60.0)}
+
+
+def test_a_fault_is_inactive_before_its_window_and_a_measurement_fault_stops_at_its_end(triangle, healthy):
+    r0 = healthy[30.0]
+    r = run(triangle, [{"kind": "noise", "field": "theta", "sigma": 0.1, "start_s": 10.0, "end_s": 20.0}])
+    before, during, after = r.t < 10.0 - 1e-9, (r.t >= 10.0 - 1e-9) & (r.t < 20.0 - 1e-9), r.t >= 20.0 - 1e-9
+    for name in r0.signals:
+        np.testing.assert_array_equal(r[name][before], r0[name][before], err_msg=name)
+    assert not np.array_equal(r["theta"][after], r0["theta"][after])
+    np.testing.assert_array_equal(r["fault_active"][:, 0], during)
+    noise = r["measured_theta"] - r["theta"]
+    assert np.all(noise[~during] == 0) and np.all(noise[during] != 0)
+    assert r.meta["faults"][0]["sigma"] == 0.1 and r.meta["seed"] == 0
+
+
+@pytest.mark.slow
+def test_same_seed_identical_other_seed_another_draw_with_the_same_statistics(triangle):
+    faults = [{"kind": "noise", "field": "theta", "sigma": 0.05},
+              {"kind": "drop", "probability": 0.2}, {"kind": "jitter", "max_s": 0.005}]
+    a, b, c = (run(triangle, faults, duration=20.0, seed=s) for s in (7, 7, 8))
+    assert set(a.signals) == set(b.signals)
+    for name in a.signals:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    na, nc = a["measured_theta"] - a["theta"], c["measured_theta"] - c["theta"]
+    assert not np.allclose(na, nc)
+    for n in (na, nc):
+        assert abs(n.std() / 0.05 - 1) < 0.05 and abs(n.mean()) < 0.005
+    assert abs(rms(a, "vt_err", 10.0) / rms(c, "vt_err", 10.0) - 1) < 0.3
+
+
+def test_heading_noise_raises_the_rms_heading_error_in_proportion_to_sigma(triangle, healthy):
+    base = rms(healthy[60.0], "heading_err", 40.0)
+    excess = []
+    for sigma in (0.05, 0.1):
+        r = run(triangle, [{"kind": "noise", "field": "theta", "sigma": sigma, "start_s": 30.0}],
+                duration=60.0)
+        excess.append(np.sqrt(rms(r, "heading_err", 40.0) ** 2 - base ** 2))
+    assert excess[0] > 2 * base                 # noise dominates the healthy error
+    assert 1.6 < excess[1] / excess[0] < 2.4    # in proportion to sigma
+
+
+def test_a_heading_bias_shifts_the_mean_heading_error_by_minus_the_bias(triangle):
+    r = run(triangle, [{"kind": "bias", "field": "theta", "value": 0.05}], duration=60.0)
+    mean = r["heading_err"][r.t >= 50.0].mean(0)
+    np.testing.assert_allclose(mean, -0.05, rtol=0.1)
+
+
+def test_an_estimate_delay_lags_the_tangential_position_and_raises_the_heading_error(triangle, healthy):
+    pt, he = [rms(healthy[60.0], "pt_err", 50.0)], [rms(healthy[60.0], "heading_err", 50.0)]
+    for k in (5, 10, 15):
+        r = run(triangle, [{"kind": "delay", "periods": k}], duration=60.0)
+        pt.append(rms(r, "pt_err", 50.0))
+        he.append(rms(r, "heading_err", 50.0))
+        # the controller's p_t,ref follows the p_t it reads: k periods at v_d behind
+        assert abs(pt[-1] / (k * 0.01 * 0.2) - 1) < 0.15
+    assert pt == sorted(pt) and he == sorted(he)
+    with pytest.raises(RunFailed):   # 0.18 s of delay: the loop goes unstable
+        run(triangle, [{"kind": "delay", "periods": 18}], duration=60.0)
+
+
+def test_dropped_updates_degrade_speed_tracking_monotonically(triangle, healthy):
+    errs = [rms(healthy[30.0], "vt_err", 20.0)]
+    for p in (0.1, 0.2, 0.4):
+        errs.append(rms(run(triangle, [{"kind": "drop", "probability": p}]), "vt_err", 20.0))
+    assert errs == sorted(errs) and errs[-1] > 1.5 * errs[0]
+
+
+@pytest.mark.slow
+def test_control_period_jitter_degrades_speed_tracking_with_its_size(triangle, healthy):
+    errs = [rms(healthy[30.0], "vt_err", 20.0)]
+    for m in (0.003, 0.009):
+        errs.append(rms(run(triangle, [{"kind": "jitter", "max_s": m}]), "vt_err", 20.0))
+    assert errs == sorted(errs) and errs[-1] > 1.1 * errs[0]
+
+
+def test_a_stopped_robot_leaves_the_others_within_the_bound_of_g(triangle):
+    a, v_d = triangle.formation.a, triangle.formation.v_d
+    r = run(triangle, [{"kind": "stop", "robot": 2, "start_s": 20.0}], duration=60.0)
+    after = r.t >= 20.0
+    others = r["vt_ref"][:, [0, 2]]
+    assert np.all(others > v_d - a - 1e-9) and np.all(others < v_d + a + 1e-9)
+    assert np.all(r["vt"][r.t >= 30.0][:, [0, 2]] > 0.5 * (v_d - a))    # they keep going
+    late = r.t >= 50.0
+    assert np.all(np.abs(r["px"][late, 0] - r["px"][late, 2]) < 0.05)   # and keep together
+    assert r["px"][-1, 1] - r["px"][after, 1][0] < 0.3                   # robot 2 stands
+    assert np.all(r["phi_dot_ref"][after, 1] == 0)                        # its gait frozen
+    assert r["sync_err"][-1, 1] < -5.0                                    # far behind
+
+
+@pytest.mark.slow
+def test_a_heading_bias_shifts_the_mean_heading_error_on_mujoco_too(triangle):
+    r0 = run(triangle, [], duration=30.0, plant="mujoco")
+    r = run(triangle, [{"kind": "bias", "field": "theta", "value": 0.1}], duration=30.0, plant="mujoco")
+    w = r.t >= 20.0
+    shift = r["heading_err"][w].mean(0) - r0["heading_err"][w].mean(0)
+    np.testing.assert_allclose(shift, -0.1, rtol=0.05)
+
+
+@pytest.mark.slow
+def test_mujoco_jitter_is_quantised_to_the_physics_step(triangle):
+    r0 = run(triangle, [], duration=3.0, plant="mujoco")
+    r = run(triangle, [{"kind": "jitter", "max_s": 0.0009}], duration=3.0, plant="mujoco")
+    for name in r0.signals:   # below one 1 ms step: no delay at all
+        np.testing.assert_array_equal(r[name], r0[name], err_msg=name)
+    r = run(triangle, [{"kind": "jitter", "max_s": 0.009}], duration=3.0, plant="mujoco")
+    assert not np.array_equal(r["px"], r0["px"])
+
+
+# -- plant-side kinds, against the contract (docs/faults.md) ------------------------------------
+
+
+@plant_api
+def test_a_locked_joint_lowers_vt_at_a_fixed_gait_frequency_and_the_speed_loop_answers(triangle):
+    from snake_mj.control.paper import OpenLoopGait
+    sc = cfg.from_dict({**cfg.to_dict(triangle), "faults": [{"kind": "lock", "joint": 5, "start_s": 0.0}]})
+    healthy = snake_mj.simulate(triangle, controller=OpenLoopGait(triangle, omega=11.0), duration=30.0)
+    locked = snake_mj.simulate(sc, controller=OpenLoopGait(sc, omega=11.0), duration=30.0)
+    w = healthy.t >= 20.0
+    assert locked["vt"][w].mean() < 0.95 * healthy["vt"][w].mean()
+    closed0, closed = run(triangle, [], duration=40.0), run(triangle, [{"kind": "lock", "joint": 5}], duration=40.0)
+    w = closed.t >= 30.0
+    assert closed["lambda_dot"][w].mean() > 1.02 * closed0["lambda_dot"][w].mean()
+
+
+@plant_api
+def test_a_push_is_recovered_within_40_s(triangle, healthy):
+    # 5 N s across robot 1 (10 kg) at t = 20 s: 0.5 m/s sideways; the LOS law's time constant
+    # is about look_ahead / v_d = 14 s, so 40 s later the offset is a small part of the kick
+    r = run(triangle, [{"kind": "push", "robot": 1, "start_s": 20.0, "impulse_y_ns": 5.0}], duration=60.0)
+    h = healthy[60.0]
+    off = np.abs(r["cross_track"][:, 0] - h["cross_track"][:, 0])
+    assert np.all(off[r.t < 20.0 - 1e-9] == 0)
+    kick = off[(r.t >= 20.0) & (r.t < 30.0)].max()
+    assert kick > 0.05
+    assert off[-1] < 0.2 * kick
+    assert r["fault_active"][:, 0].sum() == 1   # one control period
+
+
+@plant_api
+def test_a_ground_patch_of_higher_c_t_slows_the_robot_while_on_it(triangle, healthy):
+    r = run(triangle, [{"kind": "ground", "x_min": 2.0, "x_max": 3.0, "y_min": -5.0, "y_max": 5.0,
+                        "c_t": 2.0, "c_n": 4.0}], duration=30.0)
+    h = healthy[30.0]
+    on = (r["px"][:, 0] > 2.2) & (r["px"][:, 0] < 2.8)
+    assert on.sum() > 100
+    assert r["vt"][on, 0].mean() < h["vt"][on, 0].mean() - 0.005
+    if "ground_patch" in r.signals:
+        assert np.all(r["ground_patch"][on, 0] == 0)
+
+def test_quantised_heading_is_read_on_the_grid(triangle):
+    r = run(triangle, [{"kind": "quantise", "field": "theta", "step": 0.02, "robot": 3}], duration=5.0)
+    q = r["measured_theta"][:, 2] / 0.02
+    np.testing.assert_allclose(q, np.round(q), atol=1e-9)
+    np.testing.assert_array_equal(r["measured_theta"][:, :2], r["theta"][:, :2])
+
+
+def test_the_record_metrics_and_recording_say_which_faults_act(triangle, tmp_path):
+    from snake_mj.analysis.metrics import compute_metrics
+    from snake_mj.presentation.rrd import read_scalars, write_rrd
+    from snake_mj.simulation.record import RunRecord
+    r = run(triangle, [{"kind": "bias", "field": "vt", "value": 0.01, "start_s": 1.0, "end_s": 2.0},
+                       {"kind": "stop", "robot": 1, "start_s": 2.5}], duration=3.0, seed=5)
+    assert r["fault_active"].shape == (len(r.t), 2) and r["fault_active"].dtype == bool
+    m = compute_metrics(r)
+    assert m["seed"] == 5 and [f["kind"] for f in m["faults"]] == ["bias", "stop"]
+    assert m["faults"][0] == {"index": 0, "kind": "bias", "start_s": 1.0, "end_s": 2.0, "robot": 0,
+                              "joint": 0, "field": "vt", "value": 0.01}
+    r.save(tmp_path / "timeseries.npz")
+    back = RunRecord.load(tmp_path / "timeseries.npz")
+    np.testing.assert_array_equal(back["fault_active"], r["fault_active"])
+    np.testing.assert_array_equal(back["measured_vt"], r["measured_vt"])
+    assert back.scenario.faults == r.scenario.faults
+    path = write_rrd(r, tmp_path / "run.rrd", scene=False)
+    for i, kind in enumerate(("bias", "stop")):
+        _, _, on = read_scalars(path, f"faults/{i}_{kind}")
+        np.testing.assert_array_equal(on, r["fault_active"][:, i].astype(float))
+
+
+CORE_KINDS = [{"kind": "noise", "field": "vt", "sigma": 0.01}, {"kind": "bias", "field": "py", "value": 0.1},
+              {"kind": "quantise", "field": "theta", "step": 0.05}, {"kind": "delay", "periods": 5},
+              {"kind": "drop", "probability": 0.3}, {"kind": "jitter", "max_s": 0.005},
+              {"kind": "stop", "robot": 2}]
+
+
+@pytest.mark.parametrize("entry", CORE_KINDS, ids=[e["kind"] for e in CORE_KINDS])
+def test_every_core_kind_is_inactive_before_its_window_and_acts_in_it(triangle, entry):
+    r0 = run(triangle, [], duration=4.0)
+    r = run(triangle, [{**entry, "start_s": 2.0, "end_s": 3.0}], duration=4.0)
+    before = r.t < 2.0 - 1e-9
+    for name in r0.signals:
+        np.testing.assert_array_equal(r[name][before], r0[name][before], err_msg=name)
+    assert not np.array_equal(r["px"], r0["px"])          # it acts in its window
+    np.testing.assert_array_equal(r["fault_active"][:, 0], (r.t >= 2.0 - 1e-9) & (r.t < 3.0 - 1e-9))
+    after = r.t >= 3.0 - 1e-9
+    for name in ("vt", "py", "theta"):                    # stateless: the estimate is true again
+        if f"measured_{name}" in r.signals:
+            np.testing.assert_array_equal(r[f"measured_{name}"][after], r[name][after])
+
+
+class CallLog(SimplifiedPlant):
+    """The simplified plant with the plant-side fault API as a log of calls (no physics): what
+    the runtime asks of a plant, independent of the plants' implementation."""
+
+    def __init__(self, scenario):
+        super().__init__(scenario)
+        self.calls = []
+
+    def _log(self, name, **values):
+        self.calls.append((round(self.time, 9), name, {k: (v.copy() if isinstance(v, np.ndarray) else v)
+                                                       for k, v in values.items()}))
+
+    def set_actuator_faults(self, *, gain, limit, limp):
+        self._log("actuators", gain=gain, limit=limit, limp=limp)
+
+    def lock_joints(self, locked):
+        self._log("lock", locked=locked)
+
+    def set_ground_patches(self, patches):
+        self._log("ground", patches=list(patches))
+
+    def ground_patch_of(self):
+        return np.full((self.x.shape[0], 1), -1)
+
+    def set_push(self, force, link):
+        self._log("push", force=force, link=link)
+
+
+def test_plant_faults_are_applied_at_their_window_edges_with_combined_values(triangle):
+    faults = [{"kind": "gain_loss", "robot": 1, "joint": 2, "gain": 0.5, "start_s": 0.5, "end_s": 1.0},
+              {"kind": "gain_loss", "robot": 1, "gain": 0.8, "start_s": 0.7},
+              {"kind": "lock", "robot": 3, "joint": 9, "start_s": 0.3},
+              {"kind": "push", "robot": 2, "impulse_x_ns": 0.5, "start_s": 0.2, "link": 4},
+              {"kind": "ground", "x_min": 0.0, "x_max": 1.0, "y_min": -1.0, "y_max": 1.0, "c_t": 2.0, "c_n": 5.0}]
+    sc = cfg.from_dict({**cfg.to_dict(triangle), "faults": faults})
+    plant = CallLog(sc)
+    r = snake_mj.simulate(sc, plant=plant, duration=1.5)
+    calls = [(t, name) for t, name, _ in plant.calls]
+    assert calls == [(0.0, "ground"), (0.2, "push"), (0.21, "push"), (0.3, "lock"),
+                     (0.5, "actuators"), (0.7, "actuators"), (1.0, "actuators")]
+    by = {(t, name): v for t, name, v in plant.calls}
+    patch = by[0.0, "ground"]["patches"][0]
+    assert patch.friction == {"c_t": 2.0, "c_n": 5.0} and (patch.x_max, patch.y_min) == (1.0, -1.0)
+    push = by[0.2, "push"]
+    np.testing.assert_array_equal(push["force"], [[0, 0], [0.5 / 0.01, 0], [0, 0]])
+    assert push["link"][1] == 3 and push["link"][0] == 4    # 1-based link 4; default: the middle
+    assert not by[0.21, "push"]["force"].any()
+    locked = by[0.3, "lock"]["locked"]
+    assert locked.sum() == 1 and locked[2, 8]
+    g = by[0.7, "actuators"]["gain"]
+    assert g[0, 1] == 0.5 * 0.8 and g[0, 0] == 0.8 and np.all(g[1:] == 1)
+    assert np.all(by[1.0, "actuators"]["gain"][0] == 0.8)
+    assert np.all(np.isinf(by[0.5, "actuators"]["limit"])) and not by[0.5, "actuators"]["limp"].any()
+    assert r["ground_patch"].shape == (len(r.t), 3, 1)
