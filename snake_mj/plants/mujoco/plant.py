@@ -505,15 +505,9 @@ class MujocoPlant:
 
 
 def has_lock_faults(scenario: Scenario) -> bool:
-    """Whether ``scenario`` has a joint-lock fault (``scenario.faults`` entries of kind
-    ``"lock"``; scenarios without faults have none), so its scene needs the joint locks."""
-    faults = getattr(scenario, "faults", None) or ()
-    items = faults.values() if isinstance(faults, dict) else faults
-    try:
-        return any(getattr(f, "kind", None) == "lock" or
-                   (isinstance(f, dict) and f.get("kind") == "lock") for f in items)
-    except TypeError:                             # not a collection of entries
-        return False
+    """Whether ``scenario`` has a joint-lock fault (a ``[[faults]]`` entry of kind ``"lock"``),
+    so its scene needs the joint locks."""
+    return any(f.kind == "lock" for f in scenario.faults)
 
 
 def _stage1(m: mujoco.MjModel, d: mujoco.MjData) -> None:
