@@ -143,7 +143,9 @@ def test_every_fault_experiment_loads_and_its_sweep_resolves(experiments_dir):
         assert len(cfg.load(path).faults) == 1, path
     for path in sorted(folder.glob("sweep_*.toml")):
         spec = load_sweep(path)
-        assert spec.plants == ("simplified", "mujoco") and len(points(spec)) >= 3, path
+        mujoco_only = path.stem in ("sweep_limp", "sweep_torque_limit")   # no meaning on simplified
+        assert spec.plants == (("mujoco",) if mujoco_only else ("simplified", "mujoco")), path
+        assert len(points(spec)) >= 3, path
 
 
 def test_readme_holds_the_robustness_table_of_the_committed_sweeps(experiments_dir):

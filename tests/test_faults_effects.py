@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import snake_mj
+from snake_mj.control.paper import OpenLoopGait
 from snake_mj.core import config as cfg
 from snake_mj.plants.simplified import SimplifiedPlant
 from snake_mj.simulation.runner import RunFailed
@@ -144,46 +145,252 @@ def test_mujoco_jitter_is_quantised_to_the_physics_step(triangle):
     assert not np.array_equal(r["px"], r0["px"])
 
 
-# -- plant-side kinds, against the contract (docs/faults.md) ------------------------------------
+# -- plant-side kinds: the physically expected effect, on both plants ------------------------------
+# Open loop (the gait at a fixed ω, control.paper.OpenLoopGait) shows what a fault does to the
+# gait; closed loop, the speed loop holds v_t and answers with λ̇. MuJoCo checks run one snake
+# (the default scenario) for a few seconds; on MuJoCo φ is the estimator's (joint_map).
+
+OMEGA = 11.0   # [rad/s] the open-loop gait frequency
+
+
+def open_loop(sc, faults, *, duration, plant="simplified", actuation=None, **robot):
+    data = cfg.to_dict(sc)
+    data["faults"] = faults
+    data["robot"].update(robot)
+    if actuation:
+        data["mujoco"]["actuation"] = actuation
+    s = cfg.from_dict(data)
+    return snake_mj.simulate(s, controller=OpenLoopGait(s, omega=OMEGA), plant=plant, duration=duration)
+
+
+def mean_since(r, name, since):
+    return r[name][r.t >= since - 1e-9].mean(0)
+
+
+def joint_rms(r, since, *, err=True):
+    """(R, N-1) rms of φ - φ_ref (err) or of φ_ref over t >= since."""
+    w = r.t >= since - 1e-9
+    x = r["phi"][w] - r["phi_ref"][w] if err else r["phi_ref"][w]
+    return np.sqrt(np.mean(x ** 2, axis=0))
+
+
+def joint_law_gain(g, *, omega=OMEGA, k_p=20.0, k_d=5.0):
+    """|φ / φ_ref| at ω of φ̈ = g (φ̈_ref - k_d ė - k_p e) (a gain loss on the simplified plant)."""
+    return abs(g * (k_p - omega ** 2 + 1j * omega * k_d) / (g * k_p - omega ** 2 + 1j * g * omega * k_d))
+
+
+@pytest.fixture(scope="module")
+def one():
+    """One snake (the default scenario): the MuJoCo checks."""
+    return cfg.from_dict({})
+
+
+@pytest.fixture(scope="module")
+def healthy_ol(triangle, one):
+    """The fault-free open-loop run of (plant, duration, actuation), simulated once."""
+    cache = {}
+
+    def get(plant, duration, actuation=None):
+        key = (plant, duration, actuation)
+        if key not in cache:
+            sc = triangle if plant == "simplified" else one
+            cache[key] = open_loop(sc, [], duration=duration, plant=plant, actuation=actuation)
+        return cache[key]
+    return get
 
 
 @plant_api
-def test_a_locked_joint_lowers_vt_at_a_fixed_gait_frequency_and_the_speed_loop_answers(triangle):
-    from snake_mj.control.paper import OpenLoopGait
-    sc = cfg.from_dict({**cfg.to_dict(triangle), "faults": [{"kind": "lock", "joint": 5, "start_s": 0.0}]})
-    healthy = snake_mj.simulate(triangle, controller=OpenLoopGait(triangle, omega=11.0), duration=30.0)
-    locked = snake_mj.simulate(sc, controller=OpenLoopGait(sc, omega=11.0), duration=30.0)
-    w = healthy.t >= 20.0
-    assert locked["vt"][w].mean() < 0.95 * healthy["vt"][w].mean()
-    closed0, closed = run(triangle, [], duration=40.0), run(triangle, [{"kind": "lock", "joint": 5}], duration=40.0)
-    w = closed.t >= 30.0
-    assert closed["lambda_dot"][w].mean() > 1.02 * closed0["lambda_dot"][w].mean()
+def test_a_locked_joint_lowers_vt_at_a_fixed_gait_frequency_and_the_speed_loop_answers(triangle, healthy_ol):
+    h = healthy_ol("simplified", 30.0)
+    r = open_loop(triangle, [{"kind": "lock", "joint": 5, "start_s": 0.0}], duration=30.0)
+    np.testing.assert_array_equal(r["phi"][:, :, 4], np.broadcast_to(r["phi"][0, :, 4], r["phi"][:, :, 4].shape))
+    assert np.all(r["v_phi"][1:, :, 4] == 0)                     # held exactly, from the lock on
+    q = mean_since(r, "vt", 20.0) / mean_since(h, "vt", 20.0)
+    # 8 of 9 joints still bend; the model's thrust sums products of neighbouring joints, of
+    # which the middle joint is in two of eight: a loss of order a quarter (measured 0.65)
+    assert np.all((q > 0.5) & (q < 0.85))
+    # closed loop: v_t ∝ ω at a fixed amplitude, so the speed loop holds v_d at λ̇ / q
+    c0, c = run(triangle, [], duration=40.0), run(triangle, [{"kind": "lock", "joint": 5}], duration=40.0)
+    ratio = mean_since(c, "lambda_dot", 30.0) / mean_since(c0, "lambda_dot", 30.0)
+    np.testing.assert_allclose(ratio, 1 / q, rtol=0.03)          # measured 0.5 %
+    np.testing.assert_allclose(mean_since(c, "vt", 30.0), 0.2, atol=0.002)
+
+
+@plant_api
+@pytest.mark.slow
+def test_a_locked_joint_on_mujoco_is_held_and_slows_the_gait_less_than_on_the_model(one, healthy_ol):
+    h = healthy_ol("mujoco", 5.0)
+    r = open_loop(one, [{"kind": "lock", "joint": 5, "start_s": 1.0}], duration=5.0, plant="mujoco")
+    lock = r["phi"][r.t >= 1.0 - 1e-9][0, 0, 4]
+    assert np.abs(r["phi"][r.t >= 1.1, 0, 4] - lock).max() < 1e-5    # a brake (measured 3e-7 m)
+    q = mean_since(r, "vt", 3.0)[0] / mean_since(h, "vt", 3.0)[0]
+    assert 0.8 < q < 0.99                                            # one of 9 joints (measured 0.94)
+
+
+@plant_api
+def test_a_gain_loss_scales_the_gait_amplitude_by_the_joint_laws_gain_and_vt_by_its_square(triangle, healthy_ol):
+    h = healthy_ol("simplified", 30.0)
+    amp0 = joint_rms(h, 20.0, err=False)
+    for g in (0.8, 0.5):
+        r = open_loop(triangle, [{"kind": "gain_loss", "gain": g}], duration=30.0)
+        H = joint_law_gain(g)                                        # 0.81, 0.50
+        amp = np.sqrt(np.mean(r["phi"][r.t >= 20.0] ** 2, axis=0)) / amp0
+        np.testing.assert_allclose(amp, H, rtol=0.01)               # measured 0.2-0.6 %
+        # the averaged model's v_t goes with the amplitude squared
+        np.testing.assert_allclose(mean_since(r, "vt", 20.0) / mean_since(h, "vt", 20.0), H ** 2, rtol=0.01)
+
+
+@plant_api
+@pytest.mark.slow
+def test_a_gain_loss_on_mujoco_shrinks_the_gait_about_as_the_joint_law_says(one, healthy_ol):
+    h = healthy_ol("mujoco", 5.0)
+    r = open_loop(one, [{"kind": "gain_loss", "gain": 0.5}], duration=5.0, plant="mujoco")
+    amp = np.sqrt(np.mean(r["phi"][r.t >= 3.0] ** 2) / np.mean(h["phi_ref"][h.t >= 3.0] ** 2))
+    # computed torque scales M ū + b, not ū: the joint law's |H| = 0.50 to the order (measured 0.54)
+    np.testing.assert_allclose(amp, joint_law_gain(0.5), rtol=0.15)
+    q = mean_since(r, "vt", 3.0)[0] / mean_since(h, "vt", 3.0)[0]
+    assert 0.8 * amp ** 2 < q < 1.3 * amp ** 2                      # measured 1.15 amp²
+
+
+@plant_api
+def test_a_ground_patch_of_higher_c_t_halves_the_open_loop_speed_and_doubles_the_closed_loop_frequency(
+        triangle, healthy, healthy_ol):
+    patch = {"kind": "ground", "x_min": 1.0, "x_max": 100.0, "y_min": -5.0, "y_max": 5.0, "c_t": 2.0, "c_n": 4.0}
+    h = healthy_ol("simplified", 30.0)
+    r = open_loop(triangle, [patch], duration=30.0)
+    u = open_loop(triangle, [], duration=30.0, c_t=2.0, c_n=4.0)
+    np.testing.assert_array_equal(r["ground_patch"][1:, :, 0], np.where(r["px"][:-1] >= 1.0, 0, -1))
+    assert np.all(r["px"][r.t >= 10.0] > 1.0)                      # on the patch from t < 10 s
+    # on it the robot moves as on uniform ground of its coefficients (m / c_t = 0.5 s later),
+    # and the gait's speed goes with (c_n - c_t) / c_t: 2 nominal, 1 on the patch
+    np.testing.assert_allclose(mean_since(r, "vt", 20.0), mean_since(u, "vt", 20.0), rtol=1e-6)
+    np.testing.assert_allclose(mean_since(r, "vt", 20.0) / mean_since(h, "vt", 20.0), 0.5, rtol=0.01)
+    # closed loop: the speed loop holds v_t and answers with twice the frequency on a band
+    band = {**patch, "x_min": 2.0, "x_max": 3.0}
+    c, c0 = run(triangle, [band]), healthy[30.0]
+    for k in range(3):
+        on = (c["px"][:, k] > 2.3) & (c["px"][:, k] < 3.0)          # after 1.5 s on the band
+        assert on.sum() > 200
+        ratio = c["lambda_dot"][on, k].mean() / c0["lambda_dot"][on, k].mean()
+        np.testing.assert_allclose(ratio, 2.0, rtol=0.05)          # measured 1.98-2.01
+        assert np.abs(c["vt"][on, k] - c0["vt"][on, k]).max() < 0.01
+
+
+@plant_api
+@pytest.mark.slow
+def test_a_ground_patch_on_mujoco_acts_per_link_and_slows_the_gait(one, healthy_ol):
+    patch = {"kind": "ground", "x_min": -100.0, "x_max": 100.0, "y_min": -100.0, "y_max": 100.0,
+             "c_t": 2.0, "c_n": 4.0}
+    h = healthy_ol("mujoco", 5.0)
+    r = open_loop(one, [patch], duration=5.0, plant="mujoco")
+    u = open_loop(one, [], duration=5.0, plant="mujoco", c_t=2.0, c_n=4.0)
+    for name in u.signals:   # a patch under every link is that ground, bit for bit
+        np.testing.assert_array_equal(r[name], u[name], err_msg=name)
+    q = mean_since(r, "vt", 3.0)[0] / mean_since(h, "vt", 3.0)[0]
+    assert 0.4 < q < 0.7     # (c_n - c_t) / c_t halves: 0.5 on the model, measured 0.55 here
+    half = open_loop(one, [{**patch, "x_min": 0.2}], duration=2.0, plant="mujoco")
+    on, x = half["ground_patch"][:, 0] == 0, half["link_pose"][:, 0, :, 0]
+    assert 0 < on.sum() < on.size
+    wrong = on != (x >= 0.2)  # decided at each period's start: off only within a period's travel
+    assert np.all(np.abs(x[wrong] - 0.2) < 0.005)
+
+
+@plant_api
+def test_a_push_moves_the_robot_sideways_by_the_impulse_over_its_normal_friction(triangle, healthy_ol):
+    # Δv_n = J / (N m), decaying at c_n / m: a displacement J / (N c_n) = 0.167 m for 5 N s
+    h = healthy_ol("simplified", 14.0)
+    r = open_loop(triangle, [{"kind": "push", "robot": 1, "start_s": 10.0, "impulse_y_ns": 5.0}], duration=14.0)
+    np.testing.assert_allclose(r["py"][-1, 0] - h["py"][-1, 0], 5.0 / (10 * 3.0), rtol=1e-3)
+    np.testing.assert_allclose(r["theta"], h["theta"], rtol=0, atol=1e-12)   # at the CM: no turn
+    np.testing.assert_allclose(r["py"][:, 1:], h["py"][:, 1:], rtol=0, atol=1e-12)
+
+
+@plant_api
+@pytest.mark.slow
+def test_a_push_on_mujoco_moves_the_snake_sideways_by_the_impulse_over_its_normal_friction(one, healthy_ol):
+    h = healthy_ol("mujoco", 3.0)
+    r = open_loop(one, [{"kind": "push", "start_s": 1.0, "impulse_y_ns": 0.5}], duration=3.0, plant="mujoco")
+    k = np.searchsorted(r.t, 2.0)
+    np.testing.assert_allclose(r["py"][k, 0] - h["py"][k, 0], 0.5 / (10 * 3.0), rtol=0.1)   # measured +1 %
 
 
 @plant_api
 def test_a_push_is_recovered_within_40_s(triangle, healthy):
-    # 5 N s across robot 1 (10 kg) at t = 20 s: 0.5 m/s sideways; the LOS law's time constant
-    # is about look_ahead / v_d = 14 s, so 40 s later the offset is a small part of the kick
+    # 5 N s across robot 1 at t = 20 s: J / (N c_n) = 0.17 m sideways within 1 s; the LOS law's
+    # time constant is about look_ahead / v_d = 14 s, so 40 s later the offset is a small part of it
     r = run(triangle, [{"kind": "push", "robot": 1, "start_s": 20.0, "impulse_y_ns": 5.0}], duration=60.0)
     h = healthy[60.0]
     off = np.abs(r["cross_track"][:, 0] - h["cross_track"][:, 0])
     assert np.all(off[r.t < 20.0 - 1e-9] == 0)
     kick = off[(r.t >= 20.0) & (r.t < 30.0)].max()
-    assert kick > 0.05
+    assert 0.7 * 5.0 / 30.0 < kick < 1.1 * 5.0 / 30.0
     assert off[-1] < 0.2 * kick
     assert r["fault_active"][:, 0].sum() == 1   # one control period
 
 
 @plant_api
-def test_a_ground_patch_of_higher_c_t_slows_the_robot_while_on_it(triangle, healthy):
-    r = run(triangle, [{"kind": "ground", "x_min": 2.0, "x_max": 3.0, "y_min": -5.0, "y_max": 5.0,
-                        "c_t": 2.0, "c_n": 4.0}], duration=30.0)
-    h = healthy[30.0]
-    on = (r["px"][:, 0] > 2.2) & (r["px"][:, 0] < 2.8)
-    assert on.sum() > 100
-    assert r["vt"][on, 0].mean() < h["vt"][on, 0].mean() - 0.005
-    if "ground_patch" in r.signals:
-        assert np.all(r["ground_patch"][on, 0] == 0)
+@pytest.mark.slow
+def test_a_limp_joint_diverges_under_computed_torque_and_flops_under_servos(one, healthy_ol):
+    # computed torque keeps asking the limp joint for its law's acceleration: with τ_j = 0 the
+    # others' PFL torques feed its error back with the wrong sign (docs/plant_faults.md)
+    with pytest.raises(RunFailed, match="joint torque") as failed:
+        open_loop(one, [{"kind": "limp", "joint": 5, "start_s": 1.0}], duration=4.0, plant="mujoco")
+    assert 1.0 < failed.value.record.t[-1] < 3.0             # measured 1.15 s after the start
+    h = healthy_ol("mujoco", 4.0, "servo")
+    r = open_loop(one, [{"kind": "limp", "joint": 5, "start_s": 1.0}], duration=4.0, plant="mujoco",
+                  actuation="servo")
+    err, err0, ref = joint_rms(r, 3.0)[0], joint_rms(h, 3.0)[0], joint_rms(h, 3.0, err=False)[0]
+    assert err[4] > 0.5 * ref[4] and err[4] > 100 * err0[4]   # it no longer follows (measured 4 ref)
+    q = mean_since(r, "vt", 3.0)[0] / mean_since(h, "vt", 3.0)[0]
+    assert q < 0.5                                            # measured 0.20
+
+
+@plant_api
+@pytest.mark.slow
+def test_a_torque_limit_above_the_joints_peak_changes_nothing_and_below_it_lags_the_joint(one, healthy_ol):
+    # healthy, joint 5's |τ| peaks at 9.0 N m after the first 0.5 s of this gait
+    h = healthy_ol("mujoco", 4.0)
+    above = open_loop(one, [{"kind": "torque_limit", "joint": 5, "limit_nm": 12.0, "start_s": 1.0}],
+                      duration=4.0, plant="mujoco")
+    for name in h.signals:
+        np.testing.assert_array_equal(above[name], h[name], err_msg=name)
+    errs = [joint_rms(h, 3.0)[0, 4]]
+    for limit in (8.0, 6.0):
+        r = open_loop(one, [{"kind": "torque_limit", "joint": 5, "limit_nm": limit, "start_s": 1.0}],
+                      duration=4.0, plant="mujoco")
+        errs.append(joint_rms(r, 3.0)[0, 4])
+    assert errs == sorted(errs) and errs[1] > 50 * errs[0]    # measured 1.4e-4, 0.046, 0.137 m
+
+
+PLANT_KINDS = [("simplified", {"kind": "lock", "joint": 5}), ("simplified", {"kind": "gain_loss", "gain": 0.5}),
+               ("simplified", {"kind": "ground", "x_min": -9.0, "x_max": 9.0, "y_min": -9.0, "y_max": 9.0,
+                               "c_t": 2.0, "c_n": 4.0}),
+               ("simplified", {"kind": "push", "robot": 2, "force_y_n": 5.0}),
+               ("mujoco", {"kind": "lock", "joint": 5}), ("mujoco", {"kind": "gain_loss", "gain": 0.5}),
+               ("mujoco", {"kind": "ground", "x_min": -9.0, "x_max": 9.0, "y_min": -9.0, "y_max": 9.0,
+                           "c_t": 2.0, "c_n": 4.0}),
+               ("mujoco", {"kind": "push", "force_y_n": 5.0}), ("mujoco", {"kind": "limp", "joint": 5}),
+               ("mujoco", {"kind": "torque_limit", "joint": 5, "limit_nm": 2.0})]
+
+
+@plant_api
+@pytest.mark.parametrize("plant,entry", [pytest.param(p, e, marks=[pytest.mark.slow] if p == "mujoco" else [])
+                                         for p, e in PLANT_KINDS], ids=[f"{p}-{e['kind']}" for p, e in PLANT_KINDS])
+def test_every_plant_side_kind_is_inactive_before_its_window_and_acts_in_it(triangle, one, plant, entry):
+    sc, t0 = (triangle, 1.0) if plant == "simplified" else (one, 0.5)
+    r0 = run(sc, [], duration=t0 + 0.5, plant=plant)
+    try:
+        r = run(sc, [{**entry, "start_s": t0}], duration=t0 + 0.5, plant=plant)
+    except RunFailed as failed:   # a limp joint under computed torque diverges (above)
+        r = failed.record
+    n = len(r.t)
+    before = r.t < t0 - 1e-9
+    assert before.sum() == round(t0 / 0.01) < n             # t = 0 .. t0 - dt
+    for name in r0.signals:
+        np.testing.assert_array_equal(r[name][before], r0[name][:n][before], err_msg=name)
+    assert not np.array_equal(r["phi"], r0["phi"][:n])      # it acts in its window
+    np.testing.assert_array_equal(r["fault_active"][:, 0], r.t >= t0 - 1e-9)
+
 
 def test_quantised_heading_is_read_on_the_grid(triangle):
     r = run(triangle, [{"kind": "quantise", "field": "theta", "step": 0.02, "robot": 3}], duration=5.0)
