@@ -1,6 +1,6 @@
 """README's robustness table, from the fault sweeps' tables.
 
-    for f in noise bias quantise delay drop jitter stop; do
+    for f in noise bias quantise delay drop jitter stop lock gain_loss ground push limp torque_limit; do
         snake-mj sweep experiments/faults/sweep_$f.toml --out out/faults/$f --workers 2; done
     python experiments/faults/readme_table.py [out/faults]   # default: the committed docs/faults/
 
@@ -11,8 +11,11 @@ Prints markdown: one row per fault and severity with the triangle's tracking met
 plants (``simplified / MuJoCo``): the largest over the three robots of the rms cross-track and
 heading error over the last 10 s and of |sync_err| at the end, and whether the formation forms
 (the transfer-envelope criteria of snake_mj.analysis.envelope: the run completes, |sync_err| <
-0.05 m, |mean cross-track| < 0.15 m, mean v_t within 5 % of v_d); then per fault the smallest
-swept severity at which it no longer forms. A failed run shows ``✗ t s`` (when it diverged).
+0.05 m, |mean cross-track| < 0.15 m, mean v_t within 5 % of v_d); then per fault the mildest
+swept severity at which it no longer forms (rows run from mild to severe: a gain or a torque
+limit is more severe the smaller it is), or, where the swept field is a joint, every joint at
+which it does not form. A failed run shows ``✗ t s`` (when it diverged). A family swept on MuJoCo
+only (limp, torque_limit: no meaning on the simplified model) says so in the simplified column.
 """
 
 from __future__ import annotations
@@ -25,7 +28,10 @@ from snake_mj.studies.sweep.table import read_table
 
 TABLES = Path(__file__).resolve().parents[2] / "docs" / "faults"
 FAMILIES = ("noise", "bias", "quantise", "delay", "drop", "jitter", "stop", "lock", "gain_loss",
-            "ground", "push")
+            "ground", "push", "limp", "torque_limit")
+MUJOCO_ONLY = ("limp", "torque_limit")     # no joint torques in the simplified model
+SMALLER_IS_SEVERE = ("gain", "limit_nm")   # fields whose severity grows as they shrink
+NO_MEANING = "—, no meaning"
 PLANTS = ("simplified", "mujoco")
 SHORT = {"sync_err": "sync", "cross_track": "track", "vt": "v_t", "completed": "failed"}
 
@@ -53,20 +59,26 @@ def cells(row: dict | None) -> tuple[str, str, str, str]:
 
 
 def family_rows(name: str, rows: list[dict]) -> tuple[list[str], dict[str, str]]:
-    """Markdown rows of one family and, per plant, the smallest severity that does not form."""
+    """Markdown rows of one family (mild to severe) and, per plant, the mildest severity that
+    does not form (a joint axis: every joint that does not form; "none swept" if all form)."""
     axis = next(k for k in rows[0] if k.startswith("axis.") and not k.endswith("c_n"))
     key = axis[len("axis."):]
-    sev = sorted({r[axis] for r in rows})
+    field = key.rsplit(".", 1)[-1]
+    sev = sorted({r[axis] for r in rows}, reverse=field in SMALLER_IS_SEVERE)
     by = {(r[axis], r["plant"]): r for r in rows}
-    lines, stops = [], {}
+    lines, fails = [], {p: [] for p in PLANTS}
     for s in sev:
         per = [cells(by.get((s, p))) for p in PLANTS]
         lines.append(f"| {name} | {key} = {s:g} | " + " | ".join(
             " / ".join(c[i] for c in per) for i in range(4)) + " |")
         for p in PLANTS:
             r = by.get((s, p))
-            if r is not None and p not in stops and not (r["status"] == "completed" and transfers(r)):
-                stops[p] = f"{s:g}"
+            if r is not None and not (r["status"] == "completed" and transfers(r)):
+                fails[p].append(f"{s:g}")
+    stops = {p: ("joints " + ", ".join(f) if field == "joint" else f[0])
+             for p, f in fails.items() if f}
+    if name in MUJOCO_ONLY:
+        stops["simplified"] = NO_MEANING
     return lines, stops
 
 
