@@ -348,7 +348,8 @@ def test_a_limp_joint_diverges_under_computed_torque_and_flops_under_servos(one,
 @plant_api
 @pytest.mark.slow
 def test_a_torque_limit_above_the_joints_peak_changes_nothing_and_below_it_lags_the_joint(one, healthy_ol):
-    # healthy, joint 5's |τ| peaks at 9.0 N m after the first 0.5 s of this gait
+    # healthy, joint 5's |τ| peaks at 8.9 N m after the first 0.5 s of this gait
+    # (python experiments/faults/peak_torque.py)
     h = healthy_ol("mujoco", 4.0)
     above = open_loop(one, [{"kind": "torque_limit", "joint": 5, "limit_nm": 12.0, "start_s": 1.0}],
                       duration=4.0, plant="mujoco")
