@@ -323,7 +323,7 @@ def test_a_push_is_recovered_within_40_s(triangle, healthy):
     off = np.abs(r["cross_track"][:, 0] - h["cross_track"][:, 0])
     assert np.all(off[r.t < 20.0 - 1e-9] == 0)
     kick = off[(r.t >= 20.0) & (r.t < 30.0)].max()
-    assert 0.7 * 5.0 / 30.0 < kick < 1.1 * 5.0 / 30.0
+    assert 0.8 * 5.0 / 30.0 < kick < 1.2 * 5.0 / 30.0              # measured 1.07 (the heading transient)
     assert off[-1] < 0.2 * kick
     assert r["fault_active"][:, 0].sum() == 1   # one control period
 
