@@ -348,15 +348,14 @@ def test_simplified_euler_integrator_faults():
 
 
 def test_lockable_from_the_scenario_faults():
-    from types import SimpleNamespace
-
+    from snake_mj.core import config as cfg
     from snake_mj.plants.mujoco.plant import has_lock_faults
     sc = scenario(1)
     assert not has_lock_faults(sc)
-    assert has_lock_faults(SimpleNamespace(faults=(SimpleNamespace(kind="gain"),
-                                                   SimpleNamespace(kind="lock"))))
-    assert has_lock_faults(SimpleNamespace(faults=[{"kind": "lock"}]))
-    assert not has_lock_faults(SimpleNamespace(faults=[{"kind": "limp"}]))
+    with_faults = lambda *kinds: cfg.from_dict({**cfg.to_dict(sc), "faults": [  # noqa: E731
+        {"kind": k, **({"gain": 0.5} if k == "gain_loss" else {})} for k in kinds]})
+    assert has_lock_faults(with_faults("gain_loss", "lock"))
+    assert not has_lock_faults(with_faults("limp"))
 
 
 @pytest.mark.parametrize("friction", ["viscous", "coulomb"])
