@@ -9,6 +9,11 @@ Prints, for the paper's triangle (simplified plant, 30 fps, ``"track"`` camera):
   ``reflections=True``;
 - the same, plain, in fresh processes with ``LP_NUM_THREADS`` = 0, 1 and 2 (Mesa llvmpipe's
   rasterizer threads; the streaming worker runs with 0);
+- captions (:mod:`~snake_mj.presentation.video.caption`): per frame, the plain draw, the
+  numpy/Pillow captioner on the drawn frame, and MuJoCo's ``mjr_overlay`` text drawn into the
+  frame before read-back (the same texts), interleaved frame by frame, and the encoding
+  (wall and ffmpeg CPU per frame); the ratios are caption cost / (draw + encode);
+- the OpenGL renderer that drew (``GL_RENDERER``) and the EGL device, when there is one;
 - the size of one frame message a :class:`~snake_mj.presentation.video.VideoStream` sends its
   worker, and the time its observer takes for a sample that makes no frame.
 
@@ -37,6 +42,7 @@ import numpy as np  # noqa: E402
 
 from snake_mj.core import config  # noqa: E402
 from snake_mj.presentation.video import VideoStream, render_frames  # noqa: E402
+from snake_mj.presentation.video.encode import Encoder, ffmpeg_exe  # noqa: E402
 from snake_mj.presentation.video.protocol import message  # noqa: E402
 from snake_mj.simulation.derived import link_poses  # noqa: E402
 from snake_mj.simulation.runner import simulate  # noqa: E402
@@ -55,6 +61,66 @@ def _draw(record, n: int, **kw) -> tuple[float, float]:
         next(frames)
     frames.close()
     return (time.perf_counter() - w) / (n - 1), (time.process_time() - c) / (n - 1)
+
+
+def _overlay_texts(cap, t: float, values) -> list:
+    """The captioner's texts as ``mjr_overlay`` calls (top-left title and time, bottom-left
+    panel; mjr_overlay has one colour, so no colour swatches)."""
+    import mujoco
+
+    grid = mujoco.mjtGridPos
+    rows = "\n".join(f"{lb}" for lb in cap.spec.labels)
+    nums = "\n".join(f"{v[0]:+6.3f} {v[1]:+6.3f} {v[2]:5.3f}/{v[3]:5.3f}" for v in values)
+    return [(grid.mjGRID_TOPLEFT, cap.spec.title, f"t = {t:.2f} s"),
+            (grid.mjGRID_BOTTOMLEFT, "e_ct e_sync v_t/v_t,ref\n" + rows, "\n" + nums)]
+
+
+def _captions(record, n: int, width: int, height: int) -> dict:
+    """Per-frame seconds (wall) of the plain draw, the Pillow captioner, the draw with
+    mjr_overlay, and the encoding (wall, ffmpeg CPU); the GL renderer's name."""
+    from snake_mj.presentation.video import FrameRenderer, VideoScene
+    from snake_mj.presentation.video.write import record_captioner
+
+    scene = VideoScene(record, fps=FPS, width=width, height=height)
+    cap = record_captioner(record, width, height, float(scene.times[-1]))
+    k_n = min(n, scene.n_frames)
+    plain = pil = mjr = 0.0
+    kept = []
+    with FrameRenderer(scene.model, width, height) as r:
+        r.draw(scene.scene, scene.pose(0))  # warm-up
+        gl_name = r.gl_renderer
+        for k in range(1, k_n):
+            cam = scene.pose(k)
+            t0 = time.perf_counter()
+            frame = r.draw(scene.scene, cam)
+            t1 = time.perf_counter()
+            cap.draw(frame, float(scene.times[k]), scene.values[k])
+            t2 = time.perf_counter()
+            r.draw_overlay(scene.scene, cam, _overlay_texts(cap, float(scene.times[k]),
+                                                            scene.values[k]))
+            t3 = time.perf_counter()
+            plain, pil, mjr = plain + t1 - t0, pil + t2 - t1, mjr + t3 - t2
+            if len(kept) < 120:
+                kept.append(frame)
+    m = k_n - 1
+    with tempfile.TemporaryDirectory() as tmp:
+        reps = max(1, m // len(kept))
+        enc = Encoder(Path(tmp) / "v.mp4", fps=FPS, width=width, height=height, crf=23,
+                      preset="ultrafast", ffmpeg=ffmpeg_exe())
+        c0 = os.times()
+        t0 = time.perf_counter()
+        enc.start()
+        for _ in range(reps):
+            for f in kept:
+                enc.put(f)
+        enc.finish()
+        e_wall = (time.perf_counter() - t0) / (reps * len(kept))
+        c1 = os.times()
+        e_cpu = (c1.children_user + c1.children_system - c0.children_user
+                 - c0.children_system) / (reps * len(kept))
+    return {"draw": plain / m, "pillow": pil / m, "mjr": mjr / m - plain / m,
+            "mjr_total": mjr / m, "enc_wall": e_wall, "enc_cpu": e_cpu, "gl": gl_name,
+            "frames": m}
 
 
 def main() -> None:
@@ -86,6 +152,17 @@ def main() -> None:
         w, c = json.loads(out.splitlines()[-1])
         print(f"  LP_NUM_THREADS={n}: {1e3 * w:6.2f} ms / {1e3 * c:6.2f} ms")
 
+    c = _captions(record, args.frames, width, height)
+    base = c["draw"] + c["enc_cpu"]
+    print(f"captions, {c['frames']} frames, renderer {c['gl']!r}, per frame (wall):")
+    print(f"  draw (no caption)      : {1e3 * c['draw']:6.2f} ms")
+    print(f"  encode (ultrafast)     : {1e3 * c['enc_wall']:6.2f} ms wall, "
+          f"{1e3 * c['enc_cpu']:6.2f} ms ffmpeg CPU")
+    print(f"  + Pillow captioner     : {1e3 * c['pillow']:6.2f} ms "
+          f"= {100 * c['pillow'] / base:4.1f} % of draw + encode")
+    print(f"  + mjr_overlay text     : {1e3 * c['mjr']:6.2f} ms "
+          f"= {100 * c['mjr'] / base:4.1f} % of draw + encode "
+          f"(draw with it {1e3 * c['mjr_total']:.2f} ms)")
     poses, px, py = link_poses(record)[0], record["px"][0], record["py"][0]
     size = len(message(("f", 0, np.asarray(poses, float), np.stack([px, py], -1))))
     print(f"frame message: {size} bytes ({poses.shape[0]} robots x {poses.shape[1]} links)")

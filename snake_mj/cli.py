@@ -196,7 +196,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _add_output_flags(p: argparse.ArgumentParser) -> None:
     for name, what in (("video", "the offscreen MP4 video"), ("rrd", "the rerun recording run.rrd"),
-                       ("figures", "the figures")):
+                       ("figures", "the figures"),
+                       ("caption", "captions (scenario, plant, time, errors) in the video")):
         p.add_argument(f"--{name}", action=argparse.BooleanOptionalAction, default=True,
                        help=f"write {what} (default: yes)")
     p.add_argument("--camera", choices=CAMERAS, default="track",
@@ -301,7 +302,7 @@ def _run_with_outputs(args, sc: cfg.Scenario, plant: str, out_dir: Path, search)
 
     opts = OutputOptions(rrd=args.rrd, video=args.video, figures=args.figures, camera=args.camera,
                          fps=args.fps, size=_video_size(args.size),
-                         figure_format=args.figure_format)
+                         figure_format=args.figure_format, caption=args.caption)
     result = run(sc, out=out_dir, plant=plant, outputs=opts, search=search, force=args.force,
                  progress=not args.quiet)
     _debug_trace(args, result.record)

@@ -1,5 +1,7 @@
 """Safe output: an interrupted or diverged run leaves a closed, readable recording and the
-metrics of what ran, no half-written video, and the output directory holds one run's files."""
+metrics of what ran, no half-written video (a diverged run's video, rendered from its record,
+says where and why it stopped; an interrupted run gets none), and the output directory holds
+one run's files."""
 
 from __future__ import annotations
 
@@ -46,12 +48,16 @@ def test_failed_run_keeps_what_ran(tmp_path, monkeypatch, capsys, kind):
     assert metrics["duration_s"] == pytest.approx(1.0, abs=0.011)
     rec = RunRecord.load(out / "timeseries.npz")
     assert len(rec.t) == 101 and np.isfinite(rec["vt"]).all()
-    # the recording is closed and readable, the video was not written at all
+    # the recording is closed and readable; the video: none when interrupted, a complete one
+    # of what ran when it diverged (its captions say where and why: test_video_captions.py)
     from snake_mj.presentation.rrd import read_scalars
     assert (out / "run.rrd").stat().st_size > 0
     _, _, values = read_scalars(out / "run.rrd", "robots/1/speed/vt")
     np.testing.assert_allclose(np.ravel(values), rec["vt"][:, 0])
-    assert not (out / "video.mp4").exists()
+    assert (out / "video.mp4").exists() == (kind == "diverge")
+    if kind == "diverge":
+        manifest = json.loads((out / "manifest.json").read_text())
+        assert "video.mp4" in manifest["files"]
     assert not list(out.glob("*.part*"))
 
 

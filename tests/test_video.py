@@ -170,7 +170,9 @@ def test_recorded_link_poses_are_used(short_run):
     poses = link_poses(short_run).copy()
     same = RunRecord(short_run.scenario, "mujoco", short_run.t,
                      {**short_run.signals, "link_pose": poses}, {})
-    assert np.array_equal(_frames(same, fps=2), _frames(short_run, fps=2))
+    # the captions name the plant: compared without them
+    assert np.array_equal(_frames(same, fps=2, caption=False),
+                          _frames(short_run, fps=2, caption=False))
     moved = poses.copy()
     moved[..., 1] += 0.3
     other = RunRecord(short_run.scenario, "mujoco", short_run.t,
@@ -363,7 +365,7 @@ def _group_alive(pgid):
 
 def _streamed(scenario, path, duration, plant="simplified", **kw):
     kw = {"fps": FPS, "width": W, "height": H, **kw}
-    with video.VideoStream(scenario, path, duration=duration, **kw) as stream:
+    with video.VideoStream(scenario, path, duration=duration, plant=plant, **kw) as stream:
         record = simulate(scenario, plant=plant, duration=duration, observers=[stream])
         assert stream.close() == path
     return record, stream

@@ -41,7 +41,8 @@ class OutputOptions:
 
     Attributes:
       rrd: write the rerun recording ``run.rrd``.
-      video: write ``video.mp4`` (``camera``, ``fps`` [1/s], ``size`` (width, height) [px]).
+      video: write ``video.mp4`` (``camera``, ``fps`` [1/s], ``size`` (width, height) [px],
+        ``caption``: scenario, plant, time and the robots' errors drawn into the frames).
       figures: write the figure set under ``figures/`` in ``figure_format`` (png, pdf, svg).
     """
 
@@ -52,6 +53,7 @@ class OutputOptions:
     fps: float = 30.0
     size: tuple[int, int] = (640, 480)
     figure_format: str = "png"
+    caption: bool = True
 
     def __post_init__(self):
         if self.camera not in CAMERAS:
@@ -101,8 +103,9 @@ def write_outputs(record: RunRecord, stage: Path, opts: OutputOptions, *,
     files written relative to ``stage``, errors of sinks that failed).
 
     A run that did not complete (divergence, exception, Ctrl-C) still gets its metrics,
-    arrays, recording and figures; its video is skipped (no half-run video under the final
-    name). A sink that fails, or is interrupted, does not stop the others: its error is
+    arrays, recording and figures; a run that failed (divergence, exception) gets its video
+    rendered from the record, up to where it stopped, its last frames captioned with when and
+    why (an interrupted run gets none: it was asked to stop). A sink that fails, or is interrupted, does not stop the others: its error is
     returned, and recorded in metrics.json (``output_errors``), which is written last.
 
     ``video``: a :class:`~snake_mj.presentation.video.VideoStream` that watched the run (rendering
@@ -111,6 +114,7 @@ def write_outputs(record: RunRecord, stage: Path, opts: OutputOptions, *,
     from the record.
     """
     complete = record.meta.get("completed", True)
+    interrupted = record.meta.get("failure_signal") == "interrupted"
     if video is not None and not (opts.video and complete):
         video.abort()  # no video for this run: stop the worker before writing the rest
     write_text(stage / "scenario.toml", cfg.dumps_toml(record.scenario))
@@ -141,15 +145,15 @@ def write_outputs(record: RunRecord, stage: Path, opts: OutputOptions, *,
         from snake_mj.presentation.figures import plot_run
         sink("figures", lambda: plot_run(record, stage / "figures", fmt=opts.figure_format))
     if opts.video:
-        if not complete:
-            log.warning("video skipped: the run did not complete")
-        elif video is not None:
+        if interrupted or len(record.t) == 0:
+            log.warning("video skipped: the run was interrupted")
+        elif video is not None and complete:
             sink("video.mp4", lambda: [video.close()])
-        else:
+        else:  # no stream, or a failed run's (aborted): rendered from the record
             from snake_mj.presentation.video import write_video
             sink("video.mp4", lambda: [write_video(record, stage / "video.mp4", fps=opts.fps,
                                                    width=opts.size[0], height=opts.size[1],
-                                                   camera=opts.camera)])
+                                                   camera=opts.camera, caption=opts.caption)])
     metrics = compute_metrics(record)
     if errors:
         metrics["output_errors"] = errors
@@ -226,7 +230,9 @@ def run(scenario: cfg.Scenario | str | Path, *, out: str | Path, plant: str = "s
                 try:  # the run never waits for it when files follow: its backlog is drawn meanwhile
                     video = VideoStream(sc, stage / "video.mp4", fps=opts.fps,
                                         width=opts.size[0], height=opts.size[1], camera=opts.camera,
-                                        max_lag=None if opts.rrd or opts.figures else 1.0)
+                                        max_lag=None if opts.rrd or opts.figures else 1.0,
+                                        caption=opts.caption,
+                                        plant=plant if isinstance(plant, str) else "simplified")
                 except ValueError as exc:
                     raise cfg.ConfigError(f"video: {exc}") from None
                 video.start()

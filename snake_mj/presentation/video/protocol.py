@@ -2,7 +2,7 @@
 its worker process: length-prefixed pickles, and the names the two agree on.
 
 Parent to worker, on the worker's stdin: ``("init", settings)``, then ``("f", k, poses
-(R, N, 3), centres of mass (R, 2))`` for frame k and ``("t", i, t_i, centres (R, 2))`` for
+(R, N, 3), centres of mass (R, 2), caption values (R, 4) or None)`` for frame k and ``("t", i, t_i, centres (R, 2))`` for
 trail point i, as the run records them, and ``("end", t_end, n_frames)``. Worker to parent,
 on its stdout: ``("p", frames_drawn)`` (progress, when asked for) and one reply,
 ``("done", n_frames, stats)`` or ``("error", exception type name, message)``.

@@ -70,15 +70,39 @@ class FrameRenderer:
         flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = bool(reflections)
         self.shadows = bool(shadows)
         self.option = mujoco.MjvOption()
+        self._name: str | None = None
 
     @property
     def backend(self) -> str:
         """The OpenGL backend drawing the frames (egl, osmesa, glfw, ...)."""
         return _backend()
 
+    @property
+    def gl_renderer(self) -> str:
+        """Who draws: ``"<GL_VENDOR>: <GL_RENDERER>"`` of this context (e.g. ``"Mesa:
+        llvmpipe (LLVM 15.0.7, 256 bits)"`` for software rendering, ``"NVIDIA Corporation:
+        NVIDIA H100 ..."`` on a GPU), or ``"unknown"`` when PyOpenGL cannot say."""
+        if self._name is None:
+            try:
+                if self._gl is not None:
+                    self._gl.make_current()
+                from OpenGL import GL
+
+                vendor, name = (GL.glGetString(k) for k in (GL.GL_VENDOR, GL.GL_RENDERER))
+                self._name = f"{vendor.decode()}: {name.decode()}"
+            except Exception:  # noqa: BLE001 - informational only
+                self._name = "unknown"
+        return self._name
+
     def draw(self, scene: SceneModel, cam: mujoco.MjvCamera) -> np.ndarray:
         """Upload the scene's changed meshes and draw its posed frame with camera ``cam``:
         (height, width, 3) uint8 RGB, top row first, a new array (the caller may keep it)."""
+        self._prepare(scene)
+        self._renderer.update_scene(scene.data, cam, self.option)
+        return self._renderer.render()
+
+    def _prepare(self, scene: SceneModel) -> None:
+        """Upload the scene's changed meshes; the shadow map's clipping."""
         if scene.dirty_meshes:
             if self._gl is not None:
                 self._gl.make_current()
@@ -88,8 +112,27 @@ class FrameRenderer:
         if self.shadows:
             # the shadow map covers what the extent says: it follows the camera distance
             self._con.shadowClip = self.model.stat.extent * self.model.vis.map.shadowclip
-        self._renderer.update_scene(scene.data, cam, self.option)
-        return self._renderer.render()
+
+    def draw_overlay(self, scene: SceneModel, cam: mujoco.MjvCamera,
+                     overlays: list[tuple[int, str, str]]) -> np.ndarray:
+        """:meth:`draw` with MuJoCo's own overlay text drawn into the frame before it is read
+        back: ``overlays`` are ``(mjtGridPos, left column, right column)``
+        (``mujoco.mjr_overlay``). The alternative to
+        :class:`~snake_mj.presentation.video.caption.Captioner` that
+        experiments/bench_video.py measures; the videos use the captioner."""
+        r = self._renderer
+        self._prepare(scene)
+        if self._gl is not None:
+            self._gl.make_current()
+        r.update_scene(scene.data, cam, self.option)
+        rect = mujoco.MjrRect(0, 0, self.width, self.height)
+        mujoco.mjr_render(rect, r.scene, self._con)
+        for gridpos, left, right in overlays:
+            mujoco.mjr_overlay(mujoco.mjtFont.mjFONT_NORMAL, gridpos, rect, left, right,
+                               self._con)
+        out = np.empty((self.height, self.width, 3), np.uint8)
+        mujoco.mjr_readPixels(out, None, rect, self._con)
+        return np.ascontiguousarray(out[::-1])
 
     def close(self) -> None:
         """Free the OpenGL and render contexts (more than once is harmless)."""

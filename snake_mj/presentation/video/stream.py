@@ -23,6 +23,7 @@ from snake_mj.core.joint_map import JointMap
 from snake_mj.core.kinematics import chain_poses
 from snake_mj.presentation.video import cameras
 from snake_mj.presentation.video.cameras import TRAIL_DT
+from snake_mj.presentation.video.caption import caption_spec, sample_values
 from snake_mj.presentation.video.encode import check_size, check_target, ffmpeg_exe, part_path
 from snake_mj.presentation.video.gl import choose_gl_backend
 from snake_mj.presentation.video.protocol import PARENT_ENV, WORKER_CODE, Reader, message
@@ -64,6 +65,8 @@ class VideoStream:
         on one core after the run (while ffmpeg's core idles): pacing the run keeps every
         core busy to the end, which gives the shortest total time.
       nice: niceness added to the worker (and its ffmpeg), 0 for none.
+      caption: draw the captions (as :func:`write_video`); ``plant``: the plant the run uses
+        (``"simplified"`` or ``"mujoco"``), which they name.
 
     Raises: ValueError for an unknown camera or a bad size or frame rate and RuntimeError
     when there is no ffmpeg (at construction), FileNotFoundError for a missing directory
@@ -76,7 +79,8 @@ class VideoStream:
                  height: int = 480, camera: str = "track", shadows: bool = False,
                  reflections: bool = False, trail: bool = True, crf: int = 23,
                  preset: str = "ultrafast", duration: float | None = None,
-                 max_lag: float | None = 1.0, nice: int = 0):
+                 max_lag: float | None = 1.0, nice: int = 0, caption: bool = True,
+                 plant: str = "simplified"):
         cameras.check_camera(camera)
         check_size(fps, width, height)
         self.path = Path(path)
@@ -93,7 +97,9 @@ class VideoStream:
             "reflections": bool(reflections), "trail": self.trail, "crf": crf,
             "preset": preset, "ffmpeg": ffmpeg_exe(), "t_end": int(round(duration / dt)) * dt,
             "container": None if self.path.suffix else "mp4",
+            "caption": caption_spec(scenario, plant) if caption else None,
         }
+        self.caption = bool(caption)
         self.nice = int(nice)
         # frames the worker may be behind before the run waits (the look-ahead it needs
         # plus max_lag); the "top" camera draws nothing before the end: never wait for it
@@ -229,7 +235,8 @@ class VideoStream:
             self.waited_s += time.perf_counter() - t0
 
     def _data(self, sample, cache: dict):
-        """(link poses (R, N, 3), centres of mass (R, 2)) of a sample."""
+        """(link poses (R, N, 3), centres of mass (R, 2), caption values (R, 4) or None) of
+        a sample."""
         got = cache.get(id(sample))
         if got is None:
             st = sample.state
@@ -238,7 +245,8 @@ class VideoStream:
                 poses = chain_poses(st.theta, st.px, st.py, self._joint_map.to_q(st.phi),
                                     self._link_length)
             cm = np.stack([np.asarray(st.px, float), np.asarray(st.py, float)], -1)
-            got = cache[id(sample)] = (np.asarray(poses, float), cm)
+            values = sample_values(self.scenario, sample) if self.caption else None
+            got = cache[id(sample)] = (np.asarray(poses, float), cm, values)
         return got
 
     # -- the pipe ----------------------------------------------------------------------------------
@@ -283,14 +291,14 @@ class VideoStream:
             if not self._dead:
                 t_end = float(last.t)
                 n = len(cameras.frame_times(t_end, self.fps))
-                poses, cm = self._data(last, {})
+                data = self._data(last, {})
                 for k in range(self._frames.i, n):
-                    self._send(("f", k, poses, cm))
+                    self._send(("f", k, *data))
                     self.frames_sent += 1
                 if self._trail is not None:
                     ts = cameras.trail_times(t_end)
                     for i in range(self._trail.i, len(ts)):
-                        self._send(("t", i, float(ts[i]), cm))
+                        self._send(("t", i, float(ts[i]), data[1]))
                 self._send(("end", t_end, n))
                 self._flush(block=True)
             self._proc.stdin.close()  # end of messages

@@ -19,6 +19,7 @@ from pathlib import Path
 
 from snake_mj.presentation.video import cameras
 from snake_mj.presentation.video.cameras import TRAIL_DT
+from snake_mj.presentation.video.caption import Captioner
 from snake_mj.presentation.video.encode import Encoder, die_with_parent, discard
 from snake_mj.presentation.video.protocol import PARENT_ENV, Reader, message
 from snake_mj.presentation.video.render import FrameRenderer
@@ -83,7 +84,8 @@ class _Drawer:
         self.planner = cameras.planner(cfg["camera"], self.fps, self.width / self.height)
         self.trail = TrailPoints()
         self.ready: deque = deque()
-        self.scene = self.renderer = self.enc = None
+        self.scene = self.renderer = self.enc = self.captioner = None
+        self.values: list = []
         self.ended, self.n_frames, self.done = False, None, 0
         self.busy = self.queued = 0.0
 
@@ -114,9 +116,10 @@ class _Drawer:
         for msg in msgs:
             kind = msg[0]
             if kind == "f":
-                _, k, poses, cm = msg
+                _, k, poses, cm, values = msg
                 if k != len(self.planner.poses):
                     raise RuntimeError(f"frame {k} came out of order")
+                self.values.append(values)
                 self.planner.push(poses, cameras.frame_centre(cm, poses))
             elif kind == "t":
                 self.trail.add(msg[2], msg[3])
@@ -144,6 +147,9 @@ class _Drawer:
         enc = Encoder(self.part, fps=self.fps, width=self.width, height=self.height,
                       crf=cfg["crf"], preset=cfg["preset"], ffmpeg=cfg["ffmpeg"],
                       container=cfg["container"])
+        if cfg.get("caption") is not None:
+            t_end = cameras.frame_times(cfg["t_end"], self.fps)[-1]
+            self.captioner = Captioner(cfg["caption"], self.width, self.height, t_end=t_end)
         self.enc = enc  # from here on, a failure kills its ffmpeg (discard)
         enc.start()
         self.stats["first_frame_s"] = time.time() - self.t0
@@ -156,6 +162,8 @@ class _Drawer:
         cam = self.scene.apply(k / self.fps, self.planner.poses[k], lookat, distance,
                                self.trail)
         frame = self.renderer.draw(self.scene, cam)
+        if self.captioner is not None:
+            self.captioner.draw(frame, k / self.fps, self.values[k])
         t2 = time.time()
         self.enc.put(frame)
         self.done += 1

@@ -11,6 +11,7 @@ import mujoco
 import numpy as np
 
 from snake_mj.presentation.video import cameras
+from snake_mj.presentation.video.caption import Captioner, caption_spec, record_values
 from snake_mj.presentation.video.encode import (Encoder, check_size, check_target, discard,
                                                 ffmpeg_exe, part_path)
 from snake_mj.presentation.video.render import FrameRenderer
@@ -31,6 +32,8 @@ class VideoScene:
       record: the run.
       fps, width, height, camera, trail, reflections: as in :func:`write_video`.
       show_robots: draw the snakes (False gives the empty scene, for comparisons).
+
+    ``values`` (K, R, 4): the caption panel's values per frame (:func:`record_values`).
     """
 
     def __init__(self, record: RunRecord, *, fps: float = 30, width: int = 640,
@@ -45,6 +48,7 @@ class VideoScene:
         self.times = cameras.frame_times(t_end, fps)
         idx = cameras.nearest(t, self.times)
         self.poses = np.asarray(link_poses(record), float)[idx]  # (K, R, N, 3)
+        self.values = record_values(record, idx)  # (K, R, 4)
         cm = np.stack([np.asarray(record["px"], float), np.asarray(record["py"], float)], -1)
         centres = [cameras.frame_centre(cm[i], p) for i, p in zip(idx, self.poses)]
         self.camera = cameras.camera_path(camera, self.poses, centres, fps, aspect=aspect)
@@ -72,31 +76,43 @@ class VideoScene:
 
 def render_frames(record: RunRecord, *, fps: float = 30, width: int = 640, height: int = 480,
                   camera: str = "track", shadows: bool = False, reflections: bool = False,
-                  trail: bool = True, show_robots: bool = True) -> Iterator[np.ndarray]:
+                  trail: bool = True, show_robots: bool = True,
+                  caption: bool = True) -> Iterator[np.ndarray]:
     """Yield the video's frames, (height, width, 3) uint8 RGB, top row first, one per
     :func:`cameras.frame_times` (each a new array). The scene and the OpenGL context are
     made on the first ``next()``; arguments as in :func:`write_video`."""
     check_size(fps, width, height)
     return _frames(record, fps=fps, width=width, height=height, camera=camera,
                    shadows=shadows, reflections=reflections, trail=trail,
-                   show_robots=show_robots)
+                   show_robots=show_robots, caption=caption)
+
+
+def record_captioner(record: RunRecord, width: int, height: int, t_end: float) -> Captioner:
+    """The :class:`Captioner` of a record's video (a stopped run's banner from its meta)."""
+    spec = caption_spec(record.scenario, record.plant, meta=record.meta,
+                        t_last=float(record.t[-1]))
+    return Captioner(spec, width, height, t_end=t_end)
 
 
 def _frames(record: RunRecord, *, fps, width, height, camera, shadows, reflections, trail,
-            show_robots=True) -> Iterator[np.ndarray]:
+            show_robots=True, caption=True) -> Iterator[np.ndarray]:
     scene = VideoScene(record, fps=fps, width=width, height=height, camera=camera, trail=trail,
                        reflections=reflections, show_robots=show_robots)
+    cap = record_captioner(record, width, height, float(scene.times[-1])) if caption else None
     with FrameRenderer(scene.model, width, height, shadows=shadows,
                        reflections=reflections) as renderer:
         for k in range(scene.n_frames):
             cam = scene.pose(k)
-            yield renderer.draw(scene.scene, cam)
+            frame = renderer.draw(scene.scene, cam)
+            if cap is not None:
+                cap.draw(frame, float(scene.times[k]), scene.values[k])
+            yield frame
 
 
 def write_video(record: RunRecord, path: str | Path, *, fps: float = 30, width: int = 640,
                 height: int = 480, camera: str = "track", shadows: bool = False,
                 reflections: bool = False, trail: bool = True, crf: int = 23,
-                preset: str = "ultrafast",
+                preset: str = "ultrafast", caption: bool = True,
                 progress: Callable[[int, int], None] | None = None) -> Path:
     """Render ``record`` to an H.264 MP4 at ``path``; return the path.
 
@@ -113,6 +129,8 @@ def write_video(record: RunRecord, path: str | Path, *, fps: float = 30, width: 
         is fixed over the whole run.
       shadows, reflections: MuJoCo's shadow and floor-reflection passes (slower).
       trail: draw the centre-of-mass trails.
+      caption: draw the captions (:mod:`~snake_mj.presentation.video.caption`: scenario,
+        plant, time, each robot's errors; where and why a stopped run stopped).
       crf, preset: x264 constant rate factor (lower: better and larger) and speed preset
         (``"ultrafast"`` keeps the encoder from being the bottleneck; docs/video.md,
         *Encoding*, measures ``"veryfast"``).
@@ -131,7 +149,7 @@ def write_video(record: RunRecord, path: str | Path, *, fps: float = 30, width: 
     enc = Encoder(part, fps=fps, width=width, height=height, crf=crf, preset=preset,
                   ffmpeg=ffmpeg_exe(), container=None if path.suffix else "mp4")
     frames = _frames(record, fps=fps, width=width, height=height, camera=camera,
-                     shadows=shadows, reflections=reflections, trail=trail)
+                     shadows=shadows, reflections=reflections, trail=trail, caption=caption)
     n = len(cameras.frame_times(float(record.t[-1]), fps)) if len(record.t) else 0
     try:
         # the scene and the GL context are made before ffmpeg starts: their errors leave no file
