@@ -136,6 +136,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--calibrated", type=Path, metavar="FILE",
                     help="a scenario TOML with a calibrated [model] (everything else as CONFIG): "
                     "also runs MuJoCo under that controller model, three columns")
+    tr.add_argument("--video", action="store_true", help="also video.mp4: the simplified run's "
+                    "snakes as ghosts over MuJoCo's (--camera, --fps, --size, --no-caption)")
+    _add_video_flags(tr)
     tr.add_argument("--quiet", action="store_true")
     _add_figure_format(tr)
     _add_force(tr)
@@ -200,14 +203,21 @@ def _add_output_flags(p: argparse.ArgumentParser) -> None:
                        ("caption", "captions (scenario, plant, time, errors) in the video")):
         p.add_argument(f"--{name}", action=argparse.BooleanOptionalAction, default=True,
                        help=f"write {what} (default: yes)")
+    _add_video_flags(p, caption=False)
+    _add_figure_format(p)
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no summary table")
+    _add_force(p)
+
+
+def _add_video_flags(p: argparse.ArgumentParser, caption: bool = True) -> None:
+    if caption:
+        p.add_argument("--caption", action=argparse.BooleanOptionalAction, default=True,
+                       help="captions (scenario, plant, time, errors) in the video (default: yes)")
     p.add_argument("--camera", choices=CAMERAS, default="track",
                    help="video camera: 'track' follows the formation, 'top' is fixed")
     p.add_argument("--fps", type=_positive("--fps", MAX_FPS), default=30.0,
                    help=f"video frame rate [1/s], at most {MAX_FPS:g}")
     p.add_argument("--size", default="640x480", help="video resolution WIDTHxHEIGHT [px]")
-    _add_figure_format(p)
-    p.add_argument("--quiet", action="store_true", help="no progress bar, no summary table")
-    _add_force(p)
 
 
 def _add_figure_format(p: argparse.ArgumentParser) -> None:
@@ -345,8 +355,11 @@ def cmd_transfer(args) -> int:
             calibrated = calibrated.replace(**{"simulation.duration": args.duration})
         check_same_plant(sc, calibrated, what=f"--calibrated {args.calibrated}")
     out = args.out if args.out is not None else Path("out") / f"{safe_name(sc.name)}-transfer"
+    from snake_mj.studies.run import OutputOptions
+    video = OutputOptions(camera=args.camera, fps=args.fps, size=_video_size(args.size),
+                          caption=args.caption) if args.video else None
     result = run_transfer(sc, out=out, search=_search(args), force=args.force,
-                          figure_format=args.figure_format, calibrated=calibrated)
+                          figure_format=args.figure_format, calibrated=calibrated, video=video)
     _debug_trace(args, *result.records.values())
     _compile_note(args)
     if not args.quiet:
@@ -355,8 +368,9 @@ def cmd_transfer(args) -> int:
                 print(f"-- {RUN_TITLES[plant]}")
             print(summary_table(result.metrics[plant]))
         n_plots = sum(1 for f in result.files if f.parent.name == "figures")
+        vid = ", video.mp4" if any(f.name == "video.mp4" for f in result.files) else ""
         print(f"wrote {result.out}/ (transfer.json, transfer.md, timeseries_*.npz, {n_plots} plots "
-              "in figures/)")
+              f"in figures/{vid})")
     return EXIT_OK if result.completed else EXIT_FAILED
 
 

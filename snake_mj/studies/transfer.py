@@ -1,6 +1,7 @@
 """The transfer study: one scenario run on the simplified plant and on MuJoCo with the same
 controller, compared metric by metric (``transfer.json``, ``transfer.md``) and overlaid
-(``figures/transfer_*``), written safely into one directory (``snake-mj transfer``).
+(``figures/transfer_*``), and with ``video`` shown in one ``video.mp4`` (the simplified run's
+snakes as ghosts over MuJoCo's), written safely into one directory (``snake-mj transfer``).
 
 With a calibrated scenario (``--calibrated``: the same plant, another ``[model]``) a third
 closed loop runs, MuJoCo with the calibrated controller model, and a fourth, cheap one: the
@@ -22,7 +23,7 @@ from snake_mj.core.output_dir import ERROR_LOG, OutputDir, write_json, write_tex
 from snake_mj.presentation.figures import overlay_files, plot_overlays
 from snake_mj.simulation.record import RunRecord
 from snake_mj.simulation.runner import RunFailed, make_controller, simulate
-from snake_mj.studies.run import failure_note
+from snake_mj.studies.run import OutputOptions, failure_note
 
 log = logging.getLogger(__name__)
 
@@ -31,10 +32,12 @@ PREDICTION = "simplified_calibrated"
 """The simplified plant run on the calibrated model (robot = the calibrated controller model)."""
 
 
-def transfer_files(fmt: str = "png", *, calibrated: bool = False) -> list[str]:
+def transfer_files(fmt: str = "png", *, calibrated: bool = False,
+                   video: bool = False) -> list[str]:
     """What :func:`run_transfer` writes (besides ``error.log`` after an exception)."""
     extra = ([f"timeseries_{compare.RUNS3[2]}.npz", f"timeseries_{PREDICTION}.npz",
               "calibrated.toml"] if calibrated else [])
+    extra += ["video.mp4"] if video else []
     return ["timeseries_simplified.npz", "timeseries_mujoco.npz", *extra, "transfer.json",
             "transfer.md", "scenario.toml", *(f"figures/{n}" for n in overlay_files(fmt))]
 
@@ -98,18 +101,26 @@ class TransferResult:
 
 def run_transfer(scenario: cfg.Scenario, *, out: str | Path, search: Iterable[str | Path] = (),
                  force: bool = False, figure_format: str = "png",
-                 calibrated: cfg.Scenario | None = None) -> TransferResult:
+                 calibrated: cfg.Scenario | None = None,
+                 video: OutputOptions | None = None) -> TransferResult:
     """Run ``scenario`` on both plants (a fresh controller each) and write the comparison;
     with ``calibrated`` (the same plant, checked by :func:`check_same_plant`, another
     ``[model]``) also MuJoCo under the calibrated controller model (``records`` and ``metrics``
     keys: :data:`compare.RUNS3` and :data:`PREDICTION`).
+
+    ``video``: also ``video.mp4``, both plants in one picture
+    (:func:`~snake_mj.presentation.video.write_transfer_video`), with these options' camera,
+    frame rate, size and captions; a video that fails is logged and left out, the rest kept.
 
     A run that fails is written too (its metrics ``completed: false``); its traceback goes to
     ``error.log``. Raises ConfigError for bad input before anything is written.
     """
     if calibrated is not None:
         check_same_plant(scenario, calibrated)
-    files = transfer_files(figure_format, calibrated=calibrated is not None)
+    if video is not None:
+        video.check(scenario)
+    files = transfer_files(figure_format, calibrated=calibrated is not None,
+                           video=video is not None)
     runs = [(plant, scenario, plant) for plant in PLANTS]
     if calibrated is not None:
         runs += [(compare.RUNS3[2], calibrated, "mujoco"),
@@ -135,11 +146,27 @@ def run_transfer(scenario: cfg.Scenario, *, out: str | Path, search: Iterable[st
             result = _write_three(stage, records, metrics, scenario, calibrated, figure_format)
         else:
             result = _write_two(stage, records, metrics, scenario, figure_format)
+        if video is not None and not _write_video(stage, records, video):
+            files.remove("video.mp4")
         if traces:
             write_text(stage / ERROR_LOG, "\n\n".join(traces))
         done = all(m["completed"] for m in metrics.values())
         paths = out_dir.commit(files + ([ERROR_LOG] if traces else []), completed=done)
     return TransferResult(records, metrics, result, out_dir.path, paths)
+
+
+def _write_video(stage: Path, records: dict[str, RunRecord], opts: OutputOptions) -> bool:
+    """``video.mp4``: the simplified run's ghosts over the MuJoCo run; False when it failed."""
+    from snake_mj.presentation.video import write_transfer_video
+
+    try:
+        write_transfer_video(records["mujoco"], records["simplified"], stage / "video.mp4",
+                             fps=opts.fps, width=opts.size[0], height=opts.size[1],
+                             camera=opts.camera, caption=opts.caption)
+    except Exception as exc:  # noqa: BLE001 - the comparison is kept without it
+        log.error("could not write video.mp4: %s: %s", type(exc).__name__, exc)
+        return False
+    return True
 
 
 def _write_two(stage: Path, records: dict[str, RunRecord], metrics: dict[str, dict[str, Any]],

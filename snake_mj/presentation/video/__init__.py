@@ -2,8 +2,9 @@
 it runs, by a worker process (:class:`VideoStream`); the same frames either way.
 
 Modules: ``gl`` (headless OpenGL choice), ``cameras`` (time grids, camera planners; numpy
-only), ``scene`` (the MjSpec scene), ``render`` (``mujoco.Renderer``), ``encode`` (ffmpeg),
-``write``, ``stream`` / ``worker`` / ``protocol``. Design notes: docs/video.md. The names
+only), ``scene`` (the MjSpec scene), ``render`` (``mujoco.Renderer``), ``caption`` (the text
+drawn into the frames), ``encode`` (ffmpeg), ``write``, ``transfer`` (both plants in one
+video), ``sheet`` (a sweep's contact sheet), ``stream`` / ``worker`` / ``protocol``. Design notes: docs/video.md. The names
 below load their module on first use, so importing this package imports no mujoco and lets
 :func:`select_gl_backend` run before mujoco is first imported.
 """
@@ -20,13 +21,18 @@ _EXPORTS = {
     "SceneModel": "scene", "FrameRenderer": "render",
     "ffmpeg_exe": "encode", "part_path": "encode",
     "VideoScene": "write", "render_frames": "write", "write_video": "write",
-    "VideoStream": "stream",
+    "VideoStream": "stream", "Captioner": "caption", "caption_spec": "caption",
+    "TransferScene": "transfer", "render_transfer_frames": "transfer",
+    "write_transfer_video": "transfer",
 }
 __all__ = ["select_gl_backend", "choose_gl_backend", "CAMERAS", "frame_times", "trail_times",
            "CameraPath", "camera_path", "SceneModel", "FrameRenderer", "ffmpeg_exe",
-           "part_path", "VideoScene", "render_frames", "write_video", "VideoStream"]
+           "part_path", "VideoScene", "render_frames", "write_video", "VideoStream",
+           "Captioner", "caption_spec", "TransferScene", "render_transfer_frames",
+           "write_transfer_video"]
 
 if TYPE_CHECKING:
+    from snake_mj.presentation.video.caption import Captioner, caption_spec
     from snake_mj.presentation.video.cameras import (CAMERAS, CameraPath, camera_path,
                                                      frame_times, trail_times)
     from snake_mj.presentation.video.encode import ffmpeg_exe, part_path
@@ -34,6 +40,8 @@ if TYPE_CHECKING:
     from snake_mj.presentation.video.render import FrameRenderer
     from snake_mj.presentation.video.scene import SceneModel
     from snake_mj.presentation.video.stream import VideoStream
+    from snake_mj.presentation.video.transfer import (TransferScene, render_transfer_frames,
+                                                      write_transfer_video)
     from snake_mj.presentation.video.write import VideoScene, render_frames, write_video
 
 

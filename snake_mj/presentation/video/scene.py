@@ -35,6 +35,10 @@ PATH_PALE = 0.35
 """A path stripe's colour: the robot's colour moved this far towards white."""
 TRAIL_SHADE = 0.85
 """A trail's colour: the robot's colour scaled by this."""
+GHOST_ALPHA = 0.4
+"""Opacity of the ghost links (a second plant's snakes drawn over the first: transfer)."""
+GHOST_LIFT = 0.6
+"""A ghost's colour: the robot's colour moved this far towards white (paler than the solid)."""
 
 _FLOOR_LIGHT = (0.87, 0.87, 0.85)
 _FLOOR_DARK = (0.76, 0.77, 0.76)
@@ -148,10 +152,13 @@ class SceneModel:
       levels: the floor patches' half-sides for a moving camera (default
         :data:`FLOOR_LEVELS`; a prefix of it gives the same frames where no larger is needed).
       show_robots: draw the snakes (False gives the empty scene, for comparisons).
+      ghosts: a second, translucent set of the robots' links (:data:`GHOST_ALPHA`), posed by
+        ``apply(ghost_poses=)``: the other plant of a transfer video.
     """
 
     def __init__(self, scenario, *, width: int, height: int, camera: str, t_end: float,
                  trail: bool = True, reflections: bool = False, show_robots: bool = True,
+                 ghosts: bool = False,
                  view: tuple[np.ndarray, float] | None = None,
                  levels: tuple[float, ...] = FLOOR_LEVELS):
         self.elevation = cameras.elevation(camera)
@@ -171,6 +178,7 @@ class SceneModel:
             d_low = cameras.closest_distance(self.elevation, self.aspect)
         self.levels = tuple(float(h) for h in levels)
         self.n_trail = max(len(cameras.trail_times(float(t_end))) - 1, 1) if trail else 0
+        self.ghosts = bool(ghosts)
         self.model = self._build(sc, d_low, show_robots)
         self.data = mujoco.MjData(self.model)
         mujoco.mj_forward(self.model, self.data)  # lights, static geoms (the trails' frames)
@@ -226,6 +234,7 @@ class SceneModel:
         path_bodies = self._add_paths(spec, sc)
         trail_names = self._add_trails(spec)
         link_names = self._add_links(spec, show_robots)
+        ghost_names = self._add_links(spec, show_robots, ghost=True) if self.ghosts else []
         model = spec.compile()
 
         def ids(kind, names):
@@ -245,6 +254,8 @@ class SceneModel:
                 raise AssertionError("the trail mesh's vertices were changed by the compiler")
         self._link_geoms = ids(geom, link_names)
         self._link_mocap = model.body_mocapid[ids(body, link_names)]
+        self._ghost_geoms = ids(geom, ghost_names)
+        self._ghost_mocap = model.body_mocapid[ids(body, ghost_names)]
         return model
 
     def _add_floor(self, spec: mujoco.MjSpec) -> list[list[str]]:
@@ -314,20 +325,25 @@ class SceneModel:
             names.append(name)
         return names
 
-    def _add_links(self, spec: mujoco.MjSpec, show_robots: bool) -> list[str]:
+    def _add_links(self, spec: mujoco.MjSpec, show_robots: bool, ghost: bool = False
+                   ) -> list[str]:
         """The links: mocap bodies, each holding a capsule along the body's x axis, in the
-        robot's colour, the head (link N) in its head colour; returns the bodies' names."""
+        robot's colour, the head (link N) in its head colour; returns the bodies' names.
+        ``ghost``: the translucent, paler set (``g<j>_link<i>``)."""
         names = []
+        alpha = (GHOST_ALPHA if ghost else 1.0) if show_robots else 0.0
         for j in range(self.n_robots):
             for i in range(self.n_links):
-                body = spec.worldbody.add_body(name=f"r{j + 1}_link{i + 1}", mocap=True,
-                                               pos=[0, 0, -1.0])
+                body = spec.worldbody.add_body(name=f"{'g' if ghost else 'r'}{j + 1}_link{i + 1}",
+                                               mocap=True, pos=[0, 0, -1.0])
                 head = i == self.n_links - 1
-                rgb = palette.head_rgb01(j) if head else palette.robot_rgb01(j)
+                rgb = np.array(palette.head_rgb01(j) if head else palette.robot_rgb01(j))
+                if ghost:
+                    rgb = rgb + (1 - rgb) * GHOST_LIFT
                 body.add_geom(name=body.name, type=mujoco.mjtGeom.mjGEOM_CAPSULE,
                               size=[self.r_link, self.l_link / 4, 0.0],
                               quat=[math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0], material="body",
-                              rgba=[*rgb, 1.0 if show_robots else 0.0], **_FREE)
+                              rgba=[*rgb, alpha], **_FREE)
                 names.append(body.name)
         return names
 
@@ -338,10 +354,12 @@ class SceneModel:
     # -- per frame -------------------------------------------------------------------------------
 
     def apply(self, t: float, poses: np.ndarray, lookat: np.ndarray, distance: float,
-              trail: TrailPoints | None) -> mujoco.MjvCamera:
+              trail: TrailPoints | None, ghost_poses: np.ndarray | None = None
+              ) -> mujoco.MjvCamera:
         """Pose the model for the frame at time ``t`` [s] with link poses ``poses`` (R, N, 3),
         camera look-at (3,) and distance [m], and the trail points in ``trail`` (those after
-        ``t`` are ignored); return the camera. Meshes to upload are in :attr:`dirty_meshes`."""
+        ``t`` are ignored), the ghosts (when built) at ``ghost_poses`` (R, N, 3); return the
+        camera. Meshes to upload are in :attr:`dirty_meshes`."""
         m, d = self.model, self.data
         distance = float(distance)
         mpp = 2 * distance * self._tan_half / self.height  # metres per pixel at the look-at
@@ -349,17 +367,13 @@ class SceneModel:
         # links
         r = self._link_radius(mpp)
         if r != self._link_r:
-            m.geom_size[self._link_geoms, 0] = r
-            m.geom_size[self._link_geoms, 1] = max(self.l_link / 2 - r, 1e-4)
+            for geoms in (self._link_geoms, self._ghost_geoms):
+                m.geom_size[geoms, 0] = r
+                m.geom_size[geoms, 1] = max(self.l_link / 2 - r, 1e-4)
             self._link_r = r
-        p = np.asarray(poses, float).reshape(-1, 3)
-        ok = np.isfinite(p).all(-1)
-        pos = np.empty((len(p), 3))
-        pos[:, 0] = np.where(ok, p[:, 0], 0.0)
-        pos[:, 1] = np.where(ok, p[:, 1], 0.0)
-        pos[:, 2] = np.where(ok, r, -1.0)  # a non-finite link is hidden under the floor
-        d.mocap_pos[self._link_mocap] = pos
-        d.mocap_quat[self._link_mocap] = _quat_z(np.where(ok, p[:, 2], 0.0))
+        self._pose_links(self._link_mocap, poses, r)
+        if self.ghosts:
+            self._pose_links(self._ghost_mocap, ghost_poses, r * 1.02)  # on top, no z-fight
 
         # floor patch, stripes, light, clipping planes
         cx, cy, need, (x0, x1, y0, y1) = floor_patch(self._fwd, self._rays, lookat, distance)
@@ -386,6 +400,20 @@ class SceneModel:
         self.cam.lookat[:] = lookat
         self.cam.distance = distance
         return self.cam
+
+    def _pose_links(self, mocap: np.ndarray, poses: np.ndarray | None, z: float) -> None:
+        """Links at ``poses`` (R, N, 3), their axes at height ``z`` [m]; a non-finite link
+        (or all of them, for None) is hidden under the floor."""
+        if poses is None:
+            poses = np.full((len(mocap), 3), np.nan)
+        p = np.asarray(poses, float).reshape(-1, 3)
+        ok = np.isfinite(p).all(-1)
+        pos = np.empty((len(p), 3))
+        pos[:, 0] = np.where(ok, p[:, 0], 0.0)
+        pos[:, 1] = np.where(ok, p[:, 1], 0.0)
+        pos[:, 2] = np.where(ok, z, -1.0)
+        self.data.mocap_pos[mocap] = pos
+        self.data.mocap_quat[mocap] = _quat_z(np.where(ok, p[:, 2], 0.0))
 
     def _pose_trail(self, t: float, trail: TrailPoints | None, width: float) -> None:
         n_pts = bisect.bisect_right(trail.t, t + 1e-9) if trail is not None else 0
