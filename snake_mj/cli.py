@@ -37,44 +37,33 @@ class _Parser(argparse.ArgumentParser):
         raise cfg.ConfigError(f"{sub}: {message}" if sub else message)
 
 
-from snake_mj.studies.run import MAX_FPS, SIZE_RANGE  # noqa: E402 - bounds of --fps, --size
+from snake_mj.studies.run import MAX_FPS, SIZE_RANGE, OutputOptions  # noqa: E402 - --fps, --size
+
+
+def _number(name: str, cast, ok, allowed: str):
+    def conv(text: str):
+        try:
+            v = cast(text)
+        except ValueError:
+            what = "an integer" if cast is int else "a number"
+            raise argparse.ArgumentTypeError(f"{name} = {text!r}: expected {what}") from None
+        if not ok(v):
+            raise argparse.ArgumentTypeError(f"{name} = {text!r}: {allowed}")
+        return v
+    return conv
 
 
 def _positive(name: str, high: float = math.inf):
-    def conv(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} = {text!r}: expected a number") from None
-        if not (math.isfinite(v) and 0 < v <= high):
-            raise argparse.ArgumentTypeError(
-                f"{name} = {text!r}: allowed range is (0, {'inf)' if high == math.inf else f'{high:g}]'}")
-        return v
-    return conv
+    return _number(name, float, lambda v: math.isfinite(v) and 0 < v <= high,
+                   f"allowed range is (0, {'inf)' if high == math.inf else f'{high:g}]'}")
 
 
 def _count(name: str, high: int):
-    def conv(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} = {text!r}: expected an integer") from None
-        if not 1 <= v <= high:
-            raise argparse.ArgumentTypeError(f"{name} = {text!r}: allowed range is [1, {high}]")
-        return v
-    return conv
+    return _number(name, int, lambda v: 1 <= v <= high, f"allowed range is [1, {high}]")
 
 
 def _finite(name: str):
-    def conv(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} = {text!r}: expected a number") from None
-        if not math.isfinite(v):
-            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be a finite number")
-        return v
-    return conv
+    return _number(name, float, math.isfinite, "must be a finite number")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -172,6 +161,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the sweep file's [quick] variant (fewer points, shorter runs)")
     sw.add_argument("--replot", action="store_true",
                     help="redraw the report from --out's table; simulate nothing")
+    sw.add_argument("--contact-sheet", nargs="?", const="boundary", metavar="POINTS",
+                    help="also contact_sheet.png: a frame of each point either side of the "
+                    "failure boundary, or of POINTS (indices: 3,4,9), each simulated again")
     sw.add_argument("--quiet", action="store_true")
     _add_figure_format(sw)
     _add_force(sw)
@@ -199,20 +191,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _add_output_flags(p: argparse.ArgumentParser) -> None:
     for name, what in (("video", "the offscreen MP4 video"), ("rrd", "the rerun recording run.rrd"),
-                       ("figures", "the figures"),
-                       ("caption", "captions (scenario, plant, time, errors) in the video")):
+                       ("figures", "the figures")):
         p.add_argument(f"--{name}", action=argparse.BooleanOptionalAction, default=True,
                        help=f"write {what} (default: yes)")
-    _add_video_flags(p, caption=False)
+    _add_video_flags(p)
     _add_figure_format(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar, no summary table")
     _add_force(p)
 
 
-def _add_video_flags(p: argparse.ArgumentParser, caption: bool = True) -> None:
-    if caption:
-        p.add_argument("--caption", action=argparse.BooleanOptionalAction, default=True,
-                       help="captions (scenario, plant, time, errors) in the video (default: yes)")
+def _add_video_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--caption", action=argparse.BooleanOptionalAction, default=True,
+                   help="captions (scenario, plant, time, errors) in the video (default: yes)")
     p.add_argument("--camera", choices=CAMERAS, default="track",
                    help="video camera: 'track' follows the formation, 'top' is fixed")
     p.add_argument("--fps", type=_positive("--fps", MAX_FPS), default=30.0,
@@ -308,7 +298,7 @@ def cmd_demo(args) -> int:
 def _run_with_outputs(args, sc: cfg.Scenario, plant: str, out_dir: Path, search) -> int:
     """:func:`snake_mj.studies.run.run` with the command's flags; print its summary."""
     from snake_mj.analysis.metrics import summary_table
-    from snake_mj.studies.run import OutputOptions, run
+    from snake_mj.studies.run import run
 
     opts = OutputOptions(rrd=args.rrd, video=args.video, figures=args.figures, camera=args.camera,
                          fps=args.fps, size=_video_size(args.size),
@@ -355,7 +345,6 @@ def cmd_transfer(args) -> int:
             calibrated = calibrated.replace(**{"simulation.duration": args.duration})
         check_same_plant(sc, calibrated, what=f"--calibrated {args.calibrated}")
     out = args.out if args.out is not None else Path("out") / f"{safe_name(sc.name)}-transfer"
-    from snake_mj.studies.run import OutputOptions
     video = OutputOptions(camera=args.camera, fps=args.fps, size=_video_size(args.size),
                           caption=args.caption) if args.video else None
     result = run_transfer(sc, out=out, search=_search(args), force=args.force,
@@ -457,6 +446,8 @@ def cmd_figures(args) -> int:
 def cmd_sweep(args) -> int:
     from snake_mj.studies.sweep import spec as sweep_spec
     from snake_mj.studies.sweep.engine import replot, run_sweep
+    from snake_mj.studies.sweep.sheet import parse_points
+    parse_points(args.contact_sheet or "boundary")  # bad input before anything runs
 
     if args.replot and args.out is not None:   # the table is all it needs
         spec, out = None, args.out
@@ -467,7 +458,7 @@ def cmd_sweep(args) -> int:
         for path in replot(out, figure_format=args.figure_format):
             if not args.quiet:
                 print(path)
-        return EXIT_OK
+        return _sheet(args, out)
     try:
         result = run_sweep(spec, out=out, workers=args.workers, ray=args.ray, resume=args.resume,
                            convergence=args.convergence, force=args.force,
@@ -486,7 +477,17 @@ def cmd_sweep(args) -> int:
     if errors:
         print(f"snake-mj: {errors} runs could not be done (status error; see the table's error "
               "column); --resume runs them again", file=sys.stderr)
-    return EXIT_FAILED if errors else EXIT_OK
+    return _sheet(args, out, EXIT_FAILED if errors else EXIT_OK)
+
+
+def _sheet(args, out: Path, code: int = EXIT_OK) -> int:
+    """--contact-sheet: ``contact_sheet.png`` of chosen points (simulated again)."""
+    if args.contact_sheet:
+        from snake_mj.studies.sweep.sheet import sheet_for
+        path = sheet_for(args.sweep, out, args.contact_sheet, quick=args.quick, force=args.force)
+        if not args.quiet:
+            print(f"wrote {path}")
+    return code
 
 
 def cmd_models(args) -> int:
@@ -503,8 +504,7 @@ def cmd_models(args) -> int:
 
 
 COMMANDS = {"regress": cmd_regress, "run": cmd_run, "demo": cmd_demo, "gait": cmd_gait, "transfer": cmd_transfer,
-            "calibrate": cmd_calibrate,
-            "figures": cmd_figures, "models": cmd_models, "sweep": cmd_sweep}
+            "calibrate": cmd_calibrate, "figures": cmd_figures, "models": cmd_models, "sweep": cmd_sweep}
 
 
 class _StderrHandler(logging.Handler):

@@ -23,7 +23,7 @@ from PIL import Image, ImageDraw, ImageFont
 
 from snake_mj.core import palette
 
-__all__ = ["CaptionSpec", "Captioner", "VALUES", "caption_spec", "record_values",
+__all__ = ["CaptionSpec", "Captioner", "VALUES", "caption_spec", "record_values", "caption_font",
            "sample_values", "plant_label", "BANNER_S"]
 
 VALUES = ("cross_track", "sync_err", "vt", "vt_ref")
@@ -115,7 +115,7 @@ def sample_values(scenario, sample) -> np.ndarray:
     return np.stack([d["cross_track"][0], d["sync_err"][0], sig["vt"][0], vt_ref], -1)
 
 
-def _font(size: int) -> ImageFont.ImageFont:
+def caption_font(size: int) -> ImageFont.ImageFont:
     """DejaVu Sans Mono (matplotlib's copy) at ``size`` px, else Pillow's default font."""
     spec = importlib.util.find_spec("matplotlib")
     if spec is not None and spec.origin:
@@ -143,7 +143,7 @@ class Captioner:
                  ghost: str | None = None):
         self.spec, self.width, self.height, self.t_end = spec, int(width), int(height), t_end
         self.size = max(8, int(round(self.height / 40)))
-        self.font = _font(self.size)
+        self.font = caption_font(self.size)
         self.line = self.size + max(2, self.size // 4)
         self.pad = max(2, self.size // 3)
         self.char = max(1, int(round(self.font.getlength("0"))))
