@@ -34,7 +34,7 @@ import timeit
 from pathlib import Path
 
 from benchlib import load_average  # noqa: E402
-from snake_mj.presentation.video import select_gl_backend
+from snake_mj.presentation.video import gl, select_gl_backend
 
 select_gl_backend()  # before mujoco is first imported
 
@@ -42,6 +42,7 @@ import numpy as np  # noqa: E402
 
 from snake_mj.core import config  # noqa: E402
 from snake_mj.presentation.video import VideoStream, render_frames  # noqa: E402
+from snake_mj.presentation.video.caption import record_values  # noqa: E402
 from snake_mj.presentation.video.encode import Encoder, ffmpeg_exe  # noqa: E402
 from snake_mj.presentation.video.protocol import message  # noqa: E402
 from snake_mj.simulation.derived import link_poses  # noqa: E402
@@ -123,11 +124,27 @@ def _captions(record, n: int, width: int, height: int) -> dict:
             "frames": m}
 
 
+def _print_captions(record, n: int, width: int, height: int) -> None:
+    c = _captions(record, n, width, height)
+    base = c["draw"] + c["enc_cpu"]
+    print(f"captions, {c['frames']} frames, renderer {c['gl']!r}, per frame (wall):")
+    print(f"  draw (no caption)      : {1e3 * c['draw']:6.2f} ms")
+    print(f"  encode (ultrafast)     : {1e3 * c['enc_wall']:6.2f} ms wall, "
+          f"{1e3 * c['enc_cpu']:6.2f} ms ffmpeg CPU")
+    print(f"  + Pillow captioner     : {1e3 * c['pillow']:6.2f} ms "
+          f"= {100 * c['pillow'] / base:4.1f} % of draw + encode")
+    print(f"  + mjr_overlay text     : {1e3 * c['mjr']:6.2f} ms "
+          f"= {100 * c['mjr'] / base:4.1f} % of draw + encode "
+          f"(draw with it {1e3 * c['mjr_total']:.2f} ms)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--size", default="640x480", help="WIDTHxHEIGHT")
     ap.add_argument("--draw-only", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--captions-only", action="store_true",
+                    help="only the captions' and encoding's per-frame costs (and the renderer)")
     args = ap.parse_args()
     width, height = (int(v) for v in args.size.split("x"))
     sc = config.load(HERE / "paper_formation.toml")
@@ -137,6 +154,12 @@ def main() -> None:
         print(json.dumps(_draw(record, args.frames, **kw)))
         return
     print(f"load average before: {load_average()} ({os.cpu_count()} CPUs)")
+    print(f"OpenGL: MUJOCO_GL={os.environ.get('MUJOCO_GL')}, MUJOCO_EGL_DEVICE_ID="
+          f"{os.environ.get('MUJOCO_EGL_DEVICE_ID')}, EGL devices {list(gl.egl_devices())}")
+    if args.captions_only:
+        _print_captions(record, args.frames, width, height)
+        print(f"load average after: {load_average()}")
+        return
     print(f"{args.frames} frames {width}x{height}, per frame (wall / cpu):")
     plain = _draw(record, args.frames, **kw)
     for name, extra in (("plain", None), ("shadows", {"shadows": True}),
@@ -152,19 +175,10 @@ def main() -> None:
         w, c = json.loads(out.splitlines()[-1])
         print(f"  LP_NUM_THREADS={n}: {1e3 * w:6.2f} ms / {1e3 * c:6.2f} ms")
 
-    c = _captions(record, args.frames, width, height)
-    base = c["draw"] + c["enc_cpu"]
-    print(f"captions, {c['frames']} frames, renderer {c['gl']!r}, per frame (wall):")
-    print(f"  draw (no caption)      : {1e3 * c['draw']:6.2f} ms")
-    print(f"  encode (ultrafast)     : {1e3 * c['enc_wall']:6.2f} ms wall, "
-          f"{1e3 * c['enc_cpu']:6.2f} ms ffmpeg CPU")
-    print(f"  + Pillow captioner     : {1e3 * c['pillow']:6.2f} ms "
-          f"= {100 * c['pillow'] / base:4.1f} % of draw + encode")
-    print(f"  + mjr_overlay text     : {1e3 * c['mjr']:6.2f} ms "
-          f"= {100 * c['mjr'] / base:4.1f} % of draw + encode "
-          f"(draw with it {1e3 * c['mjr_total']:.2f} ms)")
+    _print_captions(record, args.frames, width, height)
     poses, px, py = link_poses(record)[0], record["px"][0], record["py"][0]
-    size = len(message(("f", 0, np.asarray(poses, float), np.stack([px, py], -1))))
+    values = record_values(record, np.array([0]))[0]  # the caption panel's (R, 4)
+    size = len(message(("f", 0, np.asarray(poses, float), np.stack([px, py], -1), values)))
     print(f"frame message: {size} bytes ({poses.shape[0]} robots x {poses.shape[1]} links)")
     seen = []
     simulate(sc, plant="simplified", duration=0.1, observers=[seen.append])

@@ -128,7 +128,8 @@ class VideoStream:
         ``init_s`` (its interpreter up), ``first_frame_s``, ``end_s`` (the run's end
         reached it; ``drawn_at_end`` frames were drawn then), ``drawn_s``, ``done_s`` (file
         complete), ``draw_s`` (posing and drawing frames), ``queue_wait_s`` (waiting for the
-        encoder), ``cpu_s`` and ``ffmpeg_cpu_s`` (CPU time of the worker and of its ffmpeg)."""
+        encoder), ``cpu_s`` and ``ffmpeg_cpu_s`` (CPU time of the worker and of its
+        ffmpeg), ``renderer`` (the OpenGL renderer that drew: ``FrameRenderer.gl_renderer``)."""
 
     # -- lifecycle -------------------------------------------------------------------------------
 

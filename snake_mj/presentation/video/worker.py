@@ -153,6 +153,7 @@ class _Drawer:
         self.enc = enc  # from here on, a failure kills its ffmpeg (discard)
         enc.start()
         self.stats["first_frame_s"] = time.time() - self.t0
+        self.stats["renderer"] = self.renderer.gl_renderer
 
     def _draw_next(self) -> None:
         k, lookat, distance = self.ready.popleft()

@@ -110,7 +110,8 @@ def write_contact_sheet(spec: sweep_spec.SweepSpec, rows: list[dict[str, Any]], 
         cells.append((frame, *_lines(row_of.get(i), point, plant, float(record.t[-1]))))
     out_dir = OutputDir(Path(out), planned=[SHEET], force=force)
     with out_dir as stage:
-        image = contact_sheet(cells, title=f"{spec.name}: 1 point on {plant}" if len(cells) == 1 else f"{spec.name}: {len(cells)} points on {plant}")
+        n = len(cells)
+        image = contact_sheet(cells, title=f"{spec.name}: {n} point{'s' * (n != 1)} on {plant}")
         write_png(image, stage / SHEET)
         keep = [f for f in (out_dir.previous or []) if f != SHEET]
         return out_dir.commit([SHEET], keep=keep)[0]
