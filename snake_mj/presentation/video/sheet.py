@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw
 
+from snake_mj.presentation.video import cameras
 from snake_mj.presentation.video.caption import caption_font
 from snake_mj.presentation.video.render import FrameRenderer
 from snake_mj.presentation.video.write import VideoScene, record_captioner
@@ -27,16 +28,14 @@ _OK_RGB, _FAIL_RGB, _INK = (40, 140, 60), (190, 30, 30), (20, 20, 20)
 
 
 def still(record: RunRecord, *, width: int = 320, height: int = 240, camera: str = "top",
-          t: float | None = None, caption: bool = False) -> np.ndarray:
-    """The video frame of ``record`` nearest time ``t`` [s] (default: its last sample),
-    (height, width, 3) uint8 RGB; ``caption``: with the video's captions."""
+          t: float | None = None, caption: bool = False, fps: float = 10) -> np.ndarray:
+    """The frame of ``record``'s video at ``fps`` nearest time ``t`` [s] (default: the last),
+    (height, width, 3) uint8 RGB (the camera planned over all the video's frames, only this
+    one drawn); ``caption``: with the video's captions."""
     if len(record.t) == 0:
         raise ValueError("the record has no samples")
-    t_end = float(record.t[-1])
-    t = t_end if t is None else min(max(float(t), 0.0), t_end)
-    fps = 1.0 / t if t > 0 else 1.0  # frames at 0 and t (t = 0: the first frame alone)
     scene = VideoScene(record, fps=fps, width=width, height=height, camera=camera)
-    k = scene.n_frames - 1 if t > 0 else 0
+    k = scene.n_frames - 1 if t is None else int(cameras.nearest(scene.times, np.array([t]))[0])
     with FrameRenderer(scene.model, width, height) as renderer:
         frame = renderer.draw(scene.scene, scene.pose(k))
     if caption:
