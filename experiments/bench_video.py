@@ -5,7 +5,7 @@
 Prints, for the paper's triangle (simplified plant, 30 fps, ``"track"`` camera):
 
 - the wall and CPU time per frame of :func:`~snake_mj.presentation.video.render_frames`
-  (posing and drawing, no encoding) plain, with ``shadows=True`` and with
+  (posing and drawing, no encoding, no captions) plain, with ``shadows=True`` and with
   ``reflections=True``;
 - the same, plain, in fresh processes with ``LP_NUM_THREADS`` = 0, 1 and 2 (Mesa llvmpipe's
   rasterizer threads; the streaming worker runs with 0);
@@ -55,7 +55,7 @@ FPS = 30
 def _draw(record, n: int, **kw) -> tuple[float, float]:
     """Wall and CPU seconds per frame over ``n`` frames (the first, with the scene and the
     OpenGL context made, not counted)."""
-    frames = render_frames(record, fps=FPS, **kw)
+    frames = render_frames(record, fps=FPS, caption=False, **kw)
     next(frames)
     w, c = time.perf_counter(), time.process_time()
     for _ in range(n - 1):
