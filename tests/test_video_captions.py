@@ -262,11 +262,13 @@ def test_still_is_the_last_frame(runs):
 def test_hardware_egl_device(monkeypatch, devices, want):
     monkeypatch.setattr(gl, "egl_devices", lambda: devices)
     assert gl.hardware_egl_device() == want
-    monkeypatch.delenv("MUJOCO_EGL_DEVICE_ID", raising=False)
+    # set, then deleted: monkeypatch puts back the variable as it was before the test (a
+    # device id left behind would break every later video of the session)
+    monkeypatch.setenv("MUJOCO_EGL_DEVICE_ID", "0")
+    monkeypatch.delenv("MUJOCO_EGL_DEVICE_ID")
     assert gl.prefer_hardware_egl() == want
-    if want is not None:
-        assert gl.os.environ["MUJOCO_EGL_DEVICE_ID"] == str(want)
-        monkeypatch.delenv("MUJOCO_EGL_DEVICE_ID")
+    assert gl.os.environ.get("MUJOCO_EGL_DEVICE_ID") == (None if want is None else str(want))
+    assert gl.prefer_hardware_egl() is None  # a value already set is kept
 
 
 def test_cli_flags():
