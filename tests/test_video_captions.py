@@ -295,3 +295,20 @@ def test_cli_transfer_video(tmp_path, gl_ready):
     assert code == 0
     assert "video.mp4" in json.loads((out / "manifest.json").read_text())["files"]
     assert _decode(out / "video.mp4").shape == (len(video.frame_times(2.0, 5)), 120, 160, 3)
+
+
+@pytest.mark.slow
+def test_cli_sweep_contact_sheet(tmp_path, gl_ready, capsys):
+    toml = tmp_path / "tiny.toml"
+    toml.write_text(f'name = "tiny"\nscenario = "{cli_root() / "experiments" / "paper_formation.toml"}"\n'
+                    'plants = ["mujoco"]\nduration = 1.0\n\n[[axis]]\nkey = "mujoco.timestep"\n'
+                    'values = [0.001, 0.005]\n')
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(toml), "--out", str(out), "--workers", "1", "--quiet",
+                     "--contact-sheet", "0,1"]) == 0
+    files = json.loads((out / "manifest.json").read_text())["files"]
+    assert "contact_sheet.png" in files and "sweep.parquet" in files   # the table kept
+    assert (out / "sweep.parquet").is_file()
+    assert cli.main(["sweep", str(toml), "--out", str(out), "--replot", "--quiet",
+                     "--contact-sheet", "7"]) == 2                     # no point 7
+    assert "points are 0 .. 1" in capsys.readouterr().err
