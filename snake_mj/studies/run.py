@@ -146,7 +146,8 @@ def write_outputs(record: RunRecord, stage: Path, opts: OutputOptions, *,
         sink("figures", lambda: plot_run(record, stage / "figures", fmt=opts.figure_format))
     if opts.video:
         if interrupted or len(record.t) == 0:
-            log.warning("video skipped: the run was interrupted")
+            log.warning("video skipped: %s", "the run was interrupted" if interrupted
+                        else "the run has no samples")
         elif video is not None and complete:
             sink("video.mp4", lambda: [video.close()])
         else:  # no stream, or a failed run's (aborted): rendered from the record
