@@ -5,10 +5,15 @@
 Prints, for the paper's triangle (simplified plant, 30 fps, ``"track"`` camera):
 
 - the wall and CPU time per frame of :func:`~snake_mj.presentation.video.render_frames`
-  (posing and drawing, no encoding) plain, with ``shadows=True`` and with
+  (posing and drawing, no encoding, no captions) plain, with ``shadows=True`` and with
   ``reflections=True``;
 - the same, plain, in fresh processes with ``LP_NUM_THREADS`` = 0, 1 and 2 (Mesa llvmpipe's
   rasterizer threads; the streaming worker runs with 0);
+- captions (:mod:`~snake_mj.presentation.video.caption`): per frame, the plain draw, the
+  numpy/Pillow captioner on the drawn frame, and MuJoCo's ``mjr_overlay`` text drawn into the
+  frame before read-back (the same texts), interleaved frame by frame, and the encoding
+  (wall and ffmpeg CPU per frame); the ratios are caption cost / (draw + encode);
+- the OpenGL renderer that drew (``GL_RENDERER``) and the EGL device, when there is one;
 - the size of one frame message a :class:`~snake_mj.presentation.video.VideoStream` sends its
   worker, and the time its observer takes for a sample that makes no frame.
 
@@ -29,7 +34,7 @@ import timeit
 from pathlib import Path
 
 from benchlib import load_average  # noqa: E402
-from snake_mj.presentation.video import select_gl_backend
+from snake_mj.presentation.video import gl, select_gl_backend
 
 select_gl_backend()  # before mujoco is first imported
 
@@ -37,6 +42,8 @@ import numpy as np  # noqa: E402
 
 from snake_mj.core import config  # noqa: E402
 from snake_mj.presentation.video import VideoStream, render_frames  # noqa: E402
+from snake_mj.presentation.video.caption import record_values  # noqa: E402
+from snake_mj.presentation.video.encode import Encoder, ffmpeg_exe  # noqa: E402
 from snake_mj.presentation.video.protocol import message  # noqa: E402
 from snake_mj.simulation.derived import link_poses  # noqa: E402
 from snake_mj.simulation.runner import simulate  # noqa: E402
@@ -48,7 +55,7 @@ FPS = 30
 def _draw(record, n: int, **kw) -> tuple[float, float]:
     """Wall and CPU seconds per frame over ``n`` frames (the first, with the scene and the
     OpenGL context made, not counted)."""
-    frames = render_frames(record, fps=FPS, **kw)
+    frames = render_frames(record, fps=FPS, caption=False, **kw)
     next(frames)
     w, c = time.perf_counter(), time.process_time()
     for _ in range(n - 1):
@@ -57,11 +64,87 @@ def _draw(record, n: int, **kw) -> tuple[float, float]:
     return (time.perf_counter() - w) / (n - 1), (time.process_time() - c) / (n - 1)
 
 
+def _overlay_texts(cap, t: float, values) -> list:
+    """The captioner's texts as ``mjr_overlay`` calls (top-left title and time, bottom-left
+    panel; mjr_overlay has one colour, so no colour swatches)."""
+    import mujoco
+
+    grid = mujoco.mjtGridPos
+    rows = "\n".join(f"{lb}" for lb in cap.spec.labels)
+    nums = "\n".join(f"{v[0]:+6.3f} {v[1]:+6.3f} {v[2]:5.3f}/{v[3]:5.3f}" for v in values)
+    return [(grid.mjGRID_TOPLEFT, cap.spec.title, f"t = {t:.2f} s"),
+            (grid.mjGRID_BOTTOMLEFT, "e_ct e_sync v_t/v_t,ref\n" + rows, "\n" + nums)]
+
+
+def _captions(record, n: int, width: int, height: int) -> dict:
+    """Per-frame seconds (wall) of the plain draw, the Pillow captioner, the draw with
+    mjr_overlay, and the encoding (wall, ffmpeg CPU); the GL renderer's name."""
+    from snake_mj.presentation.video import FrameRenderer, VideoScene
+    from snake_mj.presentation.video.write import record_captioner
+
+    scene = VideoScene(record, fps=FPS, width=width, height=height)
+    cap = record_captioner(record, width, height, float(scene.times[-1]))
+    k_n = min(n, scene.n_frames)
+    plain = pil = mjr = 0.0
+    kept = []
+    with FrameRenderer(scene.model, width, height) as r:
+        r.draw(scene.scene, scene.pose(0))  # warm-up
+        gl_name = r.gl_renderer
+        for k in range(1, k_n):
+            cam = scene.pose(k)
+            t0 = time.perf_counter()
+            frame = r.draw(scene.scene, cam)
+            t1 = time.perf_counter()
+            cap.draw(frame, float(scene.times[k]), scene.values[k])
+            t2 = time.perf_counter()
+            r.draw_overlay(scene.scene, cam, _overlay_texts(cap, float(scene.times[k]),
+                                                            scene.values[k]))
+            t3 = time.perf_counter()
+            plain, pil, mjr = plain + t1 - t0, pil + t2 - t1, mjr + t3 - t2
+            if len(kept) < 120:
+                kept.append(frame)
+    m = k_n - 1
+    with tempfile.TemporaryDirectory() as tmp:
+        reps = max(1, m // len(kept))
+        enc = Encoder(Path(tmp) / "v.mp4", fps=FPS, width=width, height=height, crf=23,
+                      preset="ultrafast", ffmpeg=ffmpeg_exe())
+        c0 = os.times()
+        t0 = time.perf_counter()
+        enc.start()
+        for _ in range(reps):
+            for f in kept:
+                enc.put(f)
+        enc.finish()
+        e_wall = (time.perf_counter() - t0) / (reps * len(kept))
+        c1 = os.times()
+        e_cpu = (c1.children_user + c1.children_system - c0.children_user
+                 - c0.children_system) / (reps * len(kept))
+    return {"draw": plain / m, "pillow": pil / m, "mjr": mjr / m - plain / m,
+            "mjr_total": mjr / m, "enc_wall": e_wall, "enc_cpu": e_cpu, "gl": gl_name,
+            "frames": m}
+
+
+def _print_captions(record, n: int, width: int, height: int) -> None:
+    c = _captions(record, n, width, height)
+    base = c["draw"] + c["enc_cpu"]
+    print(f"captions, {c['frames']} frames, renderer {c['gl']!r}, per frame (wall):")
+    print(f"  draw (no caption)      : {1e3 * c['draw']:6.2f} ms")
+    print(f"  encode (ultrafast)     : {1e3 * c['enc_wall']:6.2f} ms wall, "
+          f"{1e3 * c['enc_cpu']:6.2f} ms ffmpeg CPU")
+    print(f"  + Pillow captioner     : {1e3 * c['pillow']:6.2f} ms "
+          f"= {100 * c['pillow'] / base:4.1f} % of draw + encode")
+    print(f"  + mjr_overlay text     : {1e3 * c['mjr']:6.2f} ms "
+          f"= {100 * c['mjr'] / base:4.1f} % of draw + encode "
+          f"(draw with it {1e3 * c['mjr_total']:.2f} ms)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--size", default="640x480", help="WIDTHxHEIGHT")
     ap.add_argument("--draw-only", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--captions-only", action="store_true",
+                    help="only the captions' and encoding's per-frame costs (and the renderer)")
     args = ap.parse_args()
     width, height = (int(v) for v in args.size.split("x"))
     sc = config.load(HERE / "paper_formation.toml")
@@ -71,6 +154,12 @@ def main() -> None:
         print(json.dumps(_draw(record, args.frames, **kw)))
         return
     print(f"load average before: {load_average()} ({os.cpu_count()} CPUs)")
+    print(f"OpenGL: MUJOCO_GL={os.environ.get('MUJOCO_GL')}, MUJOCO_EGL_DEVICE_ID="
+          f"{os.environ.get('MUJOCO_EGL_DEVICE_ID')}, EGL devices {list(gl.egl_devices())}")
+    if args.captions_only:
+        _print_captions(record, args.frames, width, height)
+        print(f"load average after: {load_average()}")
+        return
     print(f"{args.frames} frames {width}x{height}, per frame (wall / cpu):")
     plain = _draw(record, args.frames, **kw)
     for name, extra in (("plain", None), ("shadows", {"shadows": True}),
@@ -86,8 +175,10 @@ def main() -> None:
         w, c = json.loads(out.splitlines()[-1])
         print(f"  LP_NUM_THREADS={n}: {1e3 * w:6.2f} ms / {1e3 * c:6.2f} ms")
 
+    _print_captions(record, args.frames, width, height)
     poses, px, py = link_poses(record)[0], record["px"][0], record["py"][0]
-    size = len(message(("f", 0, np.asarray(poses, float), np.stack([px, py], -1))))
+    values = record_values(record, np.array([0]))[0]  # the caption panel's (R, 4)
+    size = len(message(("f", 0, np.asarray(poses, float), np.stack([px, py], -1), values)))
     print(f"frame message: {size} bytes ({poses.shape[0]} robots x {poses.shape[1]} links)")
     seen = []
     simulate(sc, plant="simplified", duration=0.1, observers=[seen.append])
