@@ -331,8 +331,8 @@ def test_a_push_is_recovered_within_40_s(triangle, healthy):
 @plant_api
 @pytest.mark.slow
 def test_a_limp_joint_diverges_under_computed_torque_and_flops_under_servos(one, healthy_ol):
-    # computed torque keeps asking the limp joint for its law's acceleration: with τ_j = 0 the
-    # others' PFL torques feed its error back with the wrong sign (docs/plant_faults.md)
+    # computed torque keeps asking the limp joint for its law's acceleration: with τ_j = 0 one
+    # mode of the joints' error has no restoring force and is driven (docs/plant_faults.md)
     with pytest.raises(RunFailed, match="joint torque") as failed:
         open_loop(one, [{"kind": "limp", "joint": 5, "start_s": 1.0}], duration=4.0, plant="mujoco")
     assert 1.0 < failed.value.record.t[-1] < 3.0             # measured 1.15 s after the start
