@@ -155,3 +155,38 @@ def test_readme_holds_the_robustness_table_of_the_committed_sweeps(experiments_d
     spec.loader.exec_module(mod)
     readme = (experiments_dir.parent / "README.md").read_text(encoding="utf-8")
     assert mod.readme_text(mod.TABLES) in readme
+
+
+@pytest.mark.slow
+def test_one_point_of_every_committed_fault_sweep_is_what_this_tree_gives(experiments_dir, tmp_path):
+    """The robustness table is measured on this tree: the middle severity of every family's
+    sweep, run again here on its plants, gives the committed rows' metrics and status exactly."""
+    import math
+    import re
+
+    from snake_mj.studies.sweep.engine import run_sweep
+    from snake_mj.studies.sweep.spec import load_sweep
+    from snake_mj.studies.sweep.table import read_table
+    from snake_mj.studies.sweep.task import NONDETERMINISTIC
+    skip = {"point", "key", "code_version", *NONDETERMINISTIC}
+    folder = experiments_dir / "faults"
+    for path in sorted(folder.glob("sweep_*.toml")):
+        family = path.stem.removeprefix("sweep_")
+        committed = read_table(experiments_dir.parent / "docs" / "faults" / family / "sweep.parquet")
+        text = path.read_text(encoding="utf-8")
+        values = re.search(r"^values = \[(.*)\]$", text, re.M)
+        middle = values.group(1).split(",")[len(values.group(1).split(",")) // 2].strip()
+        text = text.replace(values.group(0), f"values = [{middle}]")
+        text = re.sub(r'^scenario = "(.*)"$', lambda m: f'scenario = "{(folder / m.group(1)).as_posix()}"',
+                      text, flags=re.M)
+        one = tmp_path / f"{family}.toml"
+        one.write_text(text, encoding="utf-8")
+        rows = run_sweep(load_sweep(one), out=tmp_path / family, workers=2).rows
+        axis = next(k for k in rows[0] if k.startswith("axis."))
+        for row in rows:
+            old = [r for r in committed if r["plant"] == row["plant"] and r[axis] == row[axis]]
+            assert len(old) == 1, (family, row["plant"], row[axis])
+            diff = [k for k in row if k not in skip and not (
+                row[k] == old[0].get(k) or (isinstance(row[k], float) and math.isnan(row[k])
+                                            and math.isnan(old[0].get(k, 0.0))))]
+            assert not diff, (family, row["plant"], row[axis], diff[:5])
