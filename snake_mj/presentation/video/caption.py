@@ -1,7 +1,8 @@
 """The video's captions, composited onto each rendered RGB frame with numpy and Pillow: a top
 band (scenario, plant, friction and actuation, simulated time), a panel with one row per robot
-(its colour, cross-track and synchronisation error, v_t against v_t,ref) and, for a run that
-stopped, a red banner saying where and why.
+(its colour, cross-track and synchronisation error, v_t against v_t,ref), for a run with
+faults a line under the band listing the active ones, and, for a run that stopped, a red banner
+saying where and why.
 
 :class:`CaptionSpec` is what does not change during a video (texts, colours); its values per
 frame are (R, 4) arrays of :data:`VALUES` (:func:`record_values`, :func:`sample_values`).
@@ -56,6 +57,7 @@ class CaptionSpec:
       stop_plant: whose run stopped (``"MuJoCo"``), for the banner.
       banner_to_end: the banner shows from ``stop_t`` to the video's end (a transfer video,
         whose ghost goes on) rather than in the last :data:`BANNER_S`.
+      faults: the run has faults: each frame gets a fault line (``draw(fault_line=)``).
     """
 
     title: str
@@ -65,6 +67,7 @@ class CaptionSpec:
     stop_why: str = ""
     stop_plant: str = "the"
     banner_to_end: bool = False
+    faults: bool = False
 
     def banner(self, t: float, t_end: float) -> str | None:
         """The banner's text at frame time ``t`` [s] of a video ending at ``t_end``, or None."""
@@ -77,7 +80,8 @@ class CaptionSpec:
 
 
 def caption_spec(scenario, plant: str, *, meta: dict | None = None, t_last: float = math.nan,
-                 title: str | None = None, banner_to_end: bool = False) -> CaptionSpec:
+                 title: str | None = None, banner_to_end: bool = False,
+                 faults: bool = False) -> CaptionSpec:
     """The caption of a run of ``scenario`` on ``plant``; ``meta`` (the record's) gives a
     stopped run's banner (``failure``; ``failure_time_s``, else ``t_last``, its last sample's
     time [s])."""
@@ -93,7 +97,7 @@ def caption_spec(scenario, plant: str, *, meta: dict | None = None, t_last: floa
         colours=tuple(tuple(int(round(255 * c)) for c in palette.robot_rgb01(j))
                       for j in range(n)),
         stop_t=stop_t, stop_why=str(meta.get("failure") or ""), stop_plant=label,
-        banner_to_end=banner_to_end)
+        banner_to_end=banner_to_end, faults=faults)
 
 
 def record_values(record, idx: np.ndarray) -> np.ndarray:
@@ -137,10 +141,12 @@ class Captioner:
       width, height: the frame size [px]; the font is sized to the height.
       t_end: the video's last frame time [s] (when the banner starts).
       ghost: a note for the legend row (``"ghost: simplified"``), or None.
+      pair: two plants' short names (``("mj", "sim")``): each row shows both plants' values,
+        ``values`` (R, 8) = the first plant's :data:`VALUES` then the second's.
     """
 
     def __init__(self, spec: CaptionSpec, width: int, height: int, *, t_end: float,
-                 ghost: str | None = None):
+                 ghost: str | None = None, pair: tuple[str, str] | None = None):
         self.spec, self.width, self.height, self.t_end = spec, int(width), int(height), t_end
         self.size = max(8, int(round(self.height / 40)))
         self.font = caption_font(self.size)
@@ -162,7 +168,13 @@ class Captioner:
         # panel: header (static), one row per robot (swatch, label static; numbers per frame)
         self.rows = min(len(spec.labels), MAX_ROWS)
         more = len(spec.labels) - self.rows
-        head = f"{'':8s} {'e_ct':>6s} {'e_sync':>6s} {'v_t/v_t,ref':>11s} [m, m/s]"
+        self.pair = pair
+        if pair:
+            a, b = pair
+            head = (f"{'':8s} {'e_ct ' + a + '/' + b:>13s} {'e_sync ' + a + '/' + b:>13s} "
+                    f"{'v_t ' + a + '/' + b:>11s} [m, m/s]")
+        else:
+            head = f"{'':8s} {'e_ct':>6s} {'e_sync':>6s} {'v_t/v_t,ref':>11s} [m, m/s]"
         if ghost:
             head = f"{head}  {ghost}"
         lines = [head] + [f"{lb[:8]:8s}" for lb in spec.labels[:self.rows]]
@@ -170,7 +182,7 @@ class Captioner:
             lines.append(f"+{more} more")
         self.num_x = self.pad + self.line + 9 * self.char  # where the numbers start
         self.panel_w = min(self.width, self.num_x + self.pad
-                           + max(27 * self.char, int(self.font.getlength(head)) - 8 * self.char))
+                           + max((39 if pair else 27) * self.char, int(self.font.getlength(head)) - 8 * self.char))
         self.panel_h = len(lines) * self.line + self.pad
         self.panel_y = self.height - self.panel_h
         self.panel_mask = np.zeros((self.panel_h, self.panel_w), np.uint8)
@@ -178,6 +190,7 @@ class Captioner:
             x = self.pad if i > self.rows else self.pad + self.line
             self._text_into(self.panel_mask, x, self.pad // 2 + i * self.line, text)
         self.panel_mask = np.repeat(self.panel_mask[..., None], 3, -1)
+        self._fault_masks: dict[str, np.ndarray] = {}  # a fault line's mask, once per text
 
     # -- masks ---------------------------------------------------------------------------------
 
@@ -216,9 +229,11 @@ class Captioner:
         strip = strip.transpose(1, 0, 2, 3).reshape(self.line, -1, 3)
         self._ink(region[y:y + self.line, x:], strip)
 
-    def draw(self, frame: np.ndarray, t: float, values: np.ndarray | None) -> np.ndarray:
+    def draw(self, frame: np.ndarray, t: float, values: np.ndarray | None,
+             fault_line: str | None = None) -> np.ndarray:
         """Caption ``frame`` (H, W, 3) uint8, in place, for time ``t`` [s] and the robots'
-        :data:`VALUES` ``values`` (R, 4) (None: no numbers); return it."""
+        :data:`VALUES` ``values`` (R, 4) (None: no numbers) and, when the spec has faults,
+        the frame's ``fault_line`` (under the top band); return it."""
         top = frame[:self.top_h, :self.top_w]
         self._shade(top)
         self._ink(top, self.title_mask)
@@ -230,25 +245,44 @@ class Captioner:
         y0 = self.pad // 2 + self.line
         if values is not None:
             for i, v in enumerate(values[:self.rows]):
-                self._live(panel, self.num_x, y0 + i * self.line,
-                           f"{_num(v[0], '+6.3f')} {_num(v[1], '+6.3f')} "
-                           f"{_num(v[2], '5.3f')}/{_num(v[3], '5.3f')}")
+                if self.pair:  # both plants: e_ct a/b, e_sync a/b, v_t a/b
+                    text = (f"{_num(v[0], '+6.3f')}/{_num(v[4], '+6.3f')} "
+                            f"{_num(v[1], '+6.3f')}/{_num(v[5], '+6.3f')} "
+                            f"{_num(v[2], '5.3f')}/{_num(v[6], '5.3f')}")
+                else:
+                    text = (f"{_num(v[0], '+6.3f')} {_num(v[1], '+6.3f')} "
+                            f"{_num(v[2], '5.3f')}/{_num(v[3], '5.3f')}")
+                self._live(panel, self.num_x, y0 + i * self.line, text)
         s = max(2, self.size - 2)
         for i in range(self.rows):  # colour swatches
             y = y0 + i * self.line + (self.line - s) // 2
             panel[y:y + s, self.pad:self.pad + s] = self.spec.colours[i]
 
+        if self.spec.faults and fault_line:
+            self._fault_line(frame, fault_line)
         banner = self.spec.banner(t, self.t_end)
         if banner:
             self._banner(frame, banner)
         return frame
+
+    def _fault_line(self, frame: np.ndarray, text: str) -> None:
+        """The fault line on a shaded band under the top band, its mask rasterised once per
+        distinct text (the active faults change only at window edges)."""
+        mask = self._fault_masks.get(text)
+        if mask is None:
+            w = min(self.width, int(self.font.getlength(text)) + 2 * self.pad)
+            mask = np.repeat(self._mask(w, self.line, text)[..., None], 3, -1)
+            self._fault_masks[text] = mask
+        band = frame[self.top_h:self.top_h + self.line, :mask.shape[1]]
+        self._shade(band)
+        self._ink(band, mask)
 
     def _banner(self, frame: np.ndarray, text: str) -> None:
         """A red band across the frame above the panel, the text wrapped on 2 lines."""
         per_line = max(8, (self.width - 2 * self.pad) // self.char)
         lines = textwrap.wrap(text, per_line, max_lines=2, placeholder=" ...") or [""]
         h = len(lines) * self.line + self.pad
-        y0 = max(self.top_h, self.panel_y - h - self.pad)
+        y0 = max(self.top_h + (self.line if self.spec.faults else 0), self.panel_y - h - self.pad)
         band = frame[y0:y0 + h]
         band[:] = band // 4 + (np.array(_FAIL_RGB) * 3 // 4).astype(np.uint8)
         mask = np.zeros(band.shape[:2], np.uint8)

@@ -3,8 +3,9 @@ capsule links in the robots' palette colours, path stripes, centre-of-mass trail
 its posing, frame by frame, from link poses, a camera and the trail points so far.
 
 Nothing collides and nothing is stepped: links, floor, stripes and light are mocap bodies,
-the trails are meshes whose vertices are rewritten (the renderer re-uploads them). Lengths in
-metres, times in seconds.
+the trails are meshes whose vertices are rewritten (the renderer re-uploads them). A run's
+faults (:mod:`~snake_mj.presentation.video.faults`) add ground patches, joint markers and push
+arrows, shown frame by frame. Lengths in metres, times in seconds.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import numpy as np
 
 from snake_mj.core import palette
 from snake_mj.presentation.video import cameras
+from snake_mj.presentation.video import faults as _faults
 from snake_mj.presentation.video.cameras import FOVY_DEG, AZIMUTH_DEG
 
 __all__ = ["SceneModel", "TrailPoints", "floor_levels", "FLOOR_LEVELS", "MIN_RADIUS_PX"]
@@ -43,6 +45,11 @@ GHOST_LIFT = 0.6
 _FLOOR_LIGHT = (0.87, 0.87, 0.85)
 _FLOOR_DARK = (0.76, 0.77, 0.76)
 _TRAIL_Z = 0.003
+_PATCH_Z = 0.005  # above the trails: translucent, they show through
+_JOINT_R = 2.2  # a faulted joint's marker radius [link radii]
+_ARROW_SHAFT, _ARROW_BARB = 3.0, 0.8  # push arrow lengths [link lengths]
+_BARB_RAD = math.radians(30)
+_ARROW_PARTS = ("shaft", "barb1", "barb2")
 _PATH_Z = 0.002
 _FREE = dict(contype=0, conaffinity=0)
 
@@ -154,11 +161,13 @@ class SceneModel:
       show_robots: draw the snakes (False gives the empty scene, for comparisons).
       ghosts: a second, translucent set of the robots' links (:data:`GHOST_ALPHA`), posed by
         ``apply(ghost_poses=)``: the other plant of a transfer video.
+      faults: the run's :class:`~snake_mj.presentation.video.faults.FaultMarks` (None: no
+        fault geoms, the fault-free model); each frame's are shown by ``apply(faults_on=)``.
     """
 
     def __init__(self, scenario, *, width: int, height: int, camera: str, t_end: float,
                  trail: bool = True, reflections: bool = False, show_robots: bool = True,
-                 ghosts: bool = False,
+                 ghosts: bool = False, faults=None,
                  view: tuple[np.ndarray, float] | None = None,
                  levels: tuple[float, ...] = FLOOR_LEVELS):
         self.elevation = cameras.elevation(camera)
@@ -179,6 +188,7 @@ class SceneModel:
         self.levels = tuple(float(h) for h in levels)
         self.n_trail = max(len(cameras.trail_times(float(t_end))) - 1, 1) if trail else 0
         self.ghosts = bool(ghosts)
+        self.fault_marks = faults
         self.model = self._build(sc, d_low, show_robots)
         self.data = mujoco.MjData(self.model)
         mujoco.mj_forward(self.model, self.data)  # lights, static geoms (the trails' frames)
@@ -235,6 +245,7 @@ class SceneModel:
         trail_names = self._add_trails(spec)
         link_names = self._add_links(spec, show_robots)
         ghost_names = self._add_links(spec, show_robots, ghost=True) if self.ghosts else []
+        fault_names = self._add_faults(spec) if self.fault_marks is not None else None
         model = spec.compile()
 
         def ids(kind, names):
@@ -256,7 +267,55 @@ class SceneModel:
         self._link_mocap = model.body_mocapid[ids(body, link_names)]
         self._ghost_geoms = ids(geom, ghost_names)
         self._ghost_mocap = model.body_mocapid[ids(body, ghost_names)]
+        if fault_names is not None:
+            patches, joints, arrows = fault_names
+            self._patch_geoms = ids(geom, patches)
+            self._joint_geoms = ids(geom, joints)
+            self._joint_mocap = model.body_mocapid[ids(body, joints)]
+            self._arrow_geoms = [ids(geom, [f"{a}_{p}" for p in _ARROW_PARTS]) for a in arrows]
+            self._arrow_mocap = model.body_mocapid[ids(body, arrows)]
         return model
+
+    def _add_faults(self, spec: mujoco.MjSpec) -> tuple[list[str], list[str], list[str]]:
+        """The fault geoms: a translucent box per ground patch (above the trails, under the
+        links), a sphere per faulted joint, an arrow (a shaft and two barbs, capsules, tip at
+        the body's origin pointing along its x axis) per push; all hidden until a frame shows
+        them. Returns the patches' geom names and the joints' and arrows' body names."""
+        fm = self.fault_marks
+        patch_rgb = [c / 255 for c in _faults.PATCH_RGB]
+        fault_rgb = [c / 255 for c in _faults.FAULT_RGB]
+        patches = []
+        for p, (x0, x1, y0, y1) in enumerate(fm.patches):
+            name = f"fault_patch{p}"
+            spec.worldbody.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX,
+                                    pos=[(x0 + x1) / 2, (y0 + y1) / 2, _PATCH_Z],
+                                    size=[(x1 - x0) / 2, (y1 - y0) / 2, 0.0002],
+                                    material="flat", rgba=[*patch_rgb, 0.0], **_FREE)
+            patches.append(name)
+        joints = []
+        for s in range(len(fm.joints)):
+            body = spec.worldbody.add_body(name=f"fault_joint{s}", mocap=True, pos=[0, 0, -1.0])
+            body.add_geom(name=body.name, type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                          size=[self.r_link, 0, 0], material="body", rgba=[*fault_rgb, 1.0],
+                          **_FREE)
+            joints.append(body.name)
+        arrows = []
+        shaft, barb = _ARROW_SHAFT * self.l_link, _ARROW_BARB * self.l_link
+        for a in range(len(fm.pushes)):
+            body = spec.worldbody.add_body(name=f"fault_push{a}", mocap=True, pos=[0, 0, -1.0])
+            for part, (length, ang) in zip(_ARROW_PARTS, ((shaft, 0.0), (barb, _BARB_RAD),
+                                                          (barb, -_BARB_RAD))):
+                # a capsule along -(cos ang, sin ang) from the origin: its axis z turned to x,
+                # then about z
+                quat = np.zeros(4)
+                mujoco.mju_mulQuat(quat, _quat_z(np.pi + ang),
+                                   np.array([math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0]))
+                body.add_geom(name=f"{body.name}_{part}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                              pos=[-length / 2 * math.cos(ang), -length / 2 * math.sin(ang), 0.0],
+                              size=[self.r_link, length / 2, 0.0], quat=quat.tolist(),
+                              material="body", rgba=[*fault_rgb, 1.0], **_FREE)
+            arrows.append(body.name)
+        return patches, joints, arrows
 
     def _add_floor(self, spec: mujoco.MjSpec) -> list[list[str]]:
         """The floor: square patches centred on the floor body (moved under the view each
@@ -354,12 +413,14 @@ class SceneModel:
     # -- per frame -------------------------------------------------------------------------------
 
     def apply(self, t: float, poses: np.ndarray, lookat: np.ndarray, distance: float,
-              trail: TrailPoints | None, ghost_poses: np.ndarray | None = None
+              trail: TrailPoints | None, ghost_poses: np.ndarray | None = None,
+              faults_on: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
               ) -> mujoco.MjvCamera:
         """Pose the model for the frame at time ``t`` [s] with link poses ``poses`` (R, N, 3),
         camera look-at (3,) and distance [m], and the trail points in ``trail`` (those after
-        ``t`` are ignored), the ghosts (when built) at ``ghost_poses`` (R, N, 3); return the
-        camera. Meshes to upload are in :attr:`dirty_meshes`."""
+        ``t`` are ignored), the ghosts (when built) at ``ghost_poses`` (R, N, 3), the fault
+        geoms (when built) shown where ``faults_on`` (:meth:`FaultMarks.frame`) says; return
+        the camera. Meshes to upload are in :attr:`dirty_meshes`."""
         m, d = self.model, self.data
         distance = float(distance)
         mpp = 2 * distance * self._tan_half / self.height  # metres per pixel at the look-at
@@ -374,6 +435,8 @@ class SceneModel:
         self._pose_links(self._link_mocap, poses, r)
         if self.ghosts:
             self._pose_links(self._ghost_mocap, ghost_poses, r * 1.02)  # on top, no z-fight
+        if self.fault_marks is not None:
+            self._pose_faults(poses, r, faults_on)
 
         # floor patch, stripes, light, clipping planes
         cx, cy, need, (x0, x1, y0, y1) = floor_patch(self._fwd, self._rays, lookat, distance)
@@ -414,6 +477,34 @@ class SceneModel:
         pos[:, 2] = np.where(ok, z, -1.0)
         self.data.mocap_pos[mocap] = pos
         self.data.mocap_quat[mocap] = _quat_z(np.where(ok, p[:, 2], 0.0))
+
+    def _pose_faults(self, poses: np.ndarray, r: float, on) -> None:
+        """Show the active patches, the markers of the active joints (radius
+        :data:`_JOINT_R` link radii, between the links' ends) and the active pushes' arrows
+        (tip at the link's centre, or the centre of mass) at link radius ``r``."""
+        fm, m, d = self.fault_marks, self.model, self.data
+        if on is None:
+            on = (np.zeros(len(fm.patches), bool), np.zeros(len(fm.joints), bool),
+                  np.zeros(len(fm.pushes), bool))
+        patch_on, joint_on, push_on = on
+        m.geom_rgba[self._patch_geoms, 3] = np.where(patch_on, _faults.PATCH_ALPHA, 0.0)
+        p = np.asarray(poses, float)
+        if len(fm.joints):
+            m.geom_size[self._joint_geoms, 0] = _JOINT_R * r
+            rr, jj = fm.joints[:, 0], fm.joints[:, 1]
+            half = 0.5 * self.l_link
+            a, b = p[rr, jj], p[rr, jj + 1]  # the links either side: their ends meet there
+            x = 0.5 * (a[:, 0] + half * np.cos(a[:, 2]) + b[:, 0] - half * np.cos(b[:, 2]))
+            y = 0.5 * (a[:, 1] + half * np.sin(a[:, 2]) + b[:, 1] - half * np.sin(b[:, 2]))
+            show = joint_on & np.isfinite(x) & np.isfinite(y)
+            d.mocap_pos[self._joint_mocap] = np.stack(
+                [np.where(show, x, 0.0), np.where(show, y, 0.0), np.where(show, r, -1.0)], -1)
+        for a, ((robot, link), ang, show) in enumerate(zip(fm.pushes, fm.push_angle, push_on)):
+            at = p[robot, link, :2] if link >= 0 else p[robot, :, :2].mean(0)
+            show = bool(show) and bool(np.isfinite(at).all())
+            m.geom_size[self._arrow_geoms[a], 0] = 0.8 * r
+            d.mocap_pos[self._arrow_mocap[a]] = [*at, 1.5 * r] if show else [0.0, 0.0, -1.0]
+            d.mocap_quat[self._arrow_mocap[a]] = _quat_z(ang)
 
     def _pose_trail(self, t: float, trail: TrailPoints | None, width: float) -> None:
         n_pts = bisect.bisect_right(trail.t, t + 1e-9) if trail is not None else 0

@@ -39,8 +39,9 @@ def still(record: RunRecord, *, width: int = 320, height: int = 240, camera: str
     with FrameRenderer(scene.model, width, height) as renderer:
         frame = renderer.draw(scene.scene, scene.pose(k))
     if caption:
-        record_captioner(record, width, height, float(scene.times[-1])).draw(
-            frame, float(scene.times[k]), scene.values[k])
+        record_captioner(record, width, height, float(scene.times[-1]),
+                         faults=scene.faults is not None).draw(
+            frame, float(scene.times[k]), scene.values[k], scene.fault_line(k))
     return frame
 
 

@@ -6,6 +6,8 @@ Both are posed from their records (:func:`~snake_mj.simulation.derived.link_pose
 on MuJoCo, placed from the reduced state with :mod:`snake_mj.core.kinematics` on the
 simplified plant). When one run stops early its snakes stay where they stopped and the video
 goes on to the other's end; the caption's banner says which run stopped, at what time and why.
+The caption's panel gives both plants' numbers per robot; the faults drawn (patches, joint
+markers, push arrows, the fault line) are the solid (MuJoCo) run's.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from snake_mj.presentation.video.caption import (Captioner, caption_spec, plant_
                                                  record_values)
 from snake_mj.presentation.video.encode import (Encoder, check_size, check_target, discard,
                                                 ffmpeg_exe, part_path)
+from snake_mj.presentation.video.faults import fault_marks
 from snake_mj.presentation.video.render import FrameRenderer
 from snake_mj.presentation.video.scene import SceneModel, TrailPoints, floor_levels
 from snake_mj.simulation.derived import link_poses
@@ -31,13 +34,15 @@ __all__ = ["TransferScene", "render_transfer_frames", "write_transfer_video", "G
 
 GHOST_NOTE = "pale: simplified"
 """What the caption's panel says of the ghosts."""
+PAIR = ("mj", "sim")
+"""How the caption's panel names the solid and the ghost run's numbers."""
 
 
 class TransferScene:
     """The frames of a transfer video: times (K,) [s] to the later run's end, the solid
     (MuJoCo) and ghost (simplified) link poses (K, R, N, 3) at the samples nearest each
     time (a stopped run's last sample after its end), one camera over both, the solid run's
-    trail and caption values.
+    trail and faults, both runs' caption values (``values`` (K, R, 8): solid, then ghost).
 
     Args:
       solid, ghost: the two runs of one scenario (``"mujoco"`` and ``"simplified"``).
@@ -63,7 +68,8 @@ class TransferScene:
         i_g = cameras.nearest(np.asarray(ghost.t, float), self.times)
         self.poses = np.asarray(link_poses(solid), float)[i_s]
         self.ghost_poses = np.asarray(link_poses(ghost), float)[i_g]
-        self.values = record_values(solid, i_s)
+        self.values = np.concatenate([record_values(solid, i_s), record_values(ghost, i_g)], -1)
+        self.faults = fault_marks(solid, i_s, self.times)
         cm_s = np.stack([np.asarray(solid["px"], float), np.asarray(solid["py"], float)], -1)
         cm_g = np.stack([np.asarray(ghost["px"], float), np.asarray(ghost["py"], float)], -1)
         both = np.concatenate([self.poses, self.ghost_poses], axis=1)  # the camera frames both
@@ -79,7 +85,7 @@ class TransferScene:
             if camera == "top" else {"levels": floor_levels(self.camera, aspect)}
         self.scene = SceneModel(solid.scenario, width=width, height=height, camera=camera,
                                 t_end=t_end, trail=trail, reflections=reflections,
-                                ghosts=show_ghosts, **fixed)
+                                ghosts=show_ghosts, faults=self.faults, **fixed)
         self.model = self.scene.model
 
     @property
@@ -90,7 +96,12 @@ class TransferScene:
         """Pose the model at frame ``k``; return the camera for it."""
         return self.scene.apply(float(self.times[k]), self.poses[k], self.camera.lookat[k],
                                 float(self.camera.distance[k]), self.trail,
-                                ghost_poses=self.ghost_poses[k])
+                                ghost_poses=self.ghost_poses[k],
+                                faults_on=self.faults.frame(k) if self.faults is not None else None)
+
+    def fault_line(self, k: int) -> str | None:
+        """The caption's fault line at frame ``k`` (None: no faults)."""
+        return self.faults.lines[k] if self.faults is not None else None
 
     def captioner(self, width: int, height: int) -> Captioner:
         """The caption naming both plants; a stopped run's banner from its stop to the end."""
@@ -100,8 +111,9 @@ class TransferScene:
         stopped = next((r for r in (self.solid, self.ghost)
                         if not r.meta.get("completed", True)), self.solid)
         spec = caption_spec(sc, stopped.plant, meta=stopped.meta, t_last=float(stopped.t[-1]),
-                            title=title, banner_to_end=True)
-        return Captioner(spec, width, height, t_end=float(self.times[-1]), ghost=GHOST_NOTE)
+                            title=title, banner_to_end=True, faults=self.faults is not None)
+        return Captioner(spec, width, height, t_end=float(self.times[-1]), ghost=GHOST_NOTE,
+                         pair=PAIR)
 
 
 def render_transfer_frames(solid: RunRecord, ghost: RunRecord, *, fps: float = 30,
@@ -124,7 +136,7 @@ def _frames(scene: TransferScene, width, height, shadows, reflections, caption):
         for k in range(scene.n_frames):
             frame = renderer.draw(scene.scene, scene.pose(k))
             if cap is not None:
-                cap.draw(frame, float(scene.times[k]), scene.values[k])
+                cap.draw(frame, float(scene.times[k]), scene.values[k], scene.fault_line(k))
             yield frame
 
 

@@ -12,6 +12,7 @@ import numpy as np
 
 from snake_mj.presentation.video import cameras
 from snake_mj.presentation.video.caption import Captioner, caption_spec, record_values
+from snake_mj.presentation.video.faults import fault_marks
 from snake_mj.presentation.video.encode import (Encoder, check_size, check_target, discard,
                                                 ffmpeg_exe, part_path)
 from snake_mj.presentation.video.render import FrameRenderer
@@ -32,13 +33,17 @@ class VideoScene:
       record: the run.
       fps, width, height, camera, trail, reflections: as in :func:`write_video`.
       show_robots: draw the snakes (False gives the empty scene, for comparisons).
+      faults: draw the record's faults (:mod:`~snake_mj.presentation.video.faults`; False:
+        the fault-free drawing, for comparisons).
 
-    ``values`` (K, R, 4): the caption panel's values per frame (:func:`record_values`).
+    ``values`` (K, R, 4): the caption panel's values per frame (:func:`record_values`);
+    ``faults``: the frames' :class:`~snake_mj.presentation.video.faults.FaultMarks`, None
+    when the record has no faults (or they are not drawn).
     """
 
     def __init__(self, record: RunRecord, *, fps: float = 30, width: int = 640,
                  height: int = 480, camera: str = "track", trail: bool = True,
-                 reflections: bool = False, show_robots: bool = True):
+                 reflections: bool = False, show_robots: bool = True, faults: bool = True):
         cameras.check_camera(camera)
         if len(record.t) == 0:
             raise ValueError("the record has no samples")
@@ -49,6 +54,7 @@ class VideoScene:
         idx = cameras.nearest(t, self.times)
         self.poses = np.asarray(link_poses(record), float)[idx]  # (K, R, N, 3)
         self.values = record_values(record, idx)  # (K, R, 4)
+        self.faults = fault_marks(record, idx, self.times) if faults else None
         cm = np.stack([np.asarray(record["px"], float), np.asarray(record["py"], float)], -1)
         centres = [cameras.frame_centre(cm[i], p) for i, p in zip(idx, self.poses)]
         self.camera = cameras.camera_path(camera, self.poses, centres, fps, aspect=aspect)
@@ -61,7 +67,7 @@ class VideoScene:
             if camera == "top" else {"levels": floor_levels(self.camera, aspect)}
         self.scene = SceneModel(record.scenario, width=width, height=height, camera=camera,
                                 t_end=t_end, trail=trail, reflections=reflections,
-                                show_robots=show_robots, **fixed)
+                                show_robots=show_robots, faults=self.faults, **fixed)
         self.model, self.data = self.scene.model, self.scene.data
 
     @property
@@ -70,42 +76,50 @@ class VideoScene:
 
     def pose(self, k: int) -> mujoco.MjvCamera:
         """Pose the model at frame ``k``; return the camera for it."""
+        on = self.faults.frame(k) if self.faults is not None else None
         return self.scene.apply(float(self.times[k]), self.poses[k], self.camera.lookat[k],
-                                float(self.camera.distance[k]), self.trail)
+                                float(self.camera.distance[k]), self.trail, faults_on=on)
+
+    def fault_line(self, k: int) -> str | None:
+        """The caption's fault line at frame ``k`` (None: no faults drawn)."""
+        return self.faults.lines[k] if self.faults is not None else None
 
 
 def render_frames(record: RunRecord, *, fps: float = 30, width: int = 640, height: int = 480,
                   camera: str = "track", shadows: bool = False, reflections: bool = False,
                   trail: bool = True, show_robots: bool = True,
-                  caption: bool = True) -> Iterator[np.ndarray]:
+                  caption: bool = True, faults: bool = True) -> Iterator[np.ndarray]:
     """Yield the video's frames, (height, width, 3) uint8 RGB, top row first, one per
     :func:`cameras.frame_times` (each a new array). The scene and the OpenGL context are
     made on the first ``next()``; arguments as in :func:`write_video`."""
     check_size(fps, width, height)
     return _frames(record, fps=fps, width=width, height=height, camera=camera,
                    shadows=shadows, reflections=reflections, trail=trail,
-                   show_robots=show_robots, caption=caption)
+                   show_robots=show_robots, caption=caption, faults=faults)
 
 
-def record_captioner(record: RunRecord, width: int, height: int, t_end: float) -> Captioner:
-    """The :class:`Captioner` of a record's video (a stopped run's banner from its meta)."""
+def record_captioner(record: RunRecord, width: int, height: int, t_end: float,
+                     faults: bool = False) -> Captioner:
+    """The :class:`Captioner` of a record's video (a stopped run's banner from its meta;
+    ``faults``: a fault line)."""
     spec = caption_spec(record.scenario, record.plant, meta=record.meta,
-                        t_last=float(record.t[-1]))
+                        t_last=float(record.t[-1]), faults=faults)
     return Captioner(spec, width, height, t_end=t_end)
 
 
 def _frames(record: RunRecord, *, fps, width, height, camera, shadows, reflections, trail,
-            show_robots=True, caption=True) -> Iterator[np.ndarray]:
+            show_robots=True, caption=True, faults=True) -> Iterator[np.ndarray]:
     scene = VideoScene(record, fps=fps, width=width, height=height, camera=camera, trail=trail,
-                       reflections=reflections, show_robots=show_robots)
-    cap = record_captioner(record, width, height, float(scene.times[-1])) if caption else None
+                       reflections=reflections, show_robots=show_robots, faults=faults)
+    cap = record_captioner(record, width, height, float(scene.times[-1]),
+                           faults=scene.faults is not None) if caption else None
     with FrameRenderer(scene.model, width, height, shadows=shadows,
                        reflections=reflections) as renderer:
         for k in range(scene.n_frames):
             cam = scene.pose(k)
             frame = renderer.draw(scene.scene, cam)
             if cap is not None:
-                cap.draw(frame, float(scene.times[k]), scene.values[k])
+                cap.draw(frame, float(scene.times[k]), scene.values[k], scene.fault_line(k))
             yield frame
 
 
@@ -130,7 +144,9 @@ def write_video(record: RunRecord, path: str | Path, *, fps: float = 30, width: 
       shadows, reflections: MuJoCo's shadow and floor-reflection passes (slower).
       trail: draw the centre-of-mass trails.
       caption: draw the captions (:mod:`~snake_mj.presentation.video.caption`: scenario,
-        plant, time, each robot's errors; where and why a stopped run stopped).
+        plant, time, each robot's errors, the active faults; where and why a stopped run
+        stopped). A record with faults also gets them drawn in the scene
+        (:mod:`~snake_mj.presentation.video.faults`).
       crf, preset: x264 constant rate factor (lower: better and larger) and speed preset
         (``"ultrafast"`` keeps the encoder from being the bottleneck; docs/video.md,
         *Encoding*, measures ``"veryfast"``).
