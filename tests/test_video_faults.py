@@ -179,3 +179,24 @@ def test_the_transfer_caption_shows_both_plants_numbers(paper_formation):
     panel = slice(cap.panel_y, 480)
     assert not np.array_equal(a[panel], b[panel]) and not np.array_equal(a[panel], c[panel])
     assert not np.array_equal(b[panel], c[panel])
+
+
+@pytest.mark.slow
+def test_a_run_with_faults_gets_its_video_from_the_record_with_the_faults_drawn(
+        paper_formation, gl_ready, tmp_path):
+    """The run's video.mp4 (not streamed: the stream has no fault data) shows the joint marker
+    once the lock acts (decoded, so colours are compared loosely)."""
+    import imageio_ffmpeg
+
+    from snake_mj.studies.run import OutputOptions, run
+
+    data = cfg.to_dict(paper_formation)
+    data["simulation"]["duration"] = 3.0
+    sc = cfg.from_dict({**data, "faults": FAULTS[1:2]})
+    res = run(sc, out=tmp_path / "out", plant="simplified",
+              outputs=OutputOptions(rrd=False, figures=False, fps=FPS, size=(W, H)))
+    assert res.ok
+    gen = imageio_ffmpeg.read_frames(str(tmp_path / "out" / "video.mp4"))
+    next(gen)
+    fr = [np.frombuffer(b, np.uint8).reshape(H, W, 3) for b in gen]
+    assert _fault_px(fr[_frame_of(1.8)]).sum() == 0 and _fault_px(fr[_frame_of(2.6)]).sum() > 0

@@ -111,8 +111,8 @@ def write_outputs(record: RunRecord, stage: Path, opts: OutputOptions, *,
 
     ``video``: a :class:`~snake_mj.presentation.video.VideoStream` that watched the run (rendering
     during it); it is closed after the other sinks, so that its last frames are drawn while
-    they write (aborted for a run that did not complete). Without one the video is rendered
-    from the record.
+    they write (aborted for a run that did not complete). Without one (and for a run with
+    faults, whose video draws them from the record) the video is rendered from the record.
     """
     complete = record.meta.get("completed", True)
     interrupted = record.meta.get("failure_signal") == "interrupted"
@@ -228,7 +228,9 @@ def run(scenario: cfg.Scenario | str | Path, *, out: str | Path, plant: str = "s
     video = None
     with out_dir as stage:
         try:
-            if opts.video:  # drawn while the run goes, by a worker process
+            # drawn while the run goes, by a worker process; a run with faults gets its video
+            # from the record after the run, which draws them (the stream has no fault data)
+            if opts.video and not sc.faults:
                 from snake_mj.presentation.video import VideoStream
                 try:  # the run never waits for it when files follow: its backlog is drawn meanwhile
                     video = VideoStream(sc, stage / "video.mp4", fps=opts.fps,
