@@ -1,6 +1,7 @@
 """Benchmark: what a video frame costs to draw, and the streaming's per-sample costs.
 
-    python experiments/bench_video.py [--frames 300] [--size 640x480]
+    python experiments/bench_video.py [--frames 300] [--size 640x480] [--captions-only]
+                                      [--faults-only]
 
 Prints, for the paper's triangle (simplified plant, 30 fps, ``"track"`` camera):
 
@@ -13,6 +14,10 @@ Prints, for the paper's triangle (simplified plant, 30 fps, ``"track"`` camera):
   numpy/Pillow captioner on the drawn frame, and MuJoCo's ``mjr_overlay`` text drawn into the
   frame before read-back (the same texts), interleaved frame by frame, and the encoding
   (wall and ffmpeg CPU per frame); the ratios are caption cost / (draw + encode);
+- faults (:mod:`~snake_mj.presentation.video.faults`): per frame, posing, drawing and
+  captioning the triangle with :data:`BENCH_FAULTS` (a ground patch, a locked joint on every
+  robot, a push, heading noise) drawn, against the same record with ``faults=False``,
+  interleaved frame by frame (``--faults-only``: this part alone);
 - the OpenGL renderer that drew (``GL_RENDERER``) and the EGL device, when there is one;
 - the size of one frame message a :class:`~snake_mj.presentation.video.VideoStream` sends its
   worker, and the time its observer takes for a sample that makes no frame.
@@ -50,6 +55,13 @@ from snake_mj.simulation.runner import simulate  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 FPS = 30
+BENCH_FAULTS = [
+    {"kind": "ground", "x_min": -1.0, "x_max": 1.0, "y_min": -2.0, "y_max": 2.0, "c_t": 2.0,
+     "c_n": 20.0},
+    {"kind": "lock", "joint": 5, "start_s": 1.0},
+    {"kind": "push", "robot": 1, "force_y_n": 1.0, "start_s": 2.0, "end_s": 8.0},
+    {"kind": "noise", "field": "theta", "sigma": 0.02}]
+"""The faults of the fault-drawing benchmark (every kind of geom and the caption line)."""
 
 
 def _draw(record, n: int, **kw) -> tuple[float, float]:
@@ -124,6 +136,50 @@ def _captions(record, n: int, width: int, height: int) -> dict:
             "frames": m}
 
 
+def _faults(record, n: int, width: int, height: int) -> dict:
+    """Per-frame wall seconds of pose + draw + caption with the record's faults drawn and
+    with ``faults=False``, interleaved frame by frame (two scenes, two renderers)."""
+    from snake_mj.presentation.video import FrameRenderer, VideoScene
+    from snake_mj.presentation.video.write import record_captioner
+
+    sides = []
+    for drawn in (True, False):
+        scene = VideoScene(record, fps=FPS, width=width, height=height, faults=drawn)
+        cap = record_captioner(record, width, height, float(scene.times[-1]),
+                               faults=scene.faults is not None)
+        sides.append((scene, cap, FrameRenderer(scene.model, width, height)))
+    spent = [0.0, 0.0]
+    k_n = min(n, sides[0][0].n_frames)
+    try:
+        for k in range(k_n):
+            for i, (scene, cap, r) in enumerate(sides):
+                t0 = time.perf_counter()
+                frame = r.draw(scene.scene, scene.pose(k))
+                cap.draw(frame, float(scene.times[k]), scene.values[k], scene.fault_line(k))
+                if k:  # the first frame (uploads, caches) not counted
+                    spent[i] += time.perf_counter() - t0
+    finally:
+        for _, _, r in sides:
+            r.close()
+    fm = sides[0][0].faults
+    return {"drawn": spent[0] / (k_n - 1), "off": spent[1] / (k_n - 1), "frames": k_n - 1,
+            "geoms": (len(fm.patches), len(fm.joints), len(fm.pushes))}
+
+
+def _print_faults(sc, n: int, width: int, height: int) -> None:
+    data = config.to_dict(sc)
+    faulted = config.from_dict({**data, "faults": BENCH_FAULTS})
+    record = simulate(faulted, plant="simplified", duration=(n - 1) / FPS)
+    f = _faults(record, n, width, height)
+    p, j, a = f["geoms"]
+    print(f"faults, {f['frames']} frames, {p} patch, {j} joint markers, {a} arrow, per frame "
+          f"(wall, pose + draw + caption):")
+    print(f"  faults off (faults=False): {1e3 * f['off']:6.2f} ms")
+    print(f"  faults drawn             : {1e3 * f['drawn']:6.2f} ms "
+          f"(+{1e3 * (f['drawn'] - f['off']):.2f} ms, "
+          f"{100 * (f['drawn'] / f['off'] - 1):+.1f} %)")
+
+
 def _print_captions(record, n: int, width: int, height: int) -> None:
     c = _captions(record, n, width, height)
     base = c["draw"] + c["enc_cpu"]
@@ -143,6 +199,8 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--size", default="640x480", help="WIDTHxHEIGHT")
     ap.add_argument("--draw-only", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--faults-only", action="store_true",
+                    help="only the fault drawing's per-frame cost (and the renderer)")
     ap.add_argument("--captions-only", action="store_true",
                     help="only the captions' and encoding's per-frame costs (and the renderer)")
     args = ap.parse_args()
@@ -156,8 +214,11 @@ def main() -> None:
     print(f"load average before: {load_average()} ({os.cpu_count()} CPUs)")
     print(f"OpenGL: MUJOCO_GL={os.environ.get('MUJOCO_GL')}, MUJOCO_EGL_DEVICE_ID="
           f"{os.environ.get('MUJOCO_EGL_DEVICE_ID')}, EGL devices {list(gl.egl_devices())}")
-    if args.captions_only:
-        _print_captions(record, args.frames, width, height)
+    if args.captions_only or args.faults_only:
+        if args.captions_only:
+            _print_captions(record, args.frames, width, height)
+        if args.faults_only:
+            _print_faults(sc, args.frames, width, height)
         print(f"load average after: {load_average()}")
         return
     print(f"{args.frames} frames {width}x{height}, per frame (wall / cpu):")
@@ -176,6 +237,7 @@ def main() -> None:
         print(f"  LP_NUM_THREADS={n}: {1e3 * w:6.2f} ms / {1e3 * c:6.2f} ms")
 
     _print_captions(record, args.frames, width, height)
+    _print_faults(sc, args.frames, width, height)
     poses, px, py = link_poses(record)[0], record["px"][0], record["py"][0]
     values = record_values(record, np.array([0]))[0]  # the caption panel's (R, 4)
     size = len(message(("f", 0, np.asarray(poses, float), np.stack([px, py], -1), values)))

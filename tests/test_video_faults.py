@@ -86,8 +86,8 @@ def test_fault_marks_follow_the_records_fault_active(faulted):
     assert np.array_equal(fm.push_on[:, 0], (t >= 3.0 - 1e-9) & (t < 3.5 - 1e-9))
     assert fm.push_angle[0] == pytest.approx(np.pi / 2)
     assert fm.lines[0] == "faults: none active"
-    assert fm.lines[_frame_of(2.4)] == "faults: ground · lock r2 j5"
-    assert fm.lines[_frame_of(3.2)] == "faults: ground · lock r2 j5 · push r1 2 N"
+    assert fm.lines[_frame_of(2.4)] == "faults: ground c_t=2 c_n=20 · lock r2 j5"
+    assert fm.lines[_frame_of(3.2)] == "faults: ground c_t=2 c_n=20 · lock r2 j5 · push r1 2 N"
     assert VideoScene(faulted, fps=FPS, width=W, height=H, faults=False).faults is None
 
 

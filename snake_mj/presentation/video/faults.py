@@ -44,6 +44,9 @@ def fault_text(f, units: dict[str, str] | None = None) -> str:
             "quantise": f" {fld} step={f.step:g} {unit}", "delay": f" {f.periods} periods",
             "drop": f" p={f.probability:g}", "jitter": f" ≤{f.max_s:g} s",
             "torque_limit": f" {f.limit_nm:g} N m", "gain_loss": f" ×{f.gain:g}"}.get(f.kind, "")
+    if f.kind == "ground":
+        size = "".join(f" {k}={getattr(f, k):g}" for k in ("c_t", "c_n", "mu_t", "mu_n")
+                       if getattr(f, k))
     if f.kind == "push":
         fx, fy = (f.impulse_x_ns, f.impulse_y_ns) if f.impulse else (f.force_x_n, f.force_y_n)
         size = f" {np.hypot(fx, fy):g} {'N s' if f.impulse else 'N'}"

@@ -45,7 +45,9 @@ GHOST_LIFT = 0.6
 _FLOOR_LIGHT = (0.87, 0.87, 0.85)
 _FLOOR_DARK = (0.76, 0.77, 0.76)
 _TRAIL_Z = 0.003
-_PATCH_Z = 0.005  # above the trails: translucent, they show through
+_PATCH_Z = (0.0005, 0.0015)  # a ground patch's light and dark squares: each over its floor's
+_PATCH_TRANSLUCENT_Z = 0.005  # a patch too large to tile: one blended quad over the trails
+_PATCH_MAX_SQUARES = 4096
 _JOINT_R = 2.2  # a faulted joint's marker radius [link radii]
 _ARROW_SHAFT, _ARROW_BARB = 3.0, 0.8  # push arrow lengths [link lengths]
 _BARB_RAD = math.radians(30)
@@ -270,6 +272,8 @@ class SceneModel:
         if fault_names is not None:
             patches, joints, arrows = fault_names
             self._patch_geoms = ids(geom, patches)
+            self._patch_of = np.array([p for p, _ in self._patch_alpha], int)
+            self._patch_alpha = np.array([a for _, a in self._patch_alpha], float)
             self._joint_geoms = ids(geom, joints)
             self._joint_mocap = model.body_mocapid[ids(body, joints)]
             self._arrow_geoms = [ids(geom, [f"{a}_{p}" for p in _ARROW_PARTS]) for a in arrows]
@@ -284,14 +288,11 @@ class SceneModel:
         fm = self.fault_marks
         patch_rgb = [c / 255 for c in _faults.PATCH_RGB]
         fault_rgb = [c / 255 for c in _faults.FAULT_RGB]
-        patches = []
-        for p, (x0, x1, y0, y1) in enumerate(fm.patches):
-            name = f"fault_patch{p}"
-            spec.worldbody.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX,
-                                    pos=[(x0 + x1) / 2, (y0 + y1) / 2, _PATCH_Z],
-                                    size=[(x1 - x0) / 2, (y1 - y0) / 2, 0.0002],
-                                    material="flat", rgba=[*patch_rgb, 0.0], **_FREE)
-            patches.append(name)
+        patches, self._patch_alpha = [], []
+        for p, rect in enumerate(fm.patches):
+            names, alpha = self._add_patch(spec, f"fault_patch{p}", rect, patch_rgb)
+            patches += names
+            self._patch_alpha += [(p, a) for a in alpha]
         joints = []
         for s in range(len(fm.joints)):
             body = spec.worldbody.add_body(name=f"fault_joint{s}", mocap=True, pos=[0, 0, -1.0])
@@ -406,6 +407,46 @@ class SceneModel:
                 names.append(body.name)
         return names
 
+    def _add_patch(self, spec: mujoco.MjSpec, name: str, rect, rgb: list[float]
+                   ) -> tuple[list[str], list[float]]:
+        """A ground patch (x_min, x_max, y_min, y_max) [m]: its own light and dark checker
+        squares, opaque, in the floor's colours blended with ``rgb`` by
+        :data:`~snake_mj.presentation.video.faults.PATCH_ALPHA`, each just above the floor's
+        (lighting is linear in the colour, so this is the look of a translucent patch without
+        blending, which llvmpipe pays per pixel: +1.0 ms a frame against +0.2 ms, measured with
+        experiments/bench_video.py); one blended quad for a patch of more than
+        :data:`_PATCH_MAX_SQUARES` squares. Returns the geoms' names and shown opacities."""
+        x0, x1, y0, y1 = (float(v) for v in rect)
+        a = _faults.PATCH_ALPHA
+        n_sq = ((x1 - x0) / FLOOR_SQUARE + 2) * ((y1 - y0) / FLOOR_SQUARE + 2)
+        if self.reflections or n_sq > _PATCH_MAX_SQUARES:  # one blended quad over it all
+            hx, hy = (x1 - x0) / 2, (y1 - y0) / 2
+            _add_flat_mesh(spec, name, np.array([[-hx, -hy, 0], [hx, -hy, 0], [hx, hy, 0],
+                                                 [-hx, hy, 0]], float), _quad_faces(1))
+            spec.worldbody.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name,
+                                    pos=[(x0 + x1) / 2, (y0 + y1) / 2, _PATCH_TRANSLUCENT_Z],
+                                    material="flat", rgba=[*rgb, 0.0], **_FREE)
+            return [name], [a]
+        names = []
+        cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+        for part, parity, grow, z, floor in (("light", 0, 0.005, _PATCH_Z[0], _FLOOR_LIGHT),
+                                             ("dark", 1, 0.0, _PATCH_Z[1], _FLOOR_DARK)):
+            v, _ = _checker_squares(x0, x1, y0, y1, FLOOR_SQUARE, parity, grow)
+            v[:, 0] = np.clip(v[:, 0], x0, x1) - cx  # squares clipped to the rectangle,
+            v[:, 1] = np.clip(v[:, 1], y0, y1) - cy  # about its centre
+            q = v.reshape(-1, 4, 3)
+            q = q[(np.ptp(q[..., 0], 1) > 0) & (np.ptp(q[..., 1], 1) > 0)]
+            if not len(q):
+                continue
+            verts = q.reshape(-1, 3)  # (the compiler recentres a mesh and moves its geom too)
+            col = [(1 - a) * f + a * c for f, c in zip(floor, rgb)]
+            _add_flat_mesh(spec, f"{name}_{part}", verts, _quad_faces(len(q)))
+            spec.worldbody.add_geom(name=f"{name}_{part}", type=mujoco.mjtGeom.mjGEOM_MESH,
+                                    meshname=f"{name}_{part}", pos=[cx, cy, z], material="flat",
+                                    rgba=[*col, 0.0], **_FREE)
+            names.append(f"{name}_{part}")
+        return names, [1.0] * len(names)
+
     def _link_radius(self, mpp: float) -> float:
         """Drawn link radius [m]: at least MIN_RADIUS_PX pixels, at most 0.45 link lengths."""
         return min(max(self.r_link, MIN_RADIUS_PX * mpp), 0.45 * self.l_link)
@@ -487,7 +528,9 @@ class SceneModel:
             on = (np.zeros(len(fm.patches), bool), np.zeros(len(fm.joints), bool),
                   np.zeros(len(fm.pushes), bool))
         patch_on, joint_on, push_on = on
-        m.geom_rgba[self._patch_geoms, 3] = np.where(patch_on, _faults.PATCH_ALPHA, 0.0)
+        if len(self._patch_geoms):
+            m.geom_rgba[self._patch_geoms, 3] = np.where(np.asarray(patch_on)[self._patch_of],
+                                                         self._patch_alpha, 0.0)
         p = np.asarray(poses, float)
         if len(fm.joints):
             m.geom_size[self._joint_geoms, 0] = _JOINT_R * r
