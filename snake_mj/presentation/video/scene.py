@@ -281,10 +281,10 @@ class SceneModel:
         return model
 
     def _add_faults(self, spec: mujoco.MjSpec) -> tuple[list[str], list[str], list[str]]:
-        """The fault geoms: a translucent box per ground patch (above the trails, under the
-        links), a sphere per faulted joint, an arrow (a shaft and two barbs, capsules, tip at
-        the body's origin pointing along its x axis) per push; all hidden until a frame shows
-        them. Returns the patches' geom names and the joints' and arrows' body names."""
+        """The fault geoms: each ground patch's (:meth:`_add_patch`), a sphere per faulted
+        joint, an arrow (a shaft and two barbs, capsules, tip at the body's origin pointing
+        along its x axis) per push; all hidden until a frame shows them. Returns the patches'
+        geom names and the joints' and arrows' body names."""
         fm = self.fault_marks
         patch_rgb = [c / 255 for c in _faults.PATCH_RGB]
         fault_rgb = [c / 255 for c in _faults.FAULT_RGB]
