@@ -51,16 +51,19 @@ class MujocoFaults:
         self.push_link = np.zeros(R, dtype=np.int64)
         if self.servo is not None:
             self._range0 = m.actuator_forcerange.copy()
+        self.dirty = False                           # a fault method ran since the last clear()
 
     # -- actuators and locks --------------------------------------------------------------------
 
     def set_actuator_faults(self, gain, limit, limp) -> None:
+        self.dirty = True
         gain, limit, limp = checks.actuator_faults(gain, limit, limp, self.shape)
         self.gain[:], self.limit[:] = gain.reshape(-1), limit.reshape(-1)
         self._limp_asked = limp
         self._apply_actuators()
 
     def lock_joints(self, locked) -> None:
+        self.dirty = True
         locked = checks.joint_array("lock_joints(locked)", locked, self.shape, dtype=bool)
         if locked.any() and self.lock_eq is None:
             raise ConfigError("lock_joints: this MuJoCo scene has no joint locks; build the plant "
@@ -103,6 +106,7 @@ class MujocoFaults:
     # -- ground -----------------------------------------------------------------------------------
 
     def set_ground_patches(self, patches) -> None:
+        self.dirty = True
         keys = ("c_t", "c_n") if self.friction is not None else ("mu_t", "mu_n")
         self.patches = checks.ground_patches(patches, keys, "MuJoCo " + ("viscous" if
                                              self.friction is not None else "coulomb"))
@@ -137,6 +141,7 @@ class MujocoFaults:
     # -- pushes -----------------------------------------------------------------------------------
 
     def set_push(self, force, link) -> None:
+        self.dirty = True
         lay = self.layout
         force, link = checks.push(force, link, lay.n_robots, lay.n_links)
         xf = self.data.xfrc_applied
@@ -159,7 +164,10 @@ class MujocoFaults:
         self.refresh_ground()
 
     def clear(self) -> None:
-        """The healthy plant (after ``mj_resetData``: locks off, no xfrc_applied)."""
+        """The healthy plant (after ``mj_resetData``: locks off, no xfrc_applied); nothing to do
+        when no fault method ran since the last clear (the model holds no fault then)."""
+        if not self.dirty:
+            return
         R, K = self.shape
         self.lock_joints(np.zeros((R, K), dtype=bool))
         self.set_actuator_faults(gain=np.ones((R, K)), limit=np.full((R, K), np.inf),
@@ -168,3 +176,4 @@ class MujocoFaults:
         self.before_period()
         self.data.xfrc_applied[self._bodies] = 0.0
         self.force[:], self.push_link[:] = 0.0, 0
+        self.dirty = False
