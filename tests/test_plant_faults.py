@@ -97,7 +97,8 @@ def test_simplified_healthy_defaults_change_nothing():
     p.set_push(np.zeros((R, 2)), np.zeros(R, dtype=int))
     assert not p._faults.active
     assert np.array_equal(a, trajectory(run(p, ctl, 200)))
-    # the fault kernel itself, with every fault healthy, is the plain kernel
+    # the faulted path (the ground under each robot, the gain tables) with every fault healthy
+    # gives the healthy numbers
     p.reset()
     p._faults.active = True
     assert np.array_equal(a, trajectory(run(p, ctl, 200)))
@@ -414,8 +415,8 @@ def test_simplified_push_and_patch_with_per_robot_masses():
     p.step(JointCommand(z, z, z, z, 20.0, 5.0), DT)
     import dataclasses
     want = dataclasses.replace(p.model, m=2.5, c_t=1.0, c_n=3.0).coefficients
-    assert np.array_equal(p._coef_rows[1], want)
-    assert np.array_equal(p._coef_rows[0], p._coefs[0])
+    assert np.array_equal(p._fault_coef[1], want)
+    assert np.array_equal(p._fault_coef[0], p._coefs[0])
 
 
 def test_mujoco_servo_gain_fault_scales_the_servo_gains_set():

@@ -35,7 +35,7 @@ from snake_mj.core.simplified_model import (SimplifiedModel, body_rates, couplin
 from snake_mj.core.interface import InitialState, JointCommand, ReducedState
 from snake_mj.plants import faults as checks
 from snake_mj.plants.base import PlantDiverged, merged_friction, per_robot
-from snake_mj.plants.simplified_faults import SimplifiedFaults, advance_faults
+from snake_mj.plants.simplified_faults import COAST, GAIN, NOMINAL, SimplifiedFaults
 
 
 OK, DOMAIN, NON_FINITE, SHAPE = 0, 1, 2, 3
@@ -57,27 +57,29 @@ def _period_table(k_p: float, k_d: float, dt: float, substeps: int = 1) -> np.nd
 
 
 @njit
-def _rk4_body(y, s0, sh, s1, k0, kh, k1, dt, coef):
+def _rk4_body(y, s0, sh, s1, k0, kh, k1, dt, coef, fx, fy, inm):
     """One RK4 step of y = (θ, v_θ, p_x, p_y, v_t, v_n, p_t) (a 7-tuple) under
-    :func:`body_rates`, given ēᵀφ (s0, sh, s1) and φᵀ A D̄ v_φ (k0, kh, k1) at 0, dt/2, dt.
+    :func:`body_rates`, given ēᵀφ (s0, sh, s1) and φᵀ A D̄ v_φ (k0, kh, k1) at 0, dt/2, dt,
+    with the force (fx, fy) [N] (world x-y) on the centre of mass (``inm`` = 1/(N m) [1/kg]):
+    F·(cos θ, sin θ) / (N m) added to v̇_t and F·(-sin θ, cos θ) / (N m) to v̇_n.
     Returns (ok, y): ok is False when a stage heading is ±inf."""
     th, vth, px, py, vt, vn, pt = y
     h = 0.5 * dt
     if math.isinf(th):
         return False, y
-    a = body_rates(th, vth, vt, vn, s0, k0, coef)
+    a = _pushed_rates(th, vth, vt, vn, s0, k0, coef, fx, fy, inm)
     tb = th + h * a[0]
     if math.isinf(tb):
         return False, y
-    b = body_rates(tb, vth + h * a[1], vt + h * a[4], vn + h * a[5], sh, kh, coef)
+    b = _pushed_rates(tb, vth + h * a[1], vt + h * a[4], vn + h * a[5], sh, kh, coef, fx, fy, inm)
     tc = th + h * b[0]
     if math.isinf(tc):
         return False, y
-    c = body_rates(tc, vth + h * b[1], vt + h * b[4], vn + h * b[5], sh, kh, coef)
+    c = _pushed_rates(tc, vth + h * b[1], vt + h * b[4], vn + h * b[5], sh, kh, coef, fx, fy, inm)
     td = th + dt * c[0]
     if math.isinf(td):
         return False, y
-    d = body_rates(td, vth + dt * c[1], vt + dt * c[4], vn + dt * c[5], s1, k1, coef)
+    d = _pushed_rates(td, vth + dt * c[1], vt + dt * c[4], vn + dt * c[5], s1, k1, coef, fx, fy, inm)
     w = dt / 6.0
     return True, (th + w * (a[0] + 2.0 * (b[0] + c[0]) + d[0]),
                   vth + w * (a[1] + 2.0 * (b[1] + c[1]) + d[1]),
@@ -89,13 +91,33 @@ def _rk4_body(y, s0, sh, s1, k0, kh, k1, dt, coef):
 
 
 @njit
-def advance(x, phi_ref, phi_dot_ref, phi_ddot_ref, phi_dddot_ref, table, coef, a_dbar, dt):
+def _pushed_rates(th, vth, vt, vn, sg, kp, coef, fx, fy, inm):
+    """:func:`body_rates` with the force (fx, fy) [N] on the centre of mass (``inm`` = 1/(N m))."""
+    r = body_rates(th, vth, vt, vn, sg, kp, coef)
+    if fx == 0.0 and fy == 0.0:
+        return r
+    c, s = math.cos(th), math.sin(th)
+    return (r[0], r[1], r[2], r[3], r[4] + inm * (fx * c + fy * s),
+            r[5] + inm * (fy * c - fx * s), r[6])
+
+
+@njit
+def advance(x, phi_ref, phi_dot_ref, phi_ddot_ref, phi_dddot_ref, table, k_p, k_d,
+            mode, gain, gtab, lock_phi, coef, a_dbar, push, inm, dt):
     """One control period of the packed state x (R, 2(N-1) + 7): (status, new x).
 
     Per robot: the joint states at the stage times of ``table`` (:func:`_period_table`, 2
     substeps rows) from the command's reference φ_ref(τ) plus the error of (13) from x; ēᵀφ
     and φᵀ A D̄ v_φ there; then ``substeps`` RK4 steps of the body states (:func:`_rk4_body`).
     ``status`` is one of :data:`OK`, :data:`DOMAIN`, :data:`NON_FINITE`, :data:`SHAPE`.
+
+    Per joint, ``mode`` (R, N-1) (:mod:`snake_mj.plants.simplified_faults`): NOMINAL, the
+    closed form of (13); GAIN, φ̈ = g ū with g = ``gain`` (exp(A_g τ) entries in ``gtab``
+    (R, N-1, 2 substeps, 4); the particular solution of the ramped φ̈_ref in closed form);
+    COAST, g = 0 (φ̈ = 0); LOCKED, φ = ``lock_phi``, φ̇ = 0. Per robot: ``coef`` (R, 6) its
+    rate coefficients (SimplifiedModel.coefficients: its link mass, the ground under it),
+    ``push`` (R, 2) a force [N] on its centre of mass, ``inm`` (R,) 1/(N m) [1/kg]. A healthy
+    plant passes NOMINAL everywhere and no push: the terms vanish exactly.
     """
     n_r, w = x.shape
     k = (w - 7) // 2
@@ -117,13 +139,31 @@ def advance(x, phi_ref, phi_dot_ref, phi_ddot_ref, phi_dddot_ref, table, coef, a
         kp[0] = coupling_row(x[r, :k], x[r, k:2 * k], a_dbar)
         for st in range(n_stage):
             t1, t2, t3 = table[st, 0], table[st, 1], table[st, 2]
-            e00, e01, e10, e11 = table[st, 3], table[st, 4], table[st, 5], table[st, 6]
             s = 0.0
             for i in range(k):
+                mo = mode[r, i]
                 p, pd, a, j = phi_ref[r, i], phi_dot_ref[r, i], phi_ddot_ref[r, i], phi_dddot_ref[r, i]
-                e0, ed0 = x[r, i] - p, x[r, k + i] - pd
-                phi[i] = p + t1 * pd + t2 * a + t3 * j + e00 * e0 + e01 * ed0
-                v_phi[i] = pd + t1 * a + t2 * j + e10 * e0 + e11 * ed0
+                if mo == NOMINAL:
+                    e00, e01, e10, e11 = table[st, 3], table[st, 4], table[st, 5], table[st, 6]
+                    e0, ed0 = x[r, i] - p, x[r, k + i] - pd
+                    phi[i] = p + t1 * pd + t2 * a + t3 * j + e00 * e0 + e01 * ed0
+                    v_phi[i] = pd + t1 * a + t2 * j + e10 * e0 + e11 * ed0
+                elif mo == GAIN:
+                    g = gain[r, i]
+                    gkp = g * k_p
+                    beta = (g - 1.0) * j / gkp
+                    alpha = ((g - 1.0) * a - g * k_d * beta) / gkp
+                    e00, e01, e10, e11 = gtab[r, i, st, 0], gtab[r, i, st, 1], gtab[r, i, st, 2], gtab[r, i, st, 3]
+                    e0, ed0 = x[r, i] - p - alpha, x[r, k + i] - pd - beta
+                    phi[i] = (p + t1 * pd + t2 * a + t3 * j + alpha + beta * t1
+                              + e00 * e0 + e01 * ed0)
+                    v_phi[i] = pd + t1 * a + t2 * j + beta + e10 * e0 + e11 * ed0
+                elif mo == COAST:
+                    phi[i] = x[r, i] + t1 * x[r, k + i]
+                    v_phi[i] = x[r, k + i]
+                else:
+                    phi[i] = lock_phi[r, i]
+                    v_phi[i] = 0.0
                 s += phi[i]
             sg[st + 1] = s
             kp[st + 1] = coupling_row(phi, v_phi, a_dbar)
@@ -132,9 +172,10 @@ def advance(x, phi_ref, phi_dot_ref, phi_ddot_ref, phi_dddot_ref, table, coef, a
             out[r, k + i] = v_phi[i]
         b = 2 * k
         y = (x[r, b], x[r, b + 1], x[r, b + 2], x[r, b + 3], x[r, b + 4], x[r, b + 5], x[r, b + 6])
+        fx, fy = push[r, 0], push[r, 1]
         for st in range(0, n_stage, 2):
             ok, y = _rk4_body(y, sg[st], sg[st + 1], sg[st + 2], kp[st], kp[st + 1], kp[st + 2],
-                              h, coef)
+                              h, coef[r], fx, fy, inm[r])
             if not ok:
                 return DOMAIN, out
         for i in range(7):
@@ -178,11 +219,12 @@ class SimplifiedPlant:
         self.x = self._initial()
         self._faults = SimplifiedFaults(self.x.shape[0], self._k)
         self._patch_coef, self._patch_key = np.zeros((0, 0, 6)), None
-        self._coef_rows = np.zeros((self.x.shape[0], 6))     # each robot's coefficients
+        self._fault_coef = np.zeros((self.x.shape[0], 6))    # each robot's, on its ground
+        self._gtab0 = np.zeros(self._faults.shape + (2 * self._substeps, 4))   # no gain faults
+        self._refresh_coefficients()
         z = np.zeros((self.x.shape[0], self._k))   # compile (or load) the kernel in use now
         warm(f"simplified plant ({scenario.simulation.integrator})",
-             lambda: advance(self.x, z, z, z, z, _period_table(1.0, 1.0, 0.01), self._coef,
-                             self._a_dbar, 0.01) if self._rk4
+             lambda: self._kernel(z, z, z, z, 1.0, 1.0, 0.01) if self._rk4
              else euler(self.x, z, self._coef, self._a_dbar, 0.01))
 
     def _initial(self) -> np.ndarray:
@@ -224,13 +266,18 @@ class SimplifiedPlant:
         self._refresh_coefficients()
 
     def _refresh_coefficients(self) -> None:
-        """The kernels' coefficients from the model (friction) and the link masses."""
+        """The kernels' coefficients from the model (friction) and the link masses: ``_coef``
+        (6,) the model's, ``_coef_rows`` (R, 6) each robot's (``_coefs`` too when masses
+        differ), ``_inm`` (R,) 1/(N m)."""
         self._coef = self.model.coefficients
         if np.all(self._mass == self._mass[0]):
             self._coefs = None
+            self._coef_rows = np.ascontiguousarray(np.tile(self._coef, (self.x.shape[0], 1)))
         else:
             self._coefs = np.stack([dataclasses.replace(self.model, m=float(m)).coefficients
                                     for m in self._mass])
+            self._coef_rows = np.ascontiguousarray(self._coefs)
+        self._inm = 1.0 / (self.model.n * self._mass)
 
     @property
     def ground_friction(self) -> dict[str, float]:
@@ -251,15 +298,27 @@ class SimplifiedPlant:
         theta, v_theta, px, py, vt, vn, pt = x.T[2 * k:]
         return ReducedState(x[:, :k], x[:, k:2 * k], theta, v_theta, px, py, vt, vn, pt)
 
+    def _kernel(self, phi_ref, phi_dot_ref, phi_ddot_ref, phi_dddot_ref, k_p: float, k_d: float,
+                dt: float):
+        """(status, new x) of :func:`advance` for a reference and gains, healthy or with the
+        faults set (their per-joint modes, per-robot ground and pushes)."""
+        f = self._faults
+        table = _period_table(k_p, k_d, dt, self._substeps)
+        if f.active:
+            coef = self._faulted_coefficients()
+            gtab = f.gain_tables(_period_table, k_p, k_d, dt, self._substeps)
+        else:
+            coef, gtab = self._coef_rows, self._gtab0
+        return advance(self.x, phi_ref, phi_dot_ref, phi_ddot_ref, phi_dddot_ref, table, k_p, k_d,
+                       f.mode, f.gain, gtab, f.lock_phi, coef, self._a_dbar, f.push, self._inm, dt)
+
     def _advance(self, command: JointCommand, dt: float):
         """(status, new x) of :func:`advance` for ``command``'s reference and gains."""
-        table = _period_table(command.k_p, command.k_d, dt, self._substeps)
         refs = (command.phi_ref, command.phi_dot_ref, command.phi_ddot_ref, command.phi_dddot_ref)
-        if self._coefs is not None:
-            return self._each_robot(advance, refs, table, dt)
+        k_p, k_d = float(command.k_p), float(command.k_d)
         if not self._convert:
             try:
-                out = advance(self.x, *refs, table, self._coef, self._a_dbar, dt)
+                out = self._kernel(*refs, k_p, k_d, dt)
             except Exception:  # noqa: BLE001 - not arrays the kernel takes (lists, ...)
                 self._convert = True   # convert from now on (a failed typing is not cached)
             else:
@@ -269,39 +328,30 @@ class SimplifiedPlant:
         shape = (self.x.shape[0], self._k)
         refs = tuple(np.ascontiguousarray(np.broadcast_to(np.asarray(r, dtype=float), shape))
                      for r in refs)
-        return advance(self.x, *refs, table, self._coef, self._a_dbar, dt)
+        return self._kernel(*refs, k_p, k_d, dt)
 
-    def _each_robot(self, kernel, arrays, table, dt: float):
-        """(status, new x) of ``kernel`` (:func:`advance` or :func:`euler`) run robot by robot
-        with each robot's coefficients (link masses that differ): DOMAIN before NON_FINITE,
-        as one call over every robot reports them."""
-        shape = (self.x.shape[0], self._k)
-        arrays = [np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), shape))
-                  for a in arrays]
-        out, statuses = np.empty_like(self.x), []
+    def _euler_each_robot(self, u: np.ndarray, dt: float):
+        """(status, new x) of :func:`euler` run robot by robot with each robot's coefficients
+        (link masses that differ)."""
+        u = np.ascontiguousarray(np.broadcast_to(np.asarray(u, dtype=float), (self.x.shape[0], self._k)))
+        out, status = np.empty_like(self.x), OK
         for r, coef in enumerate(self._coefs):
-            rows = [a[r:r + 1] for a in arrays]
-            args = ((self.x[r:r + 1], *rows, table, coef, self._a_dbar, dt) if table is not None
-                    else (self.x[r:r + 1], *rows, coef, self._a_dbar, dt))
-            status, out[r:r + 1] = kernel(*args)
-            statuses.append(status)
-        for code in (DOMAIN, NON_FINITE):
-            if code in statuses:
-                return code, out
-        return OK, out
+            code, out[r:r + 1] = euler(self.x[r:r + 1], u[r:r + 1], coef, self._a_dbar, dt)
+            status = code if code != OK else status
+        return status, out
 
     def step(self, command: JointCommand, dt: float) -> None:
-        if self._faults.active:
-            status, x = self._step_faults(command, dt)
-        elif self._rk4:
+        if self._rk4:
             status, x = self._advance(command, dt)
+        elif self._faults.active:
+            status, x = self._euler_faults(command, dt)
         else:   # the command's own law, literally (any JointCommand subclass)
             k = self._k
             u = np.asarray(command.accel(0.0, self.x[:, :k], self.x[:, k:2 * k]), dtype=float)
             if u.shape != (self.x.shape[0], k):
                 u = np.broadcast_to(u, (self.x.shape[0], k))
             status, x = (euler(self.x, np.ascontiguousarray(u), self._coef, self._a_dbar, dt)
-                         if self._coefs is None else self._each_robot(euler, (u,), None, dt))
+                         if self._coefs is None else self._euler_each_robot(u, dt))
         if status == DOMAIN:
             raise PlantDiverged(self.time + dt, "simplified state", "overflow (math domain error)")
         self.time += dt
@@ -374,38 +424,32 @@ class SimplifiedPlant:
         f.patch_of[:, 0] = (patch_index(f.patches, self.x[:, b + 2], self.x[:, b + 3])
                             if f.patches else -1)
 
-    def _step_faults(self, command: JointCommand, dt: float):
-        """(status, new x) of one period with the faults set."""
-        f, k = self._faults, self._k
+    def _faulted_coefficients(self) -> np.ndarray:
+        """(R, 6) each robot's coefficients on the ground under its centre of mass now."""
+        f = self._faults
         self._update_patches()
-        coef = self._coef_rows
-        coef[:] = self._coef if self._coefs is None else self._coefs
+        coef = self._fault_coef
+        coef[:] = self._coef_rows
         if f.patches:
             on = np.nonzero(f.patch_of[:, 0] >= 0)[0]
             coef[on] = self._patch_coefficients()[f.patch_of[on, 0], on]
-        inm = 1.0 / (self.model.n * self._mass)       # (R,) 1 / (N m) per robot
-        if not self._rk4:
-            u = np.asarray(command.accel(0.0, self.x[:, :k], self.x[:, k:2 * k]), dtype=float)
-            u = np.broadcast_to(u, f.shape) * f.gain
-            u = np.where(f.locked, 0.0, u)
-            rate = np.concatenate([derivatives(self.x[r:r + 1], np.ascontiguousarray(u[r:r + 1]),
-                                               coef[r], self._a_dbar) for r in range(f.shape[0])])
-            th = self.x[:, 2 * k]
-            rate[:, 2 * k + 4] += inm * (f.push[:, 0] * np.cos(th) + f.push[:, 1] * np.sin(th))
-            rate[:, 2 * k + 5] += inm * (f.push[:, 1] * np.cos(th) - f.push[:, 0] * np.sin(th))
-            x = self.x + dt * rate
-            x[:, :k][f.locked], x[:, k:2 * k][f.locked] = f.lock_phi[f.locked], 0.0
-            return (OK if np.isfinite(x).all() else NON_FINITE), x
-        kp_, kd_ = float(command.k_p), float(command.k_d)
-        table = _period_table(kp_, kd_, dt, self._substeps)
-        refs = (command.phi_ref, command.phi_dot_ref, command.phi_ddot_ref, command.phi_dddot_ref)
-        if not all(type(r) is np.ndarray and r.dtype == np.float64 and r.shape == f.shape
-                   and r.flags.c_contiguous for r in refs):
-            refs = tuple(np.ascontiguousarray(np.broadcast_to(np.asarray(r, dtype=float), f.shape))
-                         for r in refs)
-        gtab = f.gain_tables(_period_table, kp_, kd_, dt, self._substeps)
-        return advance_faults(self.x, *refs, table, kp_, kd_, f.mode, f.gain, gtab, f.lock_phi,
-                              coef, self._a_dbar, f.push, inm, dt)
+        return coef
+
+    def _euler_faults(self, command: JointCommand, dt: float):
+        """(status, new x) of one Euler period with the faults set (numpy)."""
+        f, k = self._faults, self._k
+        coef, inm = self._faulted_coefficients(), self._inm
+        u = np.asarray(command.accel(0.0, self.x[:, :k], self.x[:, k:2 * k]), dtype=float)
+        u = np.broadcast_to(u, f.shape) * f.gain
+        u = np.where(f.locked, 0.0, u)
+        rate = np.concatenate([derivatives(self.x[r:r + 1], np.ascontiguousarray(u[r:r + 1]),
+                                           coef[r], self._a_dbar) for r in range(f.shape[0])])
+        th = self.x[:, 2 * k]
+        rate[:, 2 * k + 4] += inm * (f.push[:, 0] * np.cos(th) + f.push[:, 1] * np.sin(th))
+        rate[:, 2 * k + 5] += inm * (f.push[:, 1] * np.cos(th) - f.push[:, 0] * np.sin(th))
+        x = self.x + dt * rate
+        x[:, :k][f.locked], x[:, k:2 * k][f.locked] = f.lock_phi[f.locked], 0.0
+        return (OK if np.isfinite(x).all() else NON_FINITE), x
 
     def close(self) -> None:
         pass
