@@ -464,16 +464,40 @@ def test_a_signal_during_compilation_is_delivered_once_it_is_done():
     old = signal.signal(signal.SIGUSR1, lambda signum, frame: got.append(signum))
     try:
         with compiler_lock:                   # as while a kernel compiles on this thread
-            assert cli._deferred_while_compiling(signal.SIGUSR1)
+            assert cli._deferred(signal.SIGUSR1, None)
             time.sleep(0.2)
             assert got == []                  # held back while compiling
         deadline = time.time() + 5
         while not got and time.time() < deadline:
             time.sleep(0.01)
         assert got == [signal.SIGUSR1]
-        assert not cli._deferred_while_compiling(signal.SIGUSR1)   # not compiling now
+        assert not cli._deferred(signal.SIGUSR1, None)   # not compiling now
     finally:
         signal.signal(signal.SIGUSR1, old)
+
+
+def test_a_signal_inside_a_finaliser_is_delivered_after_it():
+    """An exception a handler raises inside ``__del__`` (e.g. a rerun stream's, run by the
+    garbage collector) is printed as "Exception ignored" and lost: the CLI's handler delivers
+    the signal again once the finaliser has returned (CI once saw it lost this way)."""
+    from snake_mj.simulation.runner import Interrupted
+    old = {n: signal.signal(getattr(signal, n), cli._on_signal) for n in ("SIGTERM", "SIGHUP")}
+    finished = []
+
+    class Finalised:
+        def __del__(self):
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.1)                   # the handler runs in here
+            finished.append(True)
+
+    try:
+        with pytest.raises(Interrupted, match="SIGTERM"):
+            Finalised()                       # finalised at once
+            time.sleep(2.0)
+        assert finished == [True]             # the finaliser ran to its end
+    finally:
+        for n, h in old.items():
+            signal.signal(getattr(signal, n), h)
 
 
 @pytest.mark.slow

@@ -328,18 +328,28 @@ _SIGNALS = ("SIGTERM", "SIGHUP")
 """Termination signals handled like Ctrl-C: the run stops and what ran is written."""
 
 
-def _deferred_while_compiling(signum: int) -> bool:
-    """A signal that comes while numba compiles a kernel is delivered again once it is done:
-    an exception raised inside the compiler is swallowed by one of llvmlite's callbacks."""
+def _deferred(signum: int, frame) -> bool:
+    """Whether a signal is delivered again later instead of now, where an exception raised by
+    its handler would be swallowed: while numba compiles a kernel (by one of llvmlite's
+    callbacks; delivered again once it is done) and inside a finaliser (``__del__``, e.g. a
+    rerun stream's, run by the garbage collector: printed as "Exception ignored" and lost;
+    delivered again 10 ms later, and again until the finaliser has returned)."""
     from snake_mj.core import compiled
-    if not compiled.compiling():
-        return False
-    compiled.after_compile(lambda: os.kill(os.getpid(), signum))
-    return True
+    if compiled.compiling():
+        compiled.after_compile(lambda: os.kill(os.getpid(), signum))
+        return True
+    while frame is not None:
+        if frame.f_code.co_name == "__del__":
+            timer = threading.Timer(0.01, os.kill, (os.getpid(), signum))
+            timer.daemon = True
+            timer.start()
+            return True
+        frame = frame.f_back
+    return False
 
 
 def _on_signal(signum, frame):
-    if _deferred_while_compiling(signum):
+    if _deferred(signum, frame):
         return
     from snake_mj.simulation.runner import Interrupted
     for name in _SIGNALS:  # once: the clean-up that follows is not interrupted again
@@ -348,7 +358,7 @@ def _on_signal(signum, frame):
 
 
 def _on_sigint(signum, frame):
-    if _deferred_while_compiling(signum):
+    if _deferred(signum, frame):
         return
     raise KeyboardInterrupt
 
