@@ -107,3 +107,17 @@ def _offpath_scenario():
         "name": "offpath",
         "formation.robots": [{"id": 1, "y_path": 0.0, "y0": 0.5, "theta0_deg": 30.0}],
     })
+
+
+@pytest.fixture(scope="session")
+def gl_ready():
+    """An offscreen OpenGL context can be made; skip (no EGL/OSMesa) with the renderer's message."""
+    import mujoco
+
+    from snake_mj.presentation import video
+    model = mujoco.MjModel.from_xml_string("<mujoco/>")
+    try:
+        video.FrameRenderer(model, 32, 32).close()
+    except RuntimeError as exc:
+        pytest.skip(f"no offscreen OpenGL: {exc}")
+

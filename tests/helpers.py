@@ -112,3 +112,14 @@ def assert_formation_reached(rec: RunRecord, *, sync_err: float, vt: float,
         assert abs(r["mean_last_10s"]["cross_track"]) < cross_track_mean
         assert abs(r["final"]["cross_track"]) < cross_track_final
         assert r["max_abs"]["joint_err_after_5s"] < joint_err * amplitude
+
+
+def decode_video(path) -> tuple[dict, np.ndarray]:
+    """(ffmpeg's metadata, frames (T, H, W, 3) uint8) of an MP4, read with imageio-ffmpeg's
+    ffmpeg (``mediapy.read_video`` fails with ffmpeg 9)."""
+    import imageio_ffmpeg
+    gen = imageio_ffmpeg.read_frames(str(path))
+    meta = next(gen)
+    w, h = meta["size"]
+    return meta, np.stack([np.frombuffer(b, np.uint8).reshape(h, w, 3) for b in gen])
+

@@ -18,9 +18,9 @@ from snake_mj.presentation import video
 
 video.select_gl_backend()  # before mujoco is first imported (when this module is the first)
 
-import imageio_ffmpeg  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+from helpers import decode_video  # noqa: E402
 
 from snake_mj.core import palette  # noqa: E402
 from snake_mj.presentation.video import cameras, gl  # noqa: E402
@@ -29,29 +29,9 @@ from snake_mj.simulation.runner import simulate  # noqa: E402
 W, H, FPS = 160, 120, 10
 
 
-def _decode(path):
-    gen = imageio_ffmpeg.read_frames(str(path))
-    meta = next(gen)
-    w, h = meta["size"]
-    frames = np.stack([np.frombuffer(b, np.uint8).reshape(h, w, 3) for b in gen])
-    return meta, frames
-
-
 def _frames(record, **kw):
     kw = {"fps": FPS, "width": W, "height": H, **kw}
     return np.stack([f.copy() for f in video.render_frames(record, **kw)])
-
-
-@pytest.fixture(scope="module")
-def gl_ready():
-    """An offscreen context can be made; skip (no EGL/OSMesa) with the sink's message."""
-    import mujoco
-
-    model = mujoco.MjModel.from_xml_string("<mujoco/>")
-    try:
-        video.FrameRenderer(model, 32, 32).close()
-    except RuntimeError as exc:
-        pytest.skip(f"no offscreen OpenGL: {exc}")
 
 
 @pytest.fixture(scope="module")
@@ -83,7 +63,7 @@ def test_write_video_frames_size_and_motion(short_run, tmp_path):
     got = video.write_video(short_run, out, fps=FPS, width=W, height=H)
     assert got == out and out.is_file()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["video.mp4"]  # no .part left
-    meta, frames = _decode(out)
+    meta, frames = decode_video(out)
     assert meta["fps"] == pytest.approx(FPS)
     assert frames.shape == (len(video.frame_times(3.0, FPS)), H, W, 3) == (31, H, W, 3)
     # the snakes move: consecutive frames differ, the last differs clearly from the first
@@ -155,9 +135,9 @@ def test_scene_colours_are_the_palette(paper_formation):
 def test_top_camera_video(short_run, tmp_path):
     out = tmp_path / "top.mp4"
     video.write_video(short_run, out, fps=FPS, width=W, height=H, camera="top")
-    _, frames = _decode(out)
+    _, frames = decode_video(out)
     assert frames.shape == (31, H, W, 3)
-    _, track = _decode(video.write_video(short_run, tmp_path / "track.mp4", fps=FPS,
+    _, track = decode_video(video.write_video(short_run, tmp_path / "track.mp4", fps=FPS,
                                          width=W, height=H))
     assert np.abs(frames.astype(int) - track.astype(int)).mean() > 1.0
 
@@ -324,7 +304,7 @@ def test_no_gl_backend_is_a_clear_error(short_run, monkeypatch, tmp_path):
 def test_full_triangle_video(formation_run, tmp_path, gl_ready):
     """The 60 s triangle at the defaults (640x480, 30 fps): 1801 frames that show it."""
     out = video.write_video(formation_run, tmp_path / "triangle.mp4")
-    meta, frames = _decode(out)
+    meta, frames = decode_video(out)
     assert frames.shape == (1801, 480, 640, 3)
     assert meta["fps"] == pytest.approx(30.0)
     # the last frame shows every robot (against the same scene without robots), robot 2
@@ -388,11 +368,11 @@ def test_streamed_video_equals_post_rendered(paper_formation, gl_ready, tmp_path
     record, stream = _streamed(paper_formation, out, 3.0, camera=camera)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["streamed.mp4"]  # no .part left
     assert stream.stats["done_s"] > 0 and _group_alive(stream.pid) == []
-    meta, frames = _decode(out)
+    meta, frames = decode_video(out)
     assert meta["fps"] == pytest.approx(FPS) and tuple(meta["size"]) == (W, H)
     assert frames.shape == (len(video.frame_times(3.0, FPS)), H, W, 3) == (31, H, W, 3)
     assert stream.frames_sent == 31
-    _, post = _decode(video.write_video(record, tmp_path / "post.mp4", fps=FPS, width=W,
+    _, post = decode_video(video.write_video(record, tmp_path / "post.mp4", fps=FPS, width=W,
                                         height=H, camera=camera))
     # the same frames (bit for bit where the link poses are: a simplified run's links are
     # placed per sample while streaming, from the whole record afterwards)
@@ -416,7 +396,7 @@ def test_stream_paces_the_run(paper_formation, gl_ready, tmp_path):
         _, stream = _streamed(paper_formation, out, 8.0, max_lag=lag)
         assert (stream.waited_s > 0) == waits
         assert stream.stats["drawn_at_end"] >= (81 - 3 * FPS - 3 if waits else 0)
-        assert _decode(out)[1].shape == (81, H, W, 3)
+        assert decode_video(out)[1].shape == (81, H, W, 3)
 
 
 @pytest.mark.parametrize("kind", ["diverge", "interrupt"])
@@ -472,7 +452,7 @@ def test_unaligned_rows_encode_as_rendered(short_run, tmp_path):
     order, stride), and each frame the renderer returns is its own array."""
     w = W + 2
     raw = _frames(short_run, width=w)
-    _, frames = _decode(video.write_video(short_run, tmp_path / "v.mp4", fps=FPS, width=w,
+    _, frames = decode_video(video.write_video(short_run, tmp_path / "v.mp4", fps=FPS, width=w,
                                           height=H))
     assert frames.shape == raw.shape == (31, H, w, 3)
     mse = ((frames.astype(float) - raw.astype(float)) ** 2).mean()
@@ -499,7 +479,7 @@ def test_cli_streams_the_video(tmp_path, gl_ready, monkeypatch):
     config = os.path.join(os.path.dirname(__file__), "..", "experiments", "paper_formation.toml")
     assert cli.main(["run", config, "--duration", "2", "--out", str(out), "--quiet",
                      "--no-rrd", "--no-figures", "--size", f"{W}x{H}", "--fps", "10"]) == 0
-    meta, frames = _decode(out / "video.mp4")
+    meta, frames = decode_video(out / "video.mp4")
     assert frames.shape == (21, H, W, 3)
     assert not list(out.glob("*.part*"))
     assert cli.main(["run", config, "--duration", "1", "--out", str(out), "--quiet",

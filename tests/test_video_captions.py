@@ -14,9 +14,9 @@ from snake_mj.presentation import video
 
 video.select_gl_backend()  # before mujoco is first imported (when this module is the first)
 
-import imageio_ffmpeg  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+from helpers import decode_video  # noqa: E402
 
 from snake_mj import cli  # noqa: E402
 from snake_mj.core import palette  # noqa: E402
@@ -28,26 +28,8 @@ from snake_mj.studies.sweep.sheet import boundary_points, parse_points  # noqa: 
 W, H, FPS = 160, 120, 5
 
 
-def _decode(path):
-    gen = imageio_ffmpeg.read_frames(str(path))
-    meta = next(gen)
-    w, h = meta["size"]
-    return np.stack([np.frombuffer(b, np.uint8).reshape(h, w, 3) for b in gen])
-
-
 def _differ(a, b) -> int:
     return int((np.abs(a.astype(int) - b.astype(int)).sum(-1) > 30).sum())
-
-
-@pytest.fixture(scope="module")
-def gl_ready():
-    import mujoco
-
-    model = mujoco.MjModel.from_xml_string("<mujoco/>")
-    try:
-        video.FrameRenderer(model, 32, 32).close()
-    except RuntimeError as exc:
-        pytest.skip(f"no offscreen OpenGL: {exc}")
 
 
 @pytest.fixture(scope="module")
@@ -162,7 +144,7 @@ def test_transfer_video_ghosts_frames_and_file(runs, tmp_path):
         cos = (px @ c) / np.linalg.norm(c) / np.maximum(np.linalg.norm(px, axis=-1), 1e-9)
         assert (cos > 0.9).sum() >= 3, f"robot {j + 1}'s ghost"
     out = video.write_transfer_video(mj, si, tmp_path / "t.mp4", fps=FPS, width=W, height=H)
-    assert _decode(out).shape == (n, H, W, 3)
+    assert decode_video(out)[1].shape == (n, H, W, 3)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["t.mp4"]
 
 
@@ -294,7 +276,7 @@ def test_cli_transfer_video(tmp_path, gl_ready):
                      str(out), "--quiet"])
     assert code == 0
     assert "video.mp4" in json.loads((out / "manifest.json").read_text())["files"]
-    assert _decode(out / "video.mp4").shape == (len(video.frame_times(2.0, 5)), 120, 160, 3)
+    assert decode_video(out / "video.mp4")[1].shape == (len(video.frame_times(2.0, 5)), 120, 160, 3)
 
 
 @pytest.mark.slow

@@ -51,17 +51,6 @@ def _orange_px(f: np.ndarray) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def gl_ready():
-    import mujoco
-
-    model = mujoco.MjModel.from_xml_string("<mujoco/>")
-    try:
-        video.FrameRenderer(model, 32, 32).close()
-    except RuntimeError as exc:
-        pytest.skip(f"no offscreen OpenGL: {exc}")
-
-
-@pytest.fixture(scope="module")
 def faulted(paper_formation, gl_ready):
     sc = cfg.from_dict({**cfg.to_dict(paper_formation), "faults": FAULTS})
     return simulate(sc, plant="simplified", duration=4.0)
@@ -186,8 +175,7 @@ def test_a_run_with_faults_gets_its_video_from_the_record_with_the_faults_drawn(
         paper_formation, gl_ready, tmp_path):
     """The run's video.mp4 (not streamed: the stream has no fault data) shows the joint marker
     once the lock acts (decoded, so colours are compared loosely)."""
-    import imageio_ffmpeg
-
+    from helpers import decode_video
     from snake_mj.studies.run import OutputOptions, run
 
     data = cfg.to_dict(paper_formation)
@@ -196,7 +184,5 @@ def test_a_run_with_faults_gets_its_video_from_the_record_with_the_faults_drawn(
     res = run(sc, out=tmp_path / "out", plant="simplified",
               outputs=OutputOptions(rrd=False, figures=False, fps=FPS, size=(W, H)))
     assert res.ok
-    gen = imageio_ffmpeg.read_frames(str(tmp_path / "out" / "video.mp4"))
-    next(gen)
-    fr = [np.frombuffer(b, np.uint8).reshape(H, W, 3) for b in gen]
+    _, fr = decode_video(tmp_path / "out" / "video.mp4")
     assert _fault_px(fr[_frame_of(1.8)]).sum() == 0 and _fault_px(fr[_frame_of(2.6)]).sum() > 0
