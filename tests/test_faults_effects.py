@@ -1,7 +1,7 @@
 """What each fault kind does to a closed-loop run: inactive outside its window, seeded draws
 (same seed identical, another seed another draw with the same statistics) and the measured
-effect in the expected direction and order of size. Plant-side kinds are tested against the
-contract of docs/faults.md and skipped until the plants implement it."""
+effect in the expected direction and order of size, on both plants where the kind has meaning
+(the plant-side kinds through the plants' fault API: docs/plant_faults.md)."""
 
 from __future__ import annotations
 
@@ -13,9 +13,6 @@ from snake_mj.control.paper import OpenLoopGait
 from snake_mj.core import config as cfg
 from snake_mj.plants.simplified import SimplifiedPlant
 from snake_mj.simulation.runner import RunFailed
-
-plant_api = pytest.mark.skipif(not hasattr(SimplifiedPlant, "set_actuator_faults"),
-                               reason="needs faults-plant")
 
 
 @pytest.fixture(scope="module")
@@ -199,7 +196,6 @@ def healthy_ol(triangle, one):
     return get
 
 
-@plant_api
 def test_a_locked_joint_lowers_vt_at_a_fixed_gait_frequency_and_the_speed_loop_answers(triangle, healthy_ol):
     h = healthy_ol("simplified", 30.0)
     r = open_loop(triangle, [{"kind": "lock", "joint": 5, "start_s": 0.0}], duration=30.0)
@@ -216,7 +212,6 @@ def test_a_locked_joint_lowers_vt_at_a_fixed_gait_frequency_and_the_speed_loop_a
     np.testing.assert_allclose(mean_since(c, "vt", 30.0), 0.2, atol=0.002)
 
 
-@plant_api
 @pytest.mark.slow
 def test_a_locked_joint_on_mujoco_is_held_and_slows_the_gait_less_than_on_the_model(one, healthy_ol):
     h = healthy_ol("mujoco", 5.0)
@@ -227,7 +222,6 @@ def test_a_locked_joint_on_mujoco_is_held_and_slows_the_gait_less_than_on_the_mo
     assert 0.8 < q < 0.99                                            # one of 9 joints (measured 0.94)
 
 
-@plant_api
 def test_a_gain_loss_scales_the_gait_amplitude_by_the_joint_laws_gain_and_vt_by_its_square(triangle, healthy_ol):
     h = healthy_ol("simplified", 30.0)
     amp0 = joint_rms(h, 20.0, err=False)
@@ -240,7 +234,6 @@ def test_a_gain_loss_scales_the_gait_amplitude_by_the_joint_laws_gain_and_vt_by_
         np.testing.assert_allclose(mean_since(r, "vt", 20.0) / mean_since(h, "vt", 20.0), H ** 2, rtol=0.01)
 
 
-@plant_api
 @pytest.mark.slow
 def test_a_gain_loss_on_mujoco_shrinks_the_gait_about_as_the_joint_law_says(one, healthy_ol):
     h = healthy_ol("mujoco", 5.0)
@@ -252,7 +245,6 @@ def test_a_gain_loss_on_mujoco_shrinks_the_gait_about_as_the_joint_law_says(one,
     assert 0.8 * amp ** 2 < q < 1.3 * amp ** 2                      # measured 1.15 amp²
 
 
-@plant_api
 def test_a_ground_patch_of_higher_c_t_halves_the_open_loop_speed_and_doubles_the_closed_loop_frequency(
         triangle, healthy, healthy_ol):
     patch = {"kind": "ground", "x_min": 1.0, "x_max": 100.0, "y_min": -5.0, "y_max": 5.0, "c_t": 2.0, "c_n": 4.0}
@@ -276,7 +268,6 @@ def test_a_ground_patch_of_higher_c_t_halves_the_open_loop_speed_and_doubles_the
         assert np.abs(c["vt"][on, k] - c0["vt"][on, k]).max() < 0.01
 
 
-@plant_api
 @pytest.mark.slow
 def test_a_ground_patch_on_mujoco_acts_per_link_and_slows_the_gait(one, healthy_ol):
     patch = {"kind": "ground", "x_min": -100.0, "x_max": 100.0, "y_min": -100.0, "y_max": 100.0,
@@ -295,7 +286,6 @@ def test_a_ground_patch_on_mujoco_acts_per_link_and_slows_the_gait(one, healthy_
     assert np.all(np.abs(x[wrong] - 0.2) < 0.005)
 
 
-@plant_api
 def test_a_push_moves_the_robot_sideways_by_the_impulse_over_its_normal_friction(triangle, healthy_ol):
     # Δv_n = J / (N m), decaying at c_n / m: a displacement J / (N c_n) = 0.167 m for 5 N s
     h = healthy_ol("simplified", 14.0)
@@ -305,7 +295,6 @@ def test_a_push_moves_the_robot_sideways_by_the_impulse_over_its_normal_friction
     np.testing.assert_allclose(r["py"][:, 1:], h["py"][:, 1:], rtol=0, atol=1e-12)
 
 
-@plant_api
 @pytest.mark.slow
 def test_a_push_on_mujoco_moves_the_snake_sideways_by_the_impulse_over_its_normal_friction(one, healthy_ol):
     h = healthy_ol("mujoco", 3.0)
@@ -314,7 +303,6 @@ def test_a_push_on_mujoco_moves_the_snake_sideways_by_the_impulse_over_its_norma
     np.testing.assert_allclose(r["py"][k, 0] - h["py"][k, 0], 0.5 / (10 * 3.0), rtol=0.1)   # measured +1 %
 
 
-@plant_api
 def test_a_push_is_recovered_within_40_s(triangle, healthy):
     # 5 N s across robot 1 at t = 20 s: J / (N c_n) = 0.17 m sideways within 1 s; the LOS law's
     # time constant is about look_ahead / v_d = 14 s, so 40 s later the offset is a small part of it
@@ -328,7 +316,6 @@ def test_a_push_is_recovered_within_40_s(triangle, healthy):
     assert r["fault_active"][:, 0].sum() == 1   # one control period
 
 
-@plant_api
 @pytest.mark.slow
 def test_a_limp_joint_diverges_under_computed_torque_and_flops_under_servos(one, healthy_ol):
     # computed torque keeps asking the limp joint for its law's acceleration: with τ_j = 0 one
@@ -345,7 +332,6 @@ def test_a_limp_joint_diverges_under_computed_torque_and_flops_under_servos(one,
     assert q < 0.5                                            # measured 0.20
 
 
-@plant_api
 @pytest.mark.slow
 def test_a_torque_limit_above_the_joints_peak_changes_nothing_and_below_it_lags_the_joint(one, healthy_ol):
     # healthy, joint 5's |τ| peaks at 8.9 N m after the first 0.5 s of this gait
@@ -374,7 +360,6 @@ PLANT_KINDS = [("simplified", {"kind": "lock", "joint": 5}), ("simplified", {"ki
                ("mujoco", {"kind": "torque_limit", "joint": 5, "limit_nm": 2.0})]
 
 
-@plant_api
 @pytest.mark.parametrize("plant,entry", [pytest.param(p, e, marks=[pytest.mark.slow] if p == "mujoco" else [])
                                          for p, e in PLANT_KINDS], ids=[f"{p}-{e['kind']}" for p, e in PLANT_KINDS])
 def test_every_plant_side_kind_is_inactive_before_its_window_and_acts_in_it(triangle, one, plant, entry):
