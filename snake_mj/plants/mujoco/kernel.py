@@ -26,7 +26,7 @@ COMPUTED_TORQUE, SERVO_JOINT_LAW, SERVO_REFERENCE = 0, 1, 2
 # positions in `flags` (int64) and `consts` (float64)
 F_MODE, F_VISCOUS, F_LITERAL, F_TRACE, F_BADQACC, F_BADCTRL, F_FAULTS = range(7)
 N_FLAGS = 7
-C_LIMIT, C_CT, C_CN, C_S_LAW, C_S_PHI = range(5)
+C_LIMIT, C_S_LAW, C_S_PHI = range(3)
 # rows of the address table (capi.table) run_period takes
 (T_FN, T_M, T_D, T_FLAGS, T_CONSTS, T_LAY,
  T_QPOS, T_QVEL, T_APPLIED, T_MASS, T_PASSIVE, T_BIAS, T_CONSTRAINT, T_QACC, T_SENSOR, T_CTRL,

@@ -105,7 +105,7 @@ class MujocoPlant:
         self._flags = np.zeros(K_.N_FLAGS, dtype=np.int64)
         self._flags[[K_.F_MODE, K_.F_VISCOUS, K_.F_BADQACC, K_.F_BADCTRL]] = (
             mode, self.friction is not None, _BADQACC, _BADCTRL)
-        self._consts = consts = np.zeros(5)
+        self._consts = consts = np.zeros(3)
         consts[K_.C_LIMIT], consts[K_.C_S_LAW] = self.max_torque, self.law.s
         consts[K_.C_S_PHI] = self.estimator.s_phi
         slots = {K_.T_FN: capi.FN, K_.T_M: m._address, K_.T_D: d._address, K_.T_FLAGS: self._flags,
@@ -116,8 +116,6 @@ class MujocoPlant:
                  K_.T_XIPOS: d.xipos, K_.T_XANCHOR: d.xanchor, K_.T_XAXIS: d.xaxis,
                  K_.T_CVEL: d.cvel, K_.T_WNUM: capi.warning_stats(d)}
         fr = self.friction
-        if fr is not None:
-            consts[K_.C_CT], consts[K_.C_CN] = fr.c_t, fr.c_n
         slots.update({K_.T_DOF_BODY: fr.dof_body, K_.T_DOF_KIND: fr.dof_kind,
                       K_.T_FORCE: fr.force.reshape(-1, 3), K_.T_FQ: fr.qfrc} if fr is not None else
                      {K_.T_DOF_BODY: np.zeros(0, np.int64), K_.T_DOF_KIND: np.zeros(0, np.int64),
@@ -226,20 +224,19 @@ class MujocoPlant:
         """The ground's friction now: {"c_t", "c_n"} [kg/s] (viscous) or {"mu_t", "mu_n"} [-]
         (coulomb: the contact pairs' two tangential coefficients)."""
         if self.friction is not None:
-            return {"c_t": float(self._consts[kernel.C_CT]), "c_n": float(self._consts[kernel.C_CN])}
+            return {"c_t": float(self.friction.c_t), "c_n": float(self.friction.c_n)}
         f = self._faults.mu_nominal
         return {"mu_t": float(f[0]), "mu_n": float(f[1])}
 
     def set_friction(self, *, c_t: float | None = None, c_n: float | None = None,
                      mu_t: float | None = None, mu_n: float | None = None) -> None:
         """Change the ground friction (None: keep) from the next physics step on; it stays over
-        :meth:`reset`. ``c_t, c_n`` [kg/s] for ``mujoco.friction = "viscous"`` (the kernel's
-        constants), ``mu_t, mu_n`` [-] for ``"coulomb"`` (``model.pair_friction`` of every
+        :meth:`reset`. ``c_t, c_n`` [kg/s] for ``mujoco.friction = "viscous"`` (the nominal
+        ones: the kernel's per-link coefficients off ground patches), ``mu_t, mu_n`` [-] for ``"coulomb"`` (``model.pair_friction`` of every
         link-floor pair). The same MjModel: nothing is recompiled. ConfigError for the other
         kind's coefficients or unless normal > tangential > 0."""
         new = merged_friction(self.ground_friction, {"c_t": c_t, "c_n": c_n, "mu_t": mu_t, "mu_n": mu_n})
         if self.friction is not None:
-            self._consts[kernel.C_CT], self._consts[kernel.C_CN] = new["c_t"], new["c_n"]
             self.friction.c_t, self.friction.c_n = new["c_t"], new["c_n"]
         else:
             self.model.pair_friction[:, 0], self.model.pair_friction[:, 1] = new["mu_t"], new["mu_n"]
