@@ -104,3 +104,12 @@ class KillsWorker(_Wrap):
             import os
             os._exit(3)
         return super().step(t, state)
+
+
+class InterruptedInGeneratedCode(_Wrap):
+    """Ctrl-C landing while the set-up runs code made by ``exec`` of a string (as dataclasses
+    and numba do), caught by the CLI like any interrupt during start-up."""
+
+    def __init__(self, scenario):
+        super().__init__(scenario)
+        exec("raise KeyboardInterrupt('SIGINT')")  # noqa: S102

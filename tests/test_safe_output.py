@@ -382,6 +382,22 @@ def test_termination_signals_leave_no_process_no_part_and_a_consistent_directory
         assert "video.mp4" not in manifest["files"]
 
 
+def test_an_interrupt_inside_generated_code_is_exit_1_not_death_by_sigint(earlier, tmp_path):
+    """A Ctrl-C that lands while code made by ``exec`` of a string runs (dataclasses, numba's
+    generated code) is answered like any other (exit 1, one line); CPython would otherwise end
+    ``python -m`` by killing itself with SIGINT after the exit code was decided (seen as a
+    -2 return code under load, after the "interrupted" line)."""
+    out, before = earlier
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(TESTS)]))
+    proc = subprocess.run([sys.executable, "-m", "snake_mj.cli", "run",
+                           str(_with_controller(tmp_path, "InterruptedInGeneratedCode")),
+                           "--duration", "1", "--out", str(out), *FAST], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1, (proc.returncode, proc.stderr)
+    assert "interrupted (SIGINT)" in proc.stderr and proc.stderr.count("\n") == 1, proc.stderr
+    _check_invariants(out, before, replaced=False)
+
+
 def _alive(pid: int) -> bool:
     try:
         with open(f"/proc/{pid}/stat") as f:

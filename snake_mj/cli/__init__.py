@@ -406,7 +406,13 @@ def main(argv: list[str] | None = None, *, restore_signals: bool = True) -> int:
 def console_main() -> int:
     """The ``snake-mj`` executable: :func:`main`, then termination signals ignored while the
     interpreter exits (the outputs are in place by then; a signal in those last moments would
-    otherwise end the process with -SIGTERM instead of main's exit code)."""
+    otherwise end the process with -SIGTERM instead of main's exit code).
+
+    CPython remembers a KeyboardInterrupt that left code run by ``exec`` of a string (as
+    dataclasses and numba run their generated code) even when :func:`main` caught it, and
+    then ends ``python -m`` by killing itself with SIGINT after the interpreter has exited; a
+    last ``exec`` of a string clears that flag (CPython's ``run_eval_code_obj``)."""
     code = main(restore_signals=False)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    exec("pass")  # noqa: S102 - clears the uncaught-KeyboardInterrupt flag (docstring)
     return code
