@@ -123,3 +123,57 @@ def decode_video(path) -> tuple[dict, np.ndarray]:
     w, h = meta["size"]
     return meta, np.stack([np.frombuffer(b, np.uint8).reshape(h, w, 3) for b in gen])
 
+
+
+# -- rows committed on another machine ------------------------------------------------------------
+
+CROSS_MACHINE_RTOL = 1e-6
+"""Relative tolerance for a metric re-run here against a row committed on another machine.
+MuJoCo and numpy round differently across CPUs (libm, SIMD paths): measured between the
+committed envelope and fault sweeps (an Intel Xeon) and re-runs on an AMD EPYC, the largest
+relative difference of a metric was 3.1e-8 (``experiments/platform_spread.py``;
+docs/cross_machine.md);
+this bound leaves a factor of 30."""
+CROSS_MACHINE_ATOL = 1e-12
+"""Absolute floor [SI units] for metrics that are zero up to rounding (the mean φ_o of the
+robot on y = 0 is 2e-18 on one machine and -6e-19 on the other)."""
+
+
+def committed_row_differences(row: dict, old: dict, *, skip, period_s: float) -> list[str]:
+    """Where a sweep row re-run on this machine differs from the committed row ``old`` by more
+    than machines differ: status and failure signal exactly; a failure time by at most one
+    control period ``period_s`` [s]; the numbers of a completed run to CROSS_MACHINE_RTOL /
+    CROSS_MACHINE_ATOL. A failed run's numbers are not compared: a diverging trajectory
+    amplifies rounding without bound (measured: a simplified run that diverged at the same
+    34.5 s on both machines ended with sync errors of -9e170 and +1.5e171). Same-machine
+    determinism is tested bit for bit elsewhere (test_sweep_engine)."""
+    import math
+    import re
+
+    diffs = []
+    for k in ("status", "failure_signal", "completed"):
+        if row.get(k) != old.get(k):
+            diffs.append(f"{k}: {old.get(k)!r} -> {row.get(k)!r}")
+    t_new, t_old = row.get("failure_time_s"), old.get("failure_time_s")
+    if (t_new is None) != (t_old is None) or (
+            t_new is not None and abs(t_new - t_old) > period_s * (1 + 1e-9)):
+        diffs.append(f"failure_time_s: {t_old} -> {t_new} (more than one period, {period_s} s)")
+    if diffs:
+        return diffs
+    numbers = row["status"] == "completed"
+    number = re.compile(r"[-+]?\d+\.?\d*(?:e[-+]?\d+)?")
+    for k, v in row.items():
+        o = old.get(k)
+        if k in skip or k in ("status", "failure_signal", "completed", "failure_time_s"):
+            continue
+        if isinstance(v, float) and isinstance(o, float):
+            if numbers and not (math.isclose(v, o, rel_tol=CROSS_MACHINE_RTOL,
+                                             abs_tol=CROSS_MACHINE_ATOL)
+                                or (math.isnan(v) and math.isnan(o))):
+                diffs.append(f"{k}: {o!r} -> {v!r}")
+        elif isinstance(v, str) and isinstance(o, str) and k == "failure":
+            if number.sub("#", v) != number.sub("#", o):   # its time is checked above
+                diffs.append(f"{k}: {o!r} -> {v!r}")
+        elif v != o:
+            diffs.append(f"{k}: {o!r} -> {v!r}")
+    return diffs

@@ -5,12 +5,12 @@ its tables as experiments/envelope_readme.py prints them; its report's figures e
 from __future__ import annotations
 
 import importlib.util
-import math
 import re
 from pathlib import Path
 
 import pytest
 
+from helpers import committed_row_differences
 from snake_mj.studies.sweep import spec as sweep_spec
 from snake_mj.studies.sweep.engine import run_sweep
 from snake_mj.studies.sweep.table import read_table
@@ -30,12 +30,6 @@ def where(row):
     return (row["plant"], tuple(sorted((k, v) for k, v in row.items() if k.startswith("axis."))))
 
 
-def same(a, b) -> bool:
-    if isinstance(a, float) and isinstance(b, float):
-        return a == b or (math.isnan(a) and math.isnan(b))
-    return a == b
-
-
 def test_committed_table_is_the_whole_sweep():
     rows = committed()
     n = sweep_spec.count(sweep_spec.load_sweep(SWEEP))
@@ -46,14 +40,16 @@ def test_committed_table_is_the_whole_sweep():
 @pytest.mark.slow
 def test_quick_points_give_the_committed_rows(tmp_path):
     """Re-running 8 of the committed points (both plants, with --convergence) on this tree
-    gives every metric, status and failure of the committed rows exactly."""
+    gives the committed rows: status and failure exactly, a failure time within one control
+    period, a completed run's metrics within the spread measured between machines
+    (helpers.committed_row_differences)."""
     quick = run_sweep(sweep_spec.load_sweep(SWEEP, quick=True), out=tmp_path / "q", workers=2,
                       convergence=True)
     ref = {where(r): r for r in committed()}
     assert len(quick.rows) == 16
+    period = sweep_spec.load_sweep(SWEEP).base.simulation.dt
     for row in quick.rows:
-        old = ref[where(row)]
-        diff = [k for k in row if k not in PROVENANCE and not same(row[k], old.get(k))]
+        diff = committed_row_differences(row, ref[where(row)], skip=PROVENANCE, period_s=period)
         assert not diff, (where(row), diff[:5])
 
 

@@ -160,10 +160,12 @@ def test_readme_holds_the_robustness_table_of_the_committed_sweeps(experiments_d
 @pytest.mark.slow
 def test_one_point_of_every_committed_fault_sweep_is_what_this_tree_gives(experiments_dir, tmp_path):
     """The robustness table is measured on this tree: the middle severity of every family's
-    sweep, run again here on its plants, gives the committed rows' metrics and status exactly."""
-    import math
+    sweep, run again here on its plants, gives the committed rows (status and failure exactly,
+    a failure time within one control period, a completed run's metrics within the spread
+    measured between machines: helpers.committed_row_differences)."""
     import re
 
+    from helpers import committed_row_differences
     from snake_mj.studies.sweep.engine import run_sweep
     from snake_mj.studies.sweep.spec import load_sweep
     from snake_mj.studies.sweep.table import read_table
@@ -181,12 +183,11 @@ def test_one_point_of_every_committed_fault_sweep_is_what_this_tree_gives(experi
                       text, flags=re.M)
         one = tmp_path / f"{family}.toml"
         one.write_text(text, encoding="utf-8")
-        rows = run_sweep(load_sweep(one), out=tmp_path / family, workers=2).rows
+        sweep = load_sweep(one)
+        rows = run_sweep(sweep, out=tmp_path / family, workers=2).rows
         axis = next(k for k in rows[0] if k.startswith("axis."))
         for row in rows:
             old = [r for r in committed if r["plant"] == row["plant"] and r[axis] == row[axis]]
             assert len(old) == 1, (family, row["plant"], row[axis])
-            diff = [k for k in row if k not in skip and not (
-                row[k] == old[0].get(k) or (isinstance(row[k], float) and math.isnan(row[k])
-                                            and math.isnan(old[0].get(k, 0.0))))]
+            diff = committed_row_differences(row, old[0], skip=skip, period_s=sweep.base.simulation.dt)
             assert not diff, (family, row["plant"], row[axis], diff[:5])
