@@ -8,18 +8,18 @@ with the process that started it (``PR_SET_PDEATHSIG``).
 
 from __future__ import annotations
 
-import ctypes
 import math
 import os
 import queue
 import signal
 import subprocess
-import sys
 import tempfile
 import threading
 from pathlib import Path
 
 import numpy as np
+
+from snake_mj.core.lifetime import die_with_parent
 
 __all__ = ["ffmpeg_exe", "part_path", "Encoder", "EncoderError", "ENCODER_THREADS"]
 
@@ -47,18 +47,6 @@ def check_target(path: str | Path) -> Path:
     if not path.parent.is_dir():
         raise FileNotFoundError(f"{path}: the directory {path.parent} does not exist")
     return path
-
-
-def die_with_parent(sig: int) -> None:
-    """Ask Linux to send ``sig`` to this process when its parent dies (prctl PR_SET_PDEATHSIG;
-    elsewhere nothing)."""
-    if not sys.platform.startswith("linux"):
-        return
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, int(sig), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
-    except (OSError, AttributeError):
-        pass
 
 
 def _ffmpeg_child() -> None:

@@ -20,7 +20,8 @@ from pathlib import Path
 from snake_mj.presentation.video import cameras
 from snake_mj.presentation.video.cameras import TRAIL_DT
 from snake_mj.presentation.video.caption import Captioner
-from snake_mj.presentation.video.encode import Encoder, die_with_parent, discard
+from snake_mj.core.lifetime import die_with_parent
+from snake_mj.presentation.video.encode import Encoder, discard
 from snake_mj.presentation.video.protocol import PARENT_ENV, Reader, message
 from snake_mj.presentation.video.render import FrameRenderer
 from snake_mj.presentation.video.scene import SceneModel, TrailPoints
@@ -42,9 +43,9 @@ def main() -> None:
     reply_fd = os.dup(1)
     os.dup2(2, 1)
     signal.signal(signal.SIGTERM, _on_sigterm)
-    die_with_parent(signal.SIGTERM)             # the parent killed: clean up like terminate()
     parent = os.environ.get(PARENT_ENV)
-    if parent and os.getppid() != int(parent):  # it died before the line above
+    # the parent killed: clean up like terminate(); it died before we asked: stop now
+    if not die_with_parent(signal.SIGTERM, int(parent) if parent else None):
         return
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides
     os.environ.setdefault("LP_NUM_THREADS", "0")
