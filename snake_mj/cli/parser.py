@@ -139,6 +139,9 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--ray", metavar="ADDRESS",
                     help="run on Ray: a cluster address, 'auto' (the cluster `ray start` runs "
                     "here or RAY_ADDRESS names) or 'local' (a fresh local instance)")
+    sw.add_argument("--ray-timeout", type=_positive("--ray-timeout", 3600), metavar="S",
+                    help="how long to wait for the Ray cluster at --ray ADDRESS to answer [s] "
+                    "(default 30); then exit 2")
     sw.add_argument("--resume", action="store_true",
                     help="continue the sweep in --out: run only the points without a row")
     sw.add_argument("--convergence", action="store_true",

@@ -18,6 +18,9 @@ import logging
 import multiprocessing as mp
 import os
 import signal
+import socket
+import threading
+import time
 from collections.abc import Callable, Iterable, Iterator
 from multiprocessing.connection import wait
 from typing import Any
@@ -39,6 +42,8 @@ def _crash_row(task: Task, message: str) -> dict[str, Any]:
 
 def _serve(conn) -> None:
     """A worker process: run the tasks the parent sends until it sends None or goes away."""
+    from snake_mj.studies.sweep.forkserver import worker_dies_with_server
+    worker_dies_with_server()   # a killed sweep takes its workers with it
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the parent decides when to stop
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     while True:
@@ -51,14 +56,18 @@ def _serve(conn) -> None:
         conn.send(run_task(task))
 
 
-_PRELOAD = ["snake_mj.studies.sweep.task", "snake_mj.simulation.runner", "snake_mj.plants.mujoco",
+_PRELOAD = ["snake_mj.studies.sweep.forkserver", "snake_mj.studies.sweep.task", "snake_mj.simulation.runner", "snake_mj.plants.mujoco",
             "snake_mj.control.paper"]
-"""Modules the fork server imports once, so that each worker forked from it starts at once."""
+"""Modules the fork server imports once, so that each worker forked from it starts at once
+(the first makes it die with the sweep: studies.sweep.forkserver)."""
 
 
 class LocalExecutor:
     """``workers`` local processes, forked from a fresh fork server (nothing of the calling
-    process's state is inherited; the server imports snake_mj once, see ``_PRELOAD``)."""
+    process's state is inherited; the server imports snake_mj once, see ``_PRELOAD``). On
+    Linux the fork server dies with the thread that started it (the first :meth:`run` of the
+    process; a later one starts a new server if it has gone) and the workers with the fork
+    server, so a sweep killed with SIGKILL leaves no process behind."""
 
     def __init__(self, workers: int | None = None):
         n = workers if workers is not None else (os.cpu_count() or 1)
@@ -66,6 +75,12 @@ class LocalExecutor:
             raise cfg.ConfigError(f"--workers = {workers!r}: allowed range is [1, 1024]")
         self.workers = n
         self.description = f"{n} local worker process{'es' if n > 1 else ''}"
+
+    def connect(self) -> None:
+        """Nothing to join (the workers start in :meth:`run`)."""
+
+    def close(self) -> None:
+        """Nothing left open (:meth:`run` stops its workers)."""
 
     def run(self, tasks: Iterable[Task], on_row: OnRow) -> None:
         ctx = mp.get_context("forkserver")
@@ -90,10 +105,15 @@ class LocalExecutor:
             busy[worker[1]] = (*worker, task)
             return True
 
+        from snake_mj.studies.sweep.forkserver import PARENT_ENV
         try:
-            for _ in range(self.workers):
-                if not feed(start()):
-                    break
+            os.environ[PARENT_ENV] = str(os.getpid())   # for a fork server started now
+            try:
+                for _ in range(self.workers):
+                    if not feed(start()):
+                        break
+            finally:
+                os.environ.pop(PARENT_ENV, None)
             while busy:
                 sentinels = {proc.sentinel: conn for proc, conn, _ in busy.values()}
                 for ready in wait([*busy, *sentinels]):
@@ -130,26 +150,72 @@ class LocalExecutor:
                     proc.terminate()
 
 
+RAY_TIMEOUT_S = 30.0
+"""How long ``--ray ADDRESS`` waits for the cluster to accept a connection [s] (``--ray-timeout``)."""
+
+
 class RayExecutor:
     """Ray tasks on the cluster at ``address`` (``"auto"``: the one ``ray start`` runs here or
-    ``RAY_ADDRESS`` names; ``"local"``: a fresh local instance with ``num_cpus`` CPUs)."""
+    ``RAY_ADDRESS`` names; ``"local"``: a fresh local instance with ``num_cpus`` CPUs).
 
-    def __init__(self, address: str, *, num_cpus: int | None = None):
+    :meth:`connect` joins (or starts) Ray; the sweep calls it before it creates anything, so
+    an address where no cluster answers within ``timeout`` seconds is a ConfigError naming it.
+    The caller's handlers of SIGINT, SIGTERM and SIGHUP are put back after ``ray.init`` (Ray
+    installs its own, which dump a C++ stack and abort): a signal stops the sweep as it does
+    with local workers."""
+
+    def __init__(self, address: str, *, num_cpus: int | None = None,
+                 timeout: float = RAY_TIMEOUT_S):
         try:
             import ray  # noqa: F401 - only: is it there?
         except ImportError:
             raise cfg.ConfigError('--ray: Ray is not installed; pip install -e ".[ray]"') from None
-        self.address, self.num_cpus = address, num_cpus
+        if not (isinstance(timeout, (int, float)) and 0 < timeout <= 3600):
+            raise cfg.ConfigError(f"--ray-timeout = {timeout!r}: allowed range is (0, 3600] s")
+        self.address, self.num_cpus, self.timeout = address, num_cpus, float(timeout)
         self.description = f"Ray at {address}"
+        self.started = False
+
+    def connect(self) -> None:
+        """Join the cluster (or start the local instance) unless Ray is running already."""
+        import ray
+        if ray.is_initialized():
+            return
+        if self.address != "local":
+            _wait_for_cluster(self.address, self.timeout)
+        saved = _handlers()
+        try:
+            if self.address == "local":
+                ray.init(num_cpus=self.num_cpus, include_dashboard=False, log_to_driver=False,
+                         logging_level=logging.WARNING)
+            else:
+                ray.init(address=self.address, log_to_driver=False, logging_level=logging.WARNING)
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            if self.address == "local":
+                raise
+            raise cfg.ConfigError(f"--ray {self.address}: cannot connect to a Ray cluster there "
+                                  f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"
+                                  ) from None
+        finally:
+            _restore(saved)
+        self.started = True
+
+    def close(self) -> None:
+        """Shut Ray down if :meth:`connect` started it."""
+        if self.started:
+            import ray
+            self.started = False
+            saved = _handlers()
+            try:
+                ray.shutdown()
+            finally:
+                _restore(saved)
 
     def run(self, tasks: Iterable[Task], on_row: OnRow) -> None:
         import ray
-        started = not ray.is_initialized()
-        if started:
-            if self.address == "local":
-                ray.init(num_cpus=self.num_cpus, include_dashboard=False, log_to_driver=False)
-            else:
-                ray.init(address=self.address, log_to_driver=False)
+        opened = not ray.is_initialized()
+        if opened:
+            self.connect()
         try:
             remote = ray.remote(num_cpus=1, max_retries=0)(run_task)
             limit = 2 * max(1, int(ray.cluster_resources().get("CPU", 1)))
@@ -184,5 +250,55 @@ class RayExecutor:
                 ray.cancel(ref, force=True)
             raise
         finally:
-            if started:
-                ray.shutdown()
+            if opened:
+                self.close()
+
+
+_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
+
+
+def _handlers() -> dict[int, Any]:
+    """The Python handlers of SIGINT, SIGTERM, SIGHUP (none off the main thread)."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {getattr(signal, n): signal.getsignal(getattr(signal, n)) for n in _SIGNALS}
+
+
+def _restore(saved: dict[int, Any]) -> None:
+    for sig, handler in saved.items():
+        if handler is not None:
+            signal.signal(sig, handler)
+
+
+def _wait_for_cluster(address: str, timeout: float) -> None:
+    """Wait until something accepts a TCP connection at the cluster's address (``host:port``,
+    ``ray://host:port``, or ``auto``: the address Ray finds), at most ``timeout`` seconds;
+    ConfigError naming it otherwise (Ray itself retries for minutes)."""
+    target = address
+    if address == "auto":
+        try:
+            from ray._private.services import canonicalize_bootstrap_address
+            target = canonicalize_bootstrap_address(address) or ""
+        except Exception:  # noqa: BLE001 - Ray found none
+            target = ""
+        if not target:
+            raise cfg.ConfigError("--ray auto: no running Ray cluster found (start one with "
+                                  "`ray start --head`, or set RAY_ADDRESS)")
+    hostport = target.split("://", 1)[-1].rstrip("/")
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        raise cfg.ConfigError(f"--ray {address}: expected HOST:PORT, 'auto' or 'local'")
+    deadline = time.monotonic() + timeout
+    while True:
+        left = deadline - time.monotonic()
+        try:
+            with socket.create_connection((host.strip("[]"), int(port)), timeout=max(0.1, min(left, 5.0))):
+                return
+        except OSError as exc:
+            if time.monotonic() + 0.5 >= deadline:
+                raise cfg.ConfigError(
+                    f"--ray {address}: no Ray cluster answers at {hostport} within "
+                    f"{timeout:g} s ({exc.strerror or exc}); start one there with "
+                    "`ray start --head`, or pass another address (--ray-timeout: how long "
+                    "to wait)") from None
+            time.sleep(0.5)
