@@ -104,3 +104,13 @@ class KillsWorker(_Wrap):
             import os
             os._exit(3)
         return super().step(t, state)
+
+
+class RaisesKeyboardInterrupt(_Wrap):
+    """Raises KeyboardInterrupt at RAISE_AT, as code that traps a signal badly would: inside
+    a sweep worker that is no result (an ``error`` row), not the user's interrupt."""
+
+    def step(self, t, state):
+        if t >= RAISE_AT:
+            raise KeyboardInterrupt
+        return super().step(t, state)

@@ -287,3 +287,71 @@ def test_a_report_that_fails_costs_only_the_report(tmp_path, monkeypatch, caplog
     monkeypatch.undo()
     assert main(["sweep", str(path), "--out", str(out), "--replot", "--quiet"]) == 0
     assert (out / "envelope.md").exists()
+
+
+TWO_POINTS = """
+    duration = 1.0
+    plants = ["simplified"]
+    [[axis]]
+    key = "formation.v_d"
+    values = [0.15, 0.2]
+"""
+
+
+def test_a_row_file_holding_another_points_row_is_run_again(tmp_path, caplog):
+    import pyarrow.parquet as pq
+    spec = sweep_spec.load_sweep(write_sweep(tmp_path, TWO_POINTS))
+    out = tmp_path / "out"
+    ref = run_sweep(spec, out=out, workers=1)
+    first, second = (out / "rows" / f"{r['key']}.parquet" for r in ref.rows)
+    second.write_bytes(first.read_bytes())   # copied (or restored) under the other's name
+    with caplog.at_level("WARNING", logger="snake_mj"):
+        again = run_sweep(spec, out=out, workers=1, resume=True)
+    assert again.ran == 1 and again.skipped == 1
+    assert comparable(again.rows) == comparable(ref.rows)   # not point 0's metrics twice
+    warned = [r.getMessage() for r in caplog.records if "do not hold the run" in r.getMessage()]
+    assert len(warned) == 1 and second.name in warned[0] and "its key is" in warned[0], warned
+    # a row file with its own key but another point's axis value (edited): run again too
+    table = pq.read_table(second).to_pylist()
+    table[0]["axis.formation.v_d"] = 0.15
+    from snake_mj.studies.sweep.table import to_arrow
+    pq.write_table(to_arrow(table), second)
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="snake_mj"):
+        third = run_sweep(spec, out=out, workers=1, resume=True)
+    assert third.ran == 1 and comparable(third.rows) == comparable(ref.rows)
+    assert any("axis.formation.v_d is 0.15, not 0.2" in r.getMessage() for r in caplog.records)
+
+
+def test_an_interrupt_raised_inside_a_worker_is_an_error_row_resume_retries(tmp_path, monkeypatch):
+    monkeypatch.syspath_prepend(str(TESTS))   # spawned workers get the parent's sys.path
+    body = """
+        duration = 1.0
+        plants = ["simplified"]
+        [[axis]]
+        key = "controller"
+        values = ["snake_mj.control.paper:PaperController", "badcontrollers:RaisesKeyboardInterrupt"]
+    """
+    spec = sweep_spec.load_sweep(write_sweep(tmp_path, body))
+    res = run_sweep(spec, out=tmp_path / "out", workers=1)
+    assert res.finished and [r["status"] for r in res.rows] == ["completed", "error"]
+    assert "KeyboardInterrupt inside the worker at t = 0.500 s" in res.rows[1]["failure"]
+    again = run_sweep(spec, out=tmp_path / "out", workers=1, resume=True)
+    assert again.ran == 1 and again.skipped == 1   # no result: run again
+
+
+def test_an_interrupted_sweep_says_what_it_wrote(tmp_path, monkeypatch, capsys):
+    from snake_mj.studies.sweep.executors import LocalExecutor
+    path = write_sweep(tmp_path, TWO_POINTS)
+    calls = []
+
+    def interrupted(self, tasks, on_row):
+        calls.append(1)
+        raise KeyboardInterrupt("SIGTERM")
+    monkeypatch.setattr(LocalExecutor, "run", interrupted)
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), "--out", str(out), "--quiet", "--workers", "1"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert calls and err == [f"snake-mj: sweep interrupted (SIGTERM); no run had finished "
+                             f"({out}/sweep.parquet is empty); run it again"]
+    assert read_table(out / "sweep.parquet") == [] and not list((out / "rows").glob("*.parquet"))

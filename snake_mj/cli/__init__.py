@@ -263,13 +263,14 @@ def cmd_sweep(args) -> int:
             if not args.quiet:
                 print(path)
         return _sheet(args, out)
+    wait = {} if args.ray_timeout is None else {"ray_timeout": args.ray_timeout}
     try:
         result = run_sweep(spec, out=out, workers=args.workers, ray=args.ray, resume=args.resume,
                            convergence=args.convergence, force=args.force,
-                           figure_format=args.figure_format, progress=not args.quiet)
+                           figure_format=args.figure_format, progress=not args.quiet, **wait)
     except KeyboardInterrupt as exc:
-        print(f"snake-mj: sweep interrupted ({str(exc) or 'SIGINT'}); the finished points are "
-              f"in {out}/rows and its table; continue with --resume", file=sys.stderr)
+        print(f"snake-mj: sweep interrupted ({str(exc) or 'SIGINT'}); {_kept(exc, out)}",
+              file=sys.stderr)
         return EXIT_FAILED
     if not args.quiet:
         counts = ", ".join(f"{n} {k}" for k, n in sorted(result.counts.items()))
@@ -282,6 +283,20 @@ def cmd_sweep(args) -> int:
         print(f"snake-mj: {errors} runs could not be done (status error; see the table's error "
               "column); --resume runs them again", file=sys.stderr)
     return _sheet(args, out, EXIT_FAILED if errors else EXIT_OK)
+
+
+def _kept(exc: KeyboardInterrupt, out: Path) -> str:
+    """What an interrupted sweep left in ``out``, counted (run_sweep's ``exc.sweep``, else the
+    row files on disk)."""
+    res = getattr(exc, "sweep", None)
+    if res is not None and any(p.name == "sweep.parquet" for p in res.files):
+        n = len(res.rows)
+        return (f"{out}/sweep.parquet holds the {n} row{'s' if n != 1 else ''} finished "
+                f"({res.ran} run now); continue with --resume" if n else
+                f"no run had finished ({out}/sweep.parquet is empty); run it again")
+    n = len(list((out / "rows").glob("*.parquet"))) if (out / "rows").is_dir() else 0
+    return (f"{out}/rows holds {n} finished run{'s' if n != 1 else ''} (no table was written); "
+            "continue with --resume" if n else f"nothing was written to {out}")
 
 
 def _sheet(args, out: Path, code: int = EXIT_OK) -> int:

@@ -4,7 +4,8 @@
 first (a bad point is a ConfigError before anything runs); each (point, plant) becomes a
 :class:`~.task.Task` keyed by its hash. Rows go to ``<out>/rows/`` the moment they finish
 (studies.sweep.table), so a killed sweep keeps them and ``resume=True`` runs only the
-missing ones (and those whose worker crashed). At the end (and after an interruption) the
+missing ones (and those whose worker crashed); a row file is used only when the row in it
+is the run its name says (key, plant, code version, axis values), else it runs again. At the end (and after an interruption) the
 plan's rows, in plan order, become ``sweep.parquet`` / ``sweep.csv`` and the envelope report,
 written through :class:`~snake_mj.core.output_dir.OutputDir` (a user's files are never
 replaced); ``sweep.json`` records the sweep, the code version and the plan.
@@ -21,7 +22,7 @@ from typing import Any
 from snake_mj.core import config as cfg
 from snake_mj.core.output_dir import OutputDir, write_json
 from snake_mj.studies.sweep import spec as sweep_spec
-from snake_mj.studies.sweep.executors import LocalExecutor, RayExecutor
+from snake_mj.studies.sweep.executors import RAY_TIMEOUT_S, LocalExecutor, RayExecutor
 from snake_mj.studies.sweep.report import planned_report_files, write_report
 from snake_mj.studies.sweep.table import ROWS, RowStore, write_tables
 from snake_mj.studies.sweep.task import Task, code_version
@@ -67,18 +68,34 @@ def plan(spec: sweep_spec.SweepSpec, *, convergence: bool = False) -> list[Task]
 
 def run_sweep(spec: sweep_spec.SweepSpec, *, out: str | Path, workers: int | None = None,
               ray: str | None = None, resume: bool = False, convergence: bool = False,
-              force: bool = False, figure_format: str = "png", progress: bool = False) -> SweepResult:
+              force: bool = False, figure_format: str = "png", progress: bool = False,
+              ray_timeout: float = RAY_TIMEOUT_S) -> SweepResult:
     """Run ``spec`` into ``out`` (module docstring).
 
     ``workers``: local processes (default: the machine's cores), or Ray's CPUs with
     ``ray="local"``; ``ray``: a Ray address, ``"auto"`` or ``"local"`` (default: no Ray);
     ``resume``: continue the sweep already in ``out`` (without it, rows already there are an
     error: nothing of an earlier sweep is replaced silently); ``convergence``: each MuJoCo
-    point also runs at half the physics step (``step_error.*`` columns).
+    point also runs at half the physics step (``step_error.*`` columns); ``ray_timeout``: how
+    long to wait for the Ray cluster at ``ray`` [s] (connected to before anything is created:
+    no cluster there is a ConfigError).
+
+    An interruption (KeyboardInterrupt) writes the table of the rows there are and is raised
+    again with the :class:`SweepResult` of what was written as its ``sweep`` attribute.
     """
     out = Path(out)
     tasks = plan(spec, convergence=convergence)
-    executor = (RayExecutor(ray, num_cpus=workers) if ray is not None else LocalExecutor(workers))
+    executor = (RayExecutor(ray, num_cpus=workers, timeout=ray_timeout) if ray is not None
+                else LocalExecutor(workers))
+    executor.connect()   # before anything is created
+    try:
+        return _run(spec, tasks, executor, out, resume, convergence, force, figure_format, progress)
+    finally:
+        executor.close()
+
+
+def _run(spec, tasks: list[Task], executor, out: Path, resume: bool, convergence: bool,
+         force: bool, figure_format: str, progress: bool) -> SweepResult:
     files = [*TABLES, *planned_report_files({**sweep_spec.to_dict(spec), "convergence": convergence},
                                             figure_format)]
     out_dir = OutputDir(out, planned=files, force=force)   # refuses a user's files now
@@ -88,7 +105,7 @@ def run_sweep(spec: sweep_spec.SweepSpec, *, out: str | Path, workers: int | Non
     if on_disk and not resume:
         raise cfg.ConfigError(f"--out {out}: holds {len(on_disk)} rows of this sweep already; "
                               "pass --resume to continue it (or choose another --out)")
-    done = store.read(on_disk)
+    done = _owned(store.read(on_disk), tasks, store.path)
     for key in [k for k, r in done.items() if r.get("status") == "error"]:
         done.pop(key)   # the worker crashed there: run it again
     todo, queued = [], set()
@@ -102,6 +119,7 @@ def run_sweep(spec: sweep_spec.SweepSpec, *, out: str | Path, workers: int | Non
     finished = False
     ran = 0
     bar = _bar(len(todo), progress)
+    interrupt = None
     try:
         def on_row(row: dict[str, Any]) -> None:
             nonlocal ran
@@ -114,12 +132,39 @@ def run_sweep(spec: sweep_spec.SweepSpec, *, out: str | Path, workers: int | Non
                                     refresh=False)
         executor.run(todo, on_row)
         finished = True
+    except KeyboardInterrupt as exc:
+        interrupt = exc
+        raise
     finally:
         if bar is not None:
             bar.close()
         rows = [t.as_row_of(done[t.key]) for t in tasks if t.key in done]
         paths = _write(spec, rows, tasks, out_dir, figure_format, convergence, finished)
-    return SweepResult(rows, ran, len(wanted) - len(todo), finished, out, paths)
+        result = SweepResult(rows, ran, len(wanted) - len(todo), finished, out, paths)
+        if interrupt is not None:
+            interrupt.sweep = result   # what was written, for the caller's message
+    return result
+
+
+def _owned(rows: dict[str, dict[str, Any]], tasks: list[Task], where: Path) -> dict[str, dict[str, Any]]:
+    """The rows read from ``where`` that hold the run their file name says: a file whose row
+    belongs to another run (copied, restored, edited) is dropped, so its task runs again,
+    and reported in one warning."""
+    by_key: dict[str, list[Task]] = {}
+    for t in tasks:
+        by_key.setdefault(t.key, []).append(t)
+    kept, bad = {}, []
+    for key, row in rows.items():
+        why = [t.mismatch(row) for t in by_key[key]]   # points sharing a run: any of them
+        if None in why:
+            kept[key] = row
+        else:
+            bad.append(f"{key}.parquet ({why[0]})")
+    if bad:
+        log.warning("%d row file%s in %s do not hold the run their name says and are run again: "
+                    "%s", len(bad), "s" if len(bad) > 1 else "", where,
+                    "; ".join(bad[:3]) + ("; ..." if len(bad) > 3 else ""))
+    return kept
 
 
 def _write(spec, rows, tasks, out_dir: OutputDir, fmt: str, convergence: bool,

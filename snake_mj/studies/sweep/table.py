@@ -3,7 +3,8 @@
 Each finished (point, plant) is written at once as its own one-row Parquet file,
 ``rows/<key>.parquet`` (under a temporary name, then renamed: a killed sweep leaves whole
 rows only), so the ``rows/`` directory is at every moment a Parquet dataset of every
-finished point, and ``--resume`` knows what is done by the file names. :func:`write_tables`
+finished point, and ``--resume`` knows what is done by the file names (and uses a row only
+once it has checked it against its task, studies.sweep.engine). :func:`write_tables`
 gathers the rows of a plan, in plan order, into ``sweep.parquet`` and ``sweep.csv``
 (spreadsheets); :func:`read_table` reads either back as a list of row dictionaries. Column
 order: point, plant, axis columns, status and failure, timings, metrics, step errors.

@@ -30,8 +30,9 @@ NONDETERMINISTIC = ("wall_s", "realtime_factor", "worker", "half_step_wall_s", "
 """Columns that differ between runs of the same task (timings, where it ran)."""
 STATUSES = ("completed", "failed", "error")
 """``completed``: ran its whole duration; ``failed``: the run stopped (divergence, a guard;
-a result); ``error``: the worker could not produce a result (it crashed or raised outside
-the run). Only ``error`` rows are run again by ``--resume``."""
+a result); ``error``: the worker could not produce a result (it crashed, raised outside
+the run, or a KeyboardInterrupt stopped the run inside it). Only ``error`` rows are run
+again by ``--resume``."""
 
 
 @lru_cache(maxsize=None)
@@ -68,6 +69,20 @@ class Task:
         conv = convergence and plant == "mujoco"
         return cls(point, plant, text, tuple(values.items()), conv,
                    task_key(plant, cfg.dumps_toml(run_identity(scenario, plant)), conv))
+
+    def mismatch(self, row: dict[str, Any]) -> str | None:
+        """Why ``row`` (read from this task's row file) is not the result of this task's run
+        (its key, plant, code version, or an axis value both have, differ), or None."""
+        from snake_mj.studies.sweep.table import to_arrow
+        for col, want in (("key", self.key), ("plant", self.plant),
+                          ("code_version", code_version())):
+            if row.get(col) != want:
+                return f"its {col} is {row.get(col)!r}"
+        stored = to_arrow([{f"axis.{k}": v for k, v in self.values}]).to_pylist()[0]
+        for col, want in stored.items():   # as a row file holds them (NaN as null, ...)
+            if col in row and row[col] != want:
+                return f"its {col} is {row[col]!r}, not {want!r}"
+        return None
 
     def as_row_of(self, row: dict[str, Any]) -> dict[str, Any]:
         """``row`` (the result of a task with this one's key) with this task's point and axis
@@ -106,12 +121,17 @@ def _simulate(sc: cfg.Scenario, plant: str) -> tuple[dict[str, Any], Any]:
         record = simulate(sc, plant=plant, link_poses=False)
     except RunFailed as exc:
         record = exc.record
+        if record.meta.get("failure_signal") == "interrupted":   # no result: see run_task
+            t = record.meta.get("failure_time_s")
+            raise KeyboardInterrupt(f"at t = {t:.3f} s" if t is not None else "") from None
     return compute_metrics(record), record
 
 
 def run_task(task: Task) -> dict[str, Any]:
     """Simulate ``task`` and return its row (never raises for a failed run; an exception
-    outside the run gives an ``error`` row with the message)."""
+    outside the run gives an ``error`` row with the message, and so does a KeyboardInterrupt
+    raised in the worker: a run stopped by one has no result, and the user's interrupt of
+    the sweep stops the sweep in its own process, never here)."""
     row = base_row(task)
     cpu0 = time.process_time()
     try:
@@ -126,6 +146,11 @@ def run_task(task: Task) -> dict[str, Any]:
             row["half_step_wall_s"] = time.perf_counter() - t0
             row["half_step_completed"] = bool(m_half["completed"])
             row.update(step_errors(flatten(metrics), flatten(m_half)))
+    except KeyboardInterrupt as exc:   # raised by the controller or the plant: not a result
+        where = f" {exc}" if str(exc) else ""
+        row.update(error_columns(f"KeyboardInterrupt inside the worker{where} (raised by the run's "
+                                 "code, not the user's interrupt of the sweep)",
+                                 traceback.format_exc()))
     except Exception as exc:  # noqa: BLE001 - the sweep goes on; the row says what happened
         row.update(error_columns(f"{type(exc).__name__}: {exc}", traceback.format_exc()))
     row["cpu_s"] = time.process_time() - cpu0   # the worker's CPU time for the whole task
