@@ -238,6 +238,17 @@ def test_base_scenario_path_is_relative_to_the_sweep_file(tmp_path, monkeypatch)
     assert "nope.toml" in msg and "not found" in msg
 
 
+def test_a_base_scenario_that_is_not_a_scenario_names_its_file(tmp_path):
+    axis = '[[axis]]\nkey = "robot.c_t"\nvalues = [1.0]\n'
+    write(tmp_path / "inner.toml", f'scenario = "{FORMATION}"\n' + axis)
+    msg = error(S.load_sweep, write(tmp_path / "outer.toml", 'scenario = "inner.toml"\n' + axis))
+    assert "sweep.scenario = 'inner.toml'" in msg and str(tmp_path / "inner.toml") in msg
+    assert "is a sweep file" in msg, msg
+    write(tmp_path / "bad.toml", "[robot]\nn_links = 1\n")   # a scenario with a bad value
+    msg = error(S.load_sweep, write(tmp_path / "o2.toml", 'scenario = "bad.toml"\n' + axis))
+    assert str(tmp_path / "bad.toml") in msg and "robot.n_links = 1" in msg, msg
+
+
 def test_base_scenario_inline_table_and_default(tmp_path):
     path = write(tmp_path / "inline.toml", """
 [scenario.robot]

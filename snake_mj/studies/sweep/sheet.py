@@ -92,9 +92,10 @@ def write_contact_sheet(spec: sweep_spec.SweepSpec, rows: list[dict[str, Any]], 
         raise cfg.ConfigError("--contact-sheet: no points to draw (the table has no rows)")
     bad = [p for p in chosen if p not in by_index]
     if bad:
-        raise cfg.ConfigError(f"--points {bad}: the sweep's points are 0 .. {len(by_index) - 1}")
+        raise cfg.ConfigError(f"--contact-sheet {','.join(map(str, bad))}: no such point; the "
+                              f"sweep's points are 0 .. {len(by_index) - 1}")
     if len(chosen) > MAX_SHEET_POINTS:
-        raise cfg.ConfigError(f"--points: {len(chosen)} points, at most {MAX_SHEET_POINTS}")
+        raise cfg.ConfigError(f"--contact-sheet: {len(chosen)} points, at most {MAX_SHEET_POINTS}")
     row_of = {r["point"]: r for r in rows if r.get("plant") == plant}
     cells = []
     for i in chosen:

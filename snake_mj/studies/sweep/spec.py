@@ -223,7 +223,16 @@ def _base_scenario(value: Any, root: Path) -> cfg.Scenario:
     if value is None:
         return cfg.Scenario()
     if isinstance(value, str):
-        return cfg.load((root / value) if not Path(value).is_absolute() else Path(value))
+        path = (root / value) if not Path(value).is_absolute() else Path(value)
+        try:
+            return cfg.load(path)
+        except ConfigError as exc:
+            if str(path) in str(exc):   # a missing or malformed file: named already
+                raise
+            if "axis" in cfg.read_toml(path):
+                raise ConfigError(f"sweep.scenario = {value!r}: {path} is a sweep file (it has "
+                                  "[[axis]]); the base scenario must be a scenario file") from None
+            raise ConfigError(f"sweep.scenario = {value!r} ({path}): {exc}") from None
     if isinstance(value, dict):
         try:
             return cfg.from_dict(value)
