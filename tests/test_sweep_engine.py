@@ -309,8 +309,9 @@ def test_a_row_file_holding_another_points_row_is_run_again(tmp_path, caplog):
         again = run_sweep(spec, out=out, workers=1, resume=True)
     assert again.ran == 1 and again.skipped == 1
     assert comparable(again.rows) == comparable(ref.rows)   # not point 0's metrics twice
-    warned = [r.getMessage() for r in caplog.records if "do not hold the run" in r.getMessage()]
-    assert len(warned) == 1 and second.name in warned[0] and "its key is" in warned[0], warned
+    warned = [r.getMessage() for r in caplog.records if "not used, run again" in r.getMessage()]
+    assert len(warned) == 1 and warned[0].startswith("1 row file(s) in ") and second.name in warned[0]
+    assert f"its key is '{first.stem}'" in warned[0], warned
     # a row file with its own key but another point's axis value (edited): run again too
     table = pq.read_table(second).to_pylist()
     table[0]["axis.formation.v_d"] = 0.15
@@ -355,3 +356,14 @@ def test_an_interrupted_sweep_says_what_it_wrote(tmp_path, monkeypatch, capsys):
     assert calls and err == [f"snake-mj: sweep interrupted (SIGTERM); no run had finished "
                              f"({out}/sweep.parquet is empty); run it again"]
     assert read_table(out / "sweep.parquet") == [] and not list((out / "rows").glob("*.parquet"))
+
+
+def test_contact_sheet_point_errors_name_the_flag(tmp_path):
+    from snake_mj.core.config import ConfigError
+    from snake_mj.studies.sweep.sheet import write_contact_sheet
+    spec = sweep_spec.load_sweep(write_sweep(tmp_path, TWO_POINTS))
+    with pytest.raises(ConfigError) as info:
+        write_contact_sheet(spec, [], tmp_path / "out", points=[99])
+    assert str(info.value) == "--contact-sheet 99: no such point; the sweep's points are 0 .. 1"
+    with pytest.raises(ConfigError, match=r"^--contact-sheet: 13 points, at most 12$"):
+        write_contact_sheet(spec, [], tmp_path / "out", points=[0] * 13)

@@ -161,8 +161,8 @@ def _owned(rows: dict[str, dict[str, Any]], tasks: list[Task], where: Path) -> d
         else:
             bad.append(f"{key}.parquet ({why[0]})")
     if bad:
-        log.warning("%d row file%s in %s do not hold the run their name says and are run again: "
-                    "%s", len(bad), "s" if len(bad) > 1 else "", where,
+        log.warning("%d row file(s) in %s not used, run again (each holds another run than its "
+                    "name says): %s", len(bad), where,
                     "; ".join(bad[:3]) + ("; ..." if len(bad) > 3 else ""))
     return kept
 
