@@ -4,12 +4,14 @@ Both executors take an iterable of :class:`~.task.Task` and call ``on_row(row)``
 calling thread as each finishes, in completion order. A worker that dies mid-task (a
 segfault, the OOM killer) or a task that raises gives an ``error`` row naming what happened;
 the sweep goes on. Ctrl-C / SIGTERM in the caller stop every worker at once (the tasks in
-flight are lost and run again by ``--resume``).
+flight are lost and run again by ``--resume``); on Linux a caller killed outright (SIGKILL)
+takes its local workers with it (studies.sweep.forkserver).
 
 :class:`LocalExecutor` keeps ``workers`` processes, each running one task at a time (a
 process loads the compiled kernels once, then serves many tasks).
 :class:`RayExecutor` submits :func:`~.task.run_task` as a Ray task (one CPU, no retries),
-at most twice the cluster's CPUs in flight. Ray is optional (``pip install -e ".[ray]"``).
+at most twice the cluster's CPUs in flight; :meth:`RayExecutor.connect` joins the cluster
+first, waiting at most ``timeout`` seconds. Ray is optional (``pip install -e ".[ray]"``).
 """
 
 from __future__ import annotations
