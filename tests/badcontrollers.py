@@ -113,3 +113,13 @@ class InterruptedInGeneratedCode(_Wrap):
     def __init__(self, scenario):
         super().__init__(scenario)
         exec("raise KeyboardInterrupt('SIGINT')")  # noqa: S102
+
+
+class RaisesKeyboardInterrupt(_Wrap):
+    """Raises KeyboardInterrupt at RAISE_AT, as code that traps a signal badly would: inside
+    a sweep worker that is no result (an ``error`` row), not the user's interrupt."""
+
+    def step(self, t, state):
+        if t >= RAISE_AT:
+            raise KeyboardInterrupt
+        return super().step(t, state)
