@@ -116,7 +116,7 @@ MUTATIONS = [
              "return v_d - g_at(s, a), 0.0 * s_dot, s"),
     # -- plants ---------------------------------------------------------------------------------
     Mutation("simplified_coupling_sign", "plants", "simplified (8): the φᵀAD̄v_φ term with + sign",
-             "snake_mj/core/simplified_model.py", "b * vn * sg - ctm * vt - cc * kp", "b * vn * sg - ctm * vt + cc * kp"),
+             "snake_mj/core/simplified_model.py", "b * vn * sg - ctm * vt - cc * coupling", "b * vn * sg - ctm * vt + cc * coupling"),
     Mutation("simplified_lambda1_halved", "plants", "simplified (7): half the rotational damping",
              "snake_mj/core/simplified_model.py", "l2 * vt * sg - l1 * vth", "l2 * vt * sg - 0.5 * l1 * vth"),
     Mutation("viscous_cn_ct_swapped", "plants", "MuJoCo viscous law with c_t and c_n swapped",

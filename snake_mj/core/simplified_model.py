@@ -172,10 +172,11 @@ def heading_accel(vth, vt, sg, coef):
 
 
 @njit
-def tangential_accel(vt, vn, sg, kp, coef):
-    """v̇_t of (8): (2 c_p/(N m)) v_n ēᵀφ - (c_t/m) v_t - (c_p/(N m)) φᵀ A D̄ v_φ (``kp``)."""
+def tangential_accel(vt, vn, sg, coupling, coef):
+    """v̇_t of (8): (2 c_p/(N m)) v_n ēᵀφ - (c_t/m) v_t - (c_p/(N m)) φᵀ A D̄ v_φ
+    (``coupling`` = φᵀ A D̄ v_φ [m^2/s], :func:`coupling_row`)."""
     ctm, b, cc = coef[2], coef[4], coef[5]
-    return b * vn * sg - ctm * vt - cc * kp
+    return b * vn * sg - ctm * vt - cc * coupling
 
 
 @njit
@@ -186,15 +187,15 @@ def normal_accel(vt, vn, sg, coef):
 
 
 @njit
-def body_rates(th, vth, vt, vn, sg, kp, coef):
+def body_rates(th, vth, vt, vn, sg, coupling, coef):
     """Rates of (θ, v_θ, p_x, p_y, v_t, v_n, p_t), eqs (2), (7), (4), (5), (8), (9), (3), of
-    one robot (scalars) given ēᵀφ (``sg``) and φᵀ A D̄ v_φ (``kp``)."""
+    one robot (scalars) given ēᵀφ (``sg``) and φᵀ A D̄ v_φ (``coupling``)."""
     if math.isinf(th):  # as numba's cos(inf); Python's math.cos would raise
         c = s = math.nan
     else:
         c, s = math.cos(th), math.sin(th)
     return (vth, heading_accel(vth, vt, sg, coef), vt * c - vn * s, vt * s + vn * c,
-            tangential_accel(vt, vn, sg, kp, coef), normal_accel(vt, vn, sg, coef), vt)
+            tangential_accel(vt, vn, sg, coupling, coef), normal_accel(vt, vn, sg, coef), vt)
 
 
 @njit
@@ -232,9 +233,9 @@ def derivatives(x, u_bar, coef, a_dbar):
             out[r, i] = x[r, k + i]                                  # (1)
             out[r, k + i] = u_bar[r, i]                              # (6)
             sg += x[r, i]
-        kp = coupling_row(x[r, :k], x[r, k:2 * k], a_dbar)
+        coupling = coupling_row(x[r, :k], x[r, k:2 * k], a_dbar)
         th, vth, vt, vn = x[r, 2 * k], x[r, 2 * k + 1], x[r, 2 * k + 4], x[r, 2 * k + 5]
-        rates = body_rates(th, vth, vt, vn, sg, kp, coef)
+        rates = body_rates(th, vth, vt, vn, sg, coupling, coef)
         for i in range(7):
             out[r, 2 * k + i] = rates[i]
     return out

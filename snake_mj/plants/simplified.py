@@ -57,9 +57,9 @@ def _period_table(k_p: float, k_d: float, dt: float, substeps: int = 1) -> np.nd
 
 
 @njit
-def _rk4_body(y, s0, sh, s1, k0, kh, k1, dt, coef, fx, fy, inm):
+def _rk4_body(y, s0, sh, s1, c0, ch, c1, dt, coef, fx, fy, inm):
     """One RK4 step of y = (θ, v_θ, p_x, p_y, v_t, v_n, p_t) (a 7-tuple) under
-    :func:`body_rates`, given ēᵀφ (s0, sh, s1) and φᵀ A D̄ v_φ (k0, kh, k1) at 0, dt/2, dt,
+    :func:`body_rates`, given ēᵀφ (s0, sh, s1) and φᵀ A D̄ v_φ (c0, ch, c1) at 0, dt/2, dt,
     with the force (fx, fy) [N] (world x-y) on the centre of mass (``inm`` = 1/(N m) [1/kg]):
     F·(cos θ, sin θ) / (N m) added to v̇_t and F·(-sin θ, cos θ) / (N m) to v̇_n.
     Returns (ok, y): ok is False when a stage heading is ±inf."""
@@ -67,19 +67,19 @@ def _rk4_body(y, s0, sh, s1, k0, kh, k1, dt, coef, fx, fy, inm):
     h = 0.5 * dt
     if math.isinf(th):
         return False, y
-    a = _pushed_rates(th, vth, vt, vn, s0, k0, coef, fx, fy, inm)
+    a = _pushed_rates(th, vth, vt, vn, s0, c0, coef, fx, fy, inm)
     tb = th + h * a[0]
     if math.isinf(tb):
         return False, y
-    b = _pushed_rates(tb, vth + h * a[1], vt + h * a[4], vn + h * a[5], sh, kh, coef, fx, fy, inm)
+    b = _pushed_rates(tb, vth + h * a[1], vt + h * a[4], vn + h * a[5], sh, ch, coef, fx, fy, inm)
     tc = th + h * b[0]
     if math.isinf(tc):
         return False, y
-    c = _pushed_rates(tc, vth + h * b[1], vt + h * b[4], vn + h * b[5], sh, kh, coef, fx, fy, inm)
+    c = _pushed_rates(tc, vth + h * b[1], vt + h * b[4], vn + h * b[5], sh, ch, coef, fx, fy, inm)
     td = th + dt * c[0]
     if math.isinf(td):
         return False, y
-    d = _pushed_rates(td, vth + dt * c[1], vt + dt * c[4], vn + dt * c[5], s1, k1, coef, fx, fy, inm)
+    d = _pushed_rates(td, vth + dt * c[1], vt + dt * c[4], vn + dt * c[5], s1, c1, coef, fx, fy, inm)
     w = dt / 6.0
     return True, (th + w * (a[0] + 2.0 * (b[0] + c[0]) + d[0]),
                   vth + w * (a[1] + 2.0 * (b[1] + c[1]) + d[1]),
@@ -91,9 +91,10 @@ def _rk4_body(y, s0, sh, s1, k0, kh, k1, dt, coef, fx, fy, inm):
 
 
 @njit
-def _pushed_rates(th, vth, vt, vn, sg, kp, coef, fx, fy, inm):
-    """:func:`body_rates` with the force (fx, fy) [N] on the centre of mass (``inm`` = 1/(N m))."""
-    r = body_rates(th, vth, vt, vn, sg, kp, coef)
+def _pushed_rates(th, vth, vt, vn, sg, coupling, coef, fx, fy, inm):
+    """:func:`body_rates` (given ēᵀφ ``sg`` and φᵀ A D̄ v_φ ``coupling``) with the force
+    (fx, fy) [N] on the centre of mass (``inm`` = 1/(N m))."""
+    r = body_rates(th, vth, vt, vn, sg, coupling, coef)
     if fx == 0.0 and fy == 0.0:
         return r
     c, s = math.cos(th), math.sin(th)
@@ -127,7 +128,7 @@ def advance(x, phi_ref, phi_dot_ref, phi_ddot_ref, phi_dddot_ref, table, k_p, k_
         return SHAPE, out
     n_stage = table.shape[0]
     sg = np.empty(n_stage + 1)
-    kp = np.empty(n_stage + 1)
+    coupling = np.empty(n_stage + 1)          # φᵀ A D̄ v_φ at the stage times
     phi = np.empty(k)
     v_phi = np.empty(k)
     h = dt / (n_stage // 2)
@@ -136,7 +137,7 @@ def advance(x, phi_ref, phi_dot_ref, phi_ddot_ref, phi_dddot_ref, table, k_p, k_
         for i in range(k):
             s += x[r, i]
         sg[0] = s
-        kp[0] = coupling_row(x[r, :k], x[r, k:2 * k], a_dbar)
+        coupling[0] = coupling_row(x[r, :k], x[r, k:2 * k], a_dbar)
         for st in range(n_stage):
             t1, t2, t3 = table[st, 0], table[st, 1], table[st, 2]
             s = 0.0
@@ -166,7 +167,7 @@ def advance(x, phi_ref, phi_dot_ref, phi_ddot_ref, phi_dddot_ref, table, k_p, k_
                     v_phi[i] = 0.0
                 s += phi[i]
             sg[st + 1] = s
-            kp[st + 1] = coupling_row(phi, v_phi, a_dbar)
+            coupling[st + 1] = coupling_row(phi, v_phi, a_dbar)
         for i in range(k):
             out[r, i] = phi[i]
             out[r, k + i] = v_phi[i]
@@ -174,8 +175,8 @@ def advance(x, phi_ref, phi_dot_ref, phi_ddot_ref, phi_dddot_ref, table, k_p, k_
         y = (x[r, b], x[r, b + 1], x[r, b + 2], x[r, b + 3], x[r, b + 4], x[r, b + 5], x[r, b + 6])
         fx, fy = push[r, 0], push[r, 1]
         for st in range(0, n_stage, 2):
-            ok, y = _rk4_body(y, sg[st], sg[st + 1], sg[st + 2], kp[st], kp[st + 1], kp[st + 2],
-                              h, coef[r], fx, fy, inm[r])
+            ok, y = _rk4_body(y, sg[st], sg[st + 1], sg[st + 2], coupling[st], coupling[st + 1],
+                              coupling[st + 2], h, coef[r], fx, fy, inm[r])
             if not ok:
                 return DOMAIN, out
         for i in range(7):
