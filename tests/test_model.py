@@ -435,8 +435,9 @@ def test_plant_divergence_is_reported_as_before(paper_formation):
 
 
 def test_plant_takes_command_subclasses_and_array_likes(paper_formation):
-    """A JointCommand subclass steps the plant: Euler evaluates its ``accel``, the RK4 closed
-    form its reference and gains (law (12) by construction); lists and broadcastable arrays
+    """A JointCommand subclass steps the plant with its own ``accel``: one Euler step, or
+    ``substeps`` RK4 steps of the model with ū = its accel at each stage (the closed form is
+    for a plain JointCommand only: tests/test_joint_law.py); lists and broadcastable arrays
     step it as the (R, N-1) float arrays they stand for."""
     from snake_mj.core.interface import JointCommand
 
@@ -461,7 +462,9 @@ def test_plant_takes_command_subclasses_and_array_likes(paper_formation):
             np.testing.assert_array_equal(step(doubled), x0 + 0.01 * plant.model.derivatives(x0, u))
             assert np.abs(step(doubled) - base).max() > 1e-4
         else:
-            np.testing.assert_array_equal(step(doubled), base)
+            np.testing.assert_allclose(step(doubled), _fine_rk4(plant.model, x0, doubled, 0.01, 1),
+                                       rtol=0, atol=1e-14)
+            assert np.abs(step(doubled) - base).max() > 1e-4
         as_lists = JointCommand(*(a.tolist() for a in (cmd.phi_ref, cmd.phi_dot_ref,
                                                        cmd.phi_ddot_ref, cmd.phi_dddot_ref)),
                                 cmd.k_p, cmd.k_d)

@@ -1,6 +1,14 @@
 """The controller-plant interface: the reduced state a controller sees, the joint command it
 returns, and the joint law (12) every plant evaluates on that command.
 
+The one definition of (12) is :func:`joint_control` (a command's :meth:`JointCommand.accel`
+calls it on the command's reference at τ). The plants run it in specialised forms that are
+equal to it for a plain :class:`JointCommand` (tests/test_joint_law.py checks each on the same
+inputs): the simplified plant's closed form of (13) (:func:`snake_mj.plants.simplified.advance`)
+and the MuJoCo plant's cubic in τ (:func:`snake_mj.plants.mujoco.actuation.law_coefficients`,
+``law_accel_at``). A command of any other type (:func:`evaluated_literally`) is evaluated
+literally on both plants: its own ``accel`` at their own rate.
+
 Both plants (the simplified model and MuJoCo, through its estimator) produce a
 :class:`ReducedState` every control step, and every controller consumes one; a plant's
 ``reset(initial)`` starts from an :class:`InitialState` (the same coordinates, p_t = 0). Arrays carry a
@@ -143,14 +151,26 @@ class JointCommand:
                 a + tau * j)
 
     def accel(self, tau: float, phi: np.ndarray, v_phi: np.ndarray) -> np.ndarray:
-        """ū of (12) at ``tau`` [s] into the period for joint state (phi, v_phi), (R, N-1) [m/s^2]."""
+        """ū of (12) (:func:`joint_control`) at ``tau`` [s] into the period for joint state
+        (phi, v_phi), (R, N-1) [m/s^2]. A subclass may override it (or :meth:`reference`):
+        the plants then evaluate the subclass's own law (:func:`evaluated_literally`)."""
         ref, ref_dot, ref_ddot = self.reference(tau)
         return joint_control(phi, v_phi, ref, ref_dot, ref_ddot, self.k_p, self.k_d)
+
+
+def evaluated_literally(command: JointCommand) -> bool:
+    """Whether the plants evaluate ``command``'s own :meth:`~JointCommand.accel` at their own
+    rate (every RK4 stage, every MuJoCo physics step) rather than their specialised forms of
+    (12): for every command whose type is not exactly :class:`JointCommand` (a subclass may
+    override any method or field)."""
+    return type(command) is not JointCommand
 
 
 def joint_control(phi, v_phi, phi_ref, phi_dot_ref, phi_ddot_ref, k_p: float, k_d: float):
     """ū of (12): φ̈_ref - K_d (v_φ - φ̇_ref) - K_p (φ - φ_ref), (R, N-1) [m/s^2].
 
-    Inserted into (6) it gives the joint error dynamics (13): φ̃̈ + K_d φ̃̇ + K_p φ̃ = 0.
+    The one definition of the joint law; the plants' specialised forms are tested against it
+    (tests/test_joint_law.py). Inserted into (6) it gives the joint error dynamics (13):
+    φ̃̈ + K_d φ̃̇ + K_p φ̃ = 0.
     """
     return phi_ddot_ref - k_d * (v_phi - phi_dot_ref) - k_p * (phi - phi_ref)

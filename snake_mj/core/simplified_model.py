@@ -223,7 +223,8 @@ def coupling_rows(phi, v_phi, a_dbar):
 @njit
 def derivatives(x, u_bar, coef, a_dbar):
     """Rate of the packed state x (R, 2(N-1) + 7) under ū (R, N-1): (1), (6) and
-    :func:`body_rates`."""
+    :func:`body_rates`. The simplified plant integrates it (Euler; RK4 for a command evaluated
+    literally) with ū from the command's joint law (12)."""
     r_, w = x.shape
     k = (w - 7) // 2
     out = np.empty((r_, w))

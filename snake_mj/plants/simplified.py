@@ -1,12 +1,21 @@
 """The simplified plant: the paper's model (1)-(9) advanced over each control period.
 
 Within a period the joints obey (6) under the joint law (12), evaluated on the command's
-reference φ_ref(τ) (see :class:`~snake_mj.core.interface.JointCommand`). The joint error
-φ̃ = φ - φ_ref(τ) then satisfies the linear equation (13) exactly, so the joint states are
-advanced in closed form (the 2x2 matrix exponential of (13)). The remaining states
+reference φ_ref(τ) (see :class:`~snake_mj.core.interface.JointCommand`; the one definition of
+(12) is :func:`snake_mj.core.interface.joint_control`). For a plain JointCommand the joint
+error φ̃ = φ - φ_ref(τ) then satisfies the linear equation (13) exactly, so the joint states
+are advanced in closed form (the 2x2 matrix exponential of (13): a specialised form of (12),
+tested against ``joint_control`` in tests/test_joint_law.py). The remaining states
 (θ, v_θ, p_x, p_y, v_t, v_n, p_t), which see the joints only through ēᵀφ and φᵀA D̄ v_φ, are
 integrated with RK4 (or Euler) using the joint states at the stage times, in
 ``simulation.substeps`` RK4 steps per control period (1 by default).
+
+A command of any other type (a JointCommand subclass with its own law:
+:func:`snake_mj.core.interface.evaluated_literally`) is evaluated literally, as on the MuJoCo
+plant: under rk4 the whole packed state takes ``simulation.substeps`` classical RK4 steps of
+:func:`snake_mj.core.simplified_model.derivatives` with ū = ``command.accel(τ, φ, v_φ)`` at
+each stage time τ (:meth:`SimplifiedPlant._literal_rk4`), so the plant runs the law the
+runner records.
 
 One control period is one call of the compiled kernel :func:`advance`
 (:mod:`snake_mj.core.compiled`); the body rates in it are the model's own kernels
@@ -32,7 +41,7 @@ from snake_mj.core.config import ConfigError, Scenario
 from snake_mj.core.ground import patch_index
 from snake_mj.core.simplified_model import (SimplifiedModel, body_rates, coupling_row,
                                              derivatives, pack)
-from snake_mj.core.interface import InitialState, JointCommand, ReducedState
+from snake_mj.core.interface import InitialState, JointCommand, ReducedState, evaluated_literally
 from snake_mj.plants import faults as checks
 from snake_mj.plants.base import PlantDiverged, merged_friction, per_robot
 from snake_mj.plants.simplified_faults import COAST, GAIN, NOMINAL, SimplifiedFaults
@@ -108,8 +117,10 @@ def advance(x, phi_ref, phi_dot_ref, phi_ddot_ref, phi_dddot_ref, table, k_p, k_
     """One control period of the packed state x (R, 2(N-1) + 7): (status, new x).
 
     Per robot: the joint states at the stage times of ``table`` (:func:`_period_table`, 2
-    substeps rows) from the command's reference φ_ref(τ) plus the error of (13) from x; ēᵀφ
-    and φᵀ A D̄ v_φ there; then ``substeps`` RK4 steps of the body states (:func:`_rk4_body`).
+    substeps rows) from the command's reference φ_ref(τ) plus the error of (13) from x (the
+    closed form of (6) under the joint law (12) of a plain JointCommand,
+    :func:`snake_mj.core.interface.joint_control`); ēᵀφ and φᵀ A D̄ v_φ there; then
+    ``substeps`` RK4 steps of the body states (:func:`_rk4_body`).
     ``status`` is one of :data:`OK`, :data:`DOMAIN`, :data:`NON_FINITE`, :data:`SHAPE`.
 
     Per joint, ``mode`` (R, N-1) (:mod:`snake_mj.plants.simplified_faults`): NOMINAL, the
@@ -342,7 +353,9 @@ class SimplifiedPlant:
         return status, out
 
     def step(self, command: JointCommand, dt: float) -> None:
-        if self._rk4:
+        if self._rk4 and evaluated_literally(command):
+            status, x = self._literal_rk4(command, dt)
+        elif self._rk4:
             status, x = self._advance(command, dt)
         elif self._faults.active:
             status, x = self._euler_faults(command, dt)
@@ -436,20 +449,60 @@ class SimplifiedPlant:
             coef[on] = self._patch_coefficients()[f.patch_of[on, 0], on]
         return coef
 
+    def _faulted_rate(self, x: np.ndarray, u: np.ndarray, coef: np.ndarray) -> np.ndarray:
+        """Rate of the packed state x under ū = ``u`` (R, N-1) with the faults set (numpy):
+        :func:`derivatives` per robot on its coefficients ``coef`` (R, 6), φ̈ = g ū on the
+        joints (0 where locked), the pushes added to v̇_t, v̇_n."""
+        f, k, inm = self._faults, self._k, self._inm
+        u = np.broadcast_to(u, f.shape) * f.gain
+        u = np.where(f.locked, 0.0, u)
+        rate = np.concatenate([derivatives(x[r:r + 1], np.ascontiguousarray(u[r:r + 1]),
+                                           coef[r], self._a_dbar) for r in range(f.shape[0])])
+        th = x[:, 2 * k]
+        rate[:, 2 * k + 4] += inm * (f.push[:, 0] * np.cos(th) + f.push[:, 1] * np.sin(th))
+        rate[:, 2 * k + 5] += inm * (f.push[:, 1] * np.cos(th) - f.push[:, 0] * np.sin(th))
+        return rate
+
     def _euler_faults(self, command: JointCommand, dt: float):
         """(status, new x) of one Euler period with the faults set (numpy)."""
         f, k = self._faults, self._k
-        coef, inm = self._faulted_coefficients(), self._inm
         u = np.asarray(command.accel(0.0, self.x[:, :k], self.x[:, k:2 * k]), dtype=float)
-        u = np.broadcast_to(u, f.shape) * f.gain
-        u = np.where(f.locked, 0.0, u)
-        rate = np.concatenate([derivatives(self.x[r:r + 1], np.ascontiguousarray(u[r:r + 1]),
-                                           coef[r], self._a_dbar) for r in range(f.shape[0])])
-        th = self.x[:, 2 * k]
-        rate[:, 2 * k + 4] += inm * (f.push[:, 0] * np.cos(th) + f.push[:, 1] * np.sin(th))
-        rate[:, 2 * k + 5] += inm * (f.push[:, 1] * np.cos(th) - f.push[:, 0] * np.sin(th))
-        x = self.x + dt * rate
+        x = self.x + dt * self._faulted_rate(self.x, u, self._faulted_coefficients())
         x[:, :k][f.locked], x[:, k:2 * k][f.locked] = f.lock_phi[f.locked], 0.0
+        return (OK if np.isfinite(x).all() else NON_FINITE), x
+
+    def _literal_rk4(self, command: JointCommand, dt: float):
+        """(status, new x) of one period for a command evaluated literally (not exactly a
+        JointCommand): ``simulation.substeps`` classical RK4 steps of the whole packed state
+        under the model's :func:`derivatives` (the faults' rate, :meth:`_faulted_rate`, while
+        any is set) with ū = ``command.accel(τ, φ, v_φ)`` at each stage time τ into the period
+        and the stage's joint state. The body states then see the joints through the same
+        stages as :func:`advance`; the joints follow the command's own law, whatever it is."""
+        k, shape, f = self._k, (self.x.shape[0], self._k), self._faults
+        if f.active:
+            coef = self._faulted_coefficients()    # the ground under each robot at the start
+            rate = lambda x, u: self._faulted_rate(x, u, coef)  # noqa: E731
+        elif self._coefs is None:
+            rate = lambda x, u: derivatives(x, u, self._coef, self._a_dbar)  # noqa: E731
+        else:
+            rate = lambda x, u: np.concatenate([derivatives(  # noqa: E731
+                x[r:r + 1], u[r:r + 1], c, self._a_dbar) for r, c in enumerate(self._coefs)])
+
+        def f_(tau: float, x: np.ndarray) -> np.ndarray:
+            u = np.asarray(command.accel(tau, x[:, :k], x[:, k:2 * k]), dtype=float)
+            return rate(x, np.ascontiguousarray(np.broadcast_to(u, shape)))
+
+        h = dt / self._substeps
+        x = self.x
+        for i in range(self._substeps):
+            t = i * h
+            a = f_(t, x)
+            b = f_(t + 0.5 * h, x + (0.5 * h) * a)
+            c = f_(t + 0.5 * h, x + (0.5 * h) * b)
+            d = f_(t + h, x + h * c)
+            x = x + (h / 6.0) * (a + 2.0 * (b + c) + d)
+        if f.active:
+            x[:, :k][f.locked], x[:, k:2 * k][f.locked] = f.lock_phi[f.locked], 0.0
         return (OK if np.isfinite(x).all() else NON_FINITE), x
 
     def close(self) -> None:

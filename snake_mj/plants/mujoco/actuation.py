@@ -6,6 +6,12 @@ q = JointMap(φ): the joint law (12) as a cubic in τ (:func:`law_coefficients`,
 :func:`law_accel_at`), the PFL (:func:`pfl_torque`, into ``qfrc_applied``), the servos'
 set point (:func:`servo_ctrl_at`, :func:`setpoint_step`). These kernels are what the compiled
 plant loop (kernel.py) runs; the classes hold their buffers. Equations: docs/mujoco_plant.md.
+
+The joint law here is a specialised form of the one definition of (12),
+:func:`snake_mj.core.interface.joint_control`: the same law of a plain JointCommand, its Taylor
+reference multiplied out into a cubic in τ and scaled to joint angles (tests/test_joint_law.py
+checks it against ``joint_control`` on the same inputs). A command of another type is
+evaluated literally (:func:`snake_mj.core.interface.evaluated_literally`, :class:`JointLaw`).
 """
 
 from __future__ import annotations
@@ -14,7 +20,7 @@ import mujoco
 import numpy as np
 
 from snake_mj.core.compiled import njit
-from snake_mj.core.interface import JointCommand
+from snake_mj.core.interface import JointCommand, evaluated_literally
 from snake_mj.core.joint_map import JointMap
 from snake_mj.plants.mujoco import capi
 from snake_mj.plants.mujoco.mjcf import Layout
@@ -27,7 +33,8 @@ _F64 = np.dtype(np.float64)
 
 @njit
 def law_coefficients(s, c0, c1, c2, c3, k_p, k_d, coef):
-    """The joint law (12) of a command as cubics in τ, in joint angles (q = s φ): with
+    """The joint law (12) (:func:`snake_mj.core.interface.joint_control` on the command's
+    reference at τ, multiplied out) of a command as cubics in τ, in joint angles (q = s φ): with
     q_ref(τ) = a0 + a1 τ + a2 τ²/2 + a3 τ³/6 (a = s × the command's φ_ref and derivatives
     ``c0 .. c3``, (R, N-1)), law(τ, q, q̇) = P(τ) - k_d q̇ - k_p q and q̇_ref(τ) = D(τ); into
     ``coef`` (rows P0.., Q0.., D0..; one column per joint, robot-major)."""
@@ -44,7 +51,8 @@ def law_coefficients(s, c0, c1, c2, c3, k_p, k_d, coef):
 
 @njit
 def law_accel_at(coef, i, tau, tau2, tau3, k_p, k_d, q, qd):
-    """q̈_des of joint ``i`` (flat index) at τ (τ2 = τ², τ3 = τ³) for its angle q and rate q̇."""
+    """q̈_des of joint ``i`` (flat index) at τ (τ2 = τ², τ3 = τ³) for its angle q and rate q̇:
+    s ū of (12) at (q / s, q̇ / s), from the cubics of :func:`law_coefficients`."""
     p = coef[P0, i] + coef[P0 + 1, i] * tau + coef[P0 + 2, i] * tau2 + coef[P0 + 3, i] * tau3
     return p - qd * k_d - q * k_p
 
@@ -81,7 +89,8 @@ class JointLaw:
     q̈_des = JointMap.to_q(command.accel(τ, JointMap.to_phi(q), JointMap.to_phi(q̇))),
     :meth:`reference` gives (q_ref, q̇_ref) = JointMap.to_q(command.reference(τ)[:2]). A
     command of another type than JointCommand (which may override those methods) is
-    evaluated literally; ``literal`` says which.
+    evaluated literally (:func:`~snake_mj.core.interface.evaluated_literally`), a plain one
+    through the cubics of :func:`law_coefficients`; ``literal`` says which.
     """
 
     def __init__(self, joint_map: JointMap, n_robots: int, n_joints: int):
@@ -106,7 +115,7 @@ class JointLaw:
     def set(self, command: JointCommand, *, coefficients: bool = True) -> None:
         """Take the period's command (``coefficients=False``: the caller computes them)."""
         self.command = command
-        self.literal = type(command) is not JointCommand
+        self.literal = evaluated_literally(command)
         self.k_p, self.k_d = float(command.k_p), float(command.k_d)
         if coefficients and not self.literal:
             law_coefficients(self.s, *self.inputs(command), self.k_p, self.k_d, self.coef)
