@@ -5,16 +5,23 @@ metrics, the configuration wiring or the committed baseline. For each, the audit
 tracked tree to a temporary directory, applies the mutation there (the working tree is never
 touched), and runs, with that copy first on ``sys.path``:
 
-1. the fast suite (``pytest -m "not slow" -x``),
+1. the fast suite (``pytest -m "not slow" -x``) of the mutation's ``tests`` (the test files
+   of its area; the whole of ``tests`` unless the mutation names files),
 2. ``snake-mj regress`` (every case against the copy's baseline),
 3. the slow suite (``pytest -m slow -x``), only when neither of the above caught it
    (``--full`` runs it always).
+
+``--fast-only`` runs step 1 alone (regress and the slow suite: "(not run)"); the verdict is
+then whether the fast tests of the mutation's area caught it. The analysis-layer mutations
+(calibration, envelope, sweep keys, env rewards) are to be caught that way: ``snake-mj
+regress`` compares simulation metrics only and never reads that code.
 
 It prints one row per mutation: what caught it (the first failing test, the first regressed
 metric) and a verdict; a mutation that nothing catches is MISSED and the exit code is 1.
 Not part of CI (it runs the suite once per mutation; README Development says how long).
 
-    python experiments/mutation_audit.py [--only NAME,...] [--full] [--markdown FILE]
+    python experiments/mutation_audit.py [--only NAME,...] [--area AREA,...] [--full | --fast-only]
+                                         [--markdown FILE]
 
 The latest table is in docs/mutation_audit.md.
 """
@@ -46,6 +53,8 @@ class Mutation:
     old: str = ""
     new: str = ""
     transform: Callable[[str], str] | None = None
+    tests: tuple[str, ...] = ("tests",)
+    """The test files (or folders) of the mutation's area that the fast run uses."""
 
     def apply(self, text: str) -> str:
         if self.transform is not None:
@@ -171,11 +180,12 @@ def _env(tree: Path) -> dict:
     return env
 
 
-def run_pytest(tree: Path, marker: str) -> tuple[bool, str, float]:
-    """(caught, first failing test, seconds)."""
+def run_pytest(tree: Path, marker: str, tests: tuple[str, ...] = ("tests",)
+               ) -> tuple[bool, str, float]:
+    """(caught, first failing test, seconds) of ``pytest -m marker`` on ``tests``."""
     t0 = time.perf_counter()
     p = subprocess.run([sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider",
-                        "-m", marker, "tests"], cwd=tree, env=_env(tree), capture_output=True, text=True)
+                        "-m", marker, *tests], cwd=tree, env=_env(tree), capture_output=True, text=True)
     m = re.search(r"^(?:FAILED|ERROR) (\S+)", p.stdout, re.M)
     first = m.group(1) if m else ("(exit %d)" % p.returncode if p.returncode not in (0, 5) else "")
     return p.returncode not in (0, 5), first, time.perf_counter() - t0
@@ -192,16 +202,18 @@ def run_regress(tree: Path) -> tuple[bool, str, float]:
     return p.returncode != 0, first, time.perf_counter() - t0
 
 
-def audit(mutation: Mutation, full: bool) -> dict:
+def audit(mutation: Mutation, full: bool, fast_only: bool = False) -> dict:
     with tempfile.TemporaryDirectory(prefix="snake_mj_mutant_") as tmp:
         tree = Path(tmp)
         tracked_copy(tree)
         target = tree / mutation.path
         target.write_text(mutation.apply(target.read_text(encoding="utf-8")), encoding="utf-8")
         row = {"name": mutation.name, "area": mutation.area, "what": mutation.what}
-        row["fast"] = run_pytest(tree, "not slow")
-        row["regress"] = run_regress(tree)
-        if full or not (row["fast"][0] or row["regress"][0]):
+        row["fast"] = run_pytest(tree, "not slow", mutation.tests)
+        row["regress"] = None if fast_only else run_regress(tree)
+        if fast_only:
+            row["slow"] = None
+        elif full or not (row["fast"][0] or row["regress"][0]):
             row["slow"] = run_pytest(tree, "slow")
         else:
             row["slow"] = None
@@ -231,7 +243,11 @@ def markdown(rows: list[dict]) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--only", help="comma-separated mutation names")
-    ap.add_argument("--full", action="store_true", help="run the slow suite on every mutation")
+    ap.add_argument("--area", help="comma-separated areas (the mutations of these areas only)")
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--full", action="store_true", help="run the slow suite on every mutation")
+    mode.add_argument("--fast-only", action="store_true",
+                      help="run only the fast tests of each mutation's area")
     ap.add_argument("--markdown", type=Path, help="also write the table to this file")
     args = ap.parse_args(argv)
     chosen = MUTATIONS
@@ -242,10 +258,17 @@ def main(argv=None) -> int:
             print(f"--only: unknown mutation(s) {', '.join(sorted(unknown))}", file=sys.stderr)
             return 2
         chosen = [m for m in MUTATIONS if m.name in names]
+    if args.area:
+        areas = set(args.area.split(","))
+        unknown = areas - {m.area for m in MUTATIONS}
+        if unknown:
+            print(f"--area: unknown area(s) {', '.join(sorted(unknown))}", file=sys.stderr)
+            return 2
+        chosen = [m for m in chosen if m.area in areas]
     rows = []
     for m in chosen:
         t0 = time.perf_counter()
-        row = audit(m, args.full)
+        row = audit(m, args.full, args.fast_only)
         rows.append(row)
         print(f"{m.name:28s} {'caught' if row['caught'] else 'MISSED':7s} fast: {_cell(row['fast'])}; "
               f"regress: {_cell(row['regress'])}; slow: {_cell(row['slow'])} "
@@ -255,7 +278,8 @@ def main(argv=None) -> int:
     if args.markdown:
         tmp = args.markdown.with_name(args.markdown.name + ".part")
         tmp.write_text("# Mutation audit\n\nLatest table of `python experiments/mutation_audit.py"
-                       f"{' --full' if args.full else ''}` (see its docstring).\n\n" + table,
+                       f"{' --full' if args.full else ''}{' --fast-only' if args.fast_only else ''}"
+                       "` (see its docstring).\n\n" + table,
                        encoding="utf-8")
         tmp.replace(args.markdown)
     return 0 if all(r["caught"] for r in rows) else 1
