@@ -1,7 +1,9 @@
 """Mutation audit: does the test suite and the regression gate catch realistic one-line bugs?
 
 Each mutation below is a small, plausible mistake in the control laws, the plants, the
-metrics, the configuration wiring or the committed baseline. For each, the audit copies the
+metrics, the configuration wiring, the committed baseline or the analysis layer (the
+calibration statistics and study, the envelope's judgement and majority rules, the sweep's
+task keys, the environments' rewards and errors). For each, the audit copies the
 tracked tree to a temporary directory, applies the mutation there (the working tree is never
 touched), and runs, with that copy first on ``sys.path``:
 
@@ -100,6 +102,14 @@ PAPER, GUID, SPEED = \
     "snake_mj/control/paper.py", "snake_mj/control/guidance.py", "snake_mj/control/speed.py"
 IFACE, DERIVED = "snake_mj/core/interface.py", "snake_mj/simulation/derived.py"
 METRICS = "snake_mj/analysis/metrics.py"
+CAL, STUDY = "snake_mj/analysis/calibration.py", "snake_mj/studies/calibrate.py"
+ENV, TASK = "snake_mj/analysis/envelope.py", "snake_mj/studies/sweep/task.py"
+TASKS = "snake_mj/envs/tasks.py"
+# the fast tests of each analysis area (the audit's fast run of its mutations uses these only)
+CAL_TESTS = ("tests/test_calibration_stats.py", "tests/test_calibration.py", "tests/test_calibrate.py")
+ENV_TESTS = ("tests/test_envelope_rules.py", "tests/test_sweep_report.py")
+SWEEP_TESTS = ("tests/test_sweep_task.py", "tests/test_sweep_spec.py")
+ENVS_TESTS = ("tests/test_envs_reward.py",)
 MUTATIONS = [
     # -- control laws ---------------------------------------------------------------------------
     Mutation("k_theta_sign", "control", "heading feedback of (17) with the wrong sign", GUID,
@@ -152,6 +162,85 @@ MUTATIONS = [
     Mutation("sync_offsets_sign", "metrics", "recorded sync_err with the offsets' sign flipped",
              DERIVED, '"sync_err": signals["px"] @ law.laplacian.T - law.laplacian @ law.offsets',
              '"sync_err": signals["px"] @ law.laplacian.T + law.laplacian @ law.offsets'),
+    # -- calibration: the fitter's statistics and the study's design ------------------------------
+    Mutation("se_in_log_units", "calibration", "standard error reported in log θ, not θ's unit", CAL,
+             "std[n] = theta * float(se_log[j])", "std[n] = float(se_log[j])", tests=CAL_TESTS),
+    Mutation("jacobian_one_sided_step", "calibration", "central difference divided by h, not 2h",
+             CAL, "cols.append((fun(x + d) - fun(x - d)) / (2 * h))",
+             "cols.append((fun(x + d) - fun(x - d)) / h)", tests=CAL_TESTS),
+    Mutation("residual_variance_no_dof", "calibration", "s² = Σr²/m without the F fitted parameters",
+             CAL, "s2 = float(r @ r) / max(m - f, 1)", "s2 = float(r @ r) / max(m, 1)", tests=CAL_TESTS),
+    Mutation("z_one_sided", "calibration", "the 95 % interval with the one-sided z = 1.645", CAL,
+             "Z95 = 1.959963984540054", "Z95 = 1.6448536269514722", tests=CAL_TESTS),
+    Mutation("threshold_absolute", "calibration", "identifiability threshold on σ, not σ/σ_max", CAL,
+             "ident = sv >= threshold * smax if smax > 0", "ident = sv >= threshold if smax > 0",
+             tests=CAL_TESTS),
+    Mutation("scale_floor_min", "calibration", "residual scale floored with min instead of max", CAL,
+             "self.scales[name] = max(rms, SCALE_FLOOR[name])",
+             "self.scales[name] = min(rms, SCALE_FLOOR[name])", tests=CAL_TESTS),
+    Mutation("blocks_weight_n", "calibration", "residuals divided by B blocks, not √B", CAL,
+             "/ math.sqrt(n_b))", "/ n_b)", tests=CAL_TESTS),
+    Mutation("window_half_period", "calibration", "block length half a gait period (π/ω)", CAL,
+             "return max(1, int(round(2 * math.pi / experiment.omega",
+             "return max(1, int(round(math.pi / experiment.omega", tests=CAL_TESTS),
+    Mutation("held_out_is_fit", "calibration", "the held-out experiments are the fit's", STUDY,
+             "make(FIT_POINTS), make(HELD_OUT_POINTS))", "make(FIT_POINTS), make(FIT_POINTS))",
+             tests=CAL_TESTS),
+    Mutation("omega0_inverted", "calibration", "operating frequency ω_probe v_t / v_d (inverted)",
+             STUDY, "omega0 = snap(probe.omega * scenario.formation.v_d / vt, dt)",
+             "omega0 = snap(probe.omega * vt / scenario.formation.v_d, dt)", tests=CAL_TESTS),
+    Mutation("steady_whole_run", "calibration", "steady mean over the whole run, not its last half",
+             STUDY, "k = max(1, (len(x) // 2) // n_w)", "k = max(1, len(x) // n_w)", tests=CAL_TESTS),
+    Mutation("error_relative_to_prediction", "calibration", "held-out error relative to the model",
+             STUDY, "100.0 * (pred - meas) / meas", "100.0 * (pred - meas) / pred", tests=CAL_TESTS),
+    # -- the envelope: judgement and majority rules ---------------------------------------------
+    Mutation("majority_tie_fails", "envelope", "a cell split evenly counts as not transferring", ENV,
+             "return None if n == 0 else 2 * n_transfer >= n",
+             "return None if n == 0 else 2 * n_transfer > n", tests=ENV_TESTS),
+    Mutation("limit_inclusive", "envelope", "a value at its criterion's limit meets it (<=)", ENV,
+             "return value < limit", "return value <= limit", tests=ENV_TESTS),
+    Mutation("vt_rel_over_vt", "envelope", "speed error relative to v_t, not v_d", ENV,
+             "None if v is None else (v - v_d) / v_d", "None if v is None else (v - v_d) / v",
+             tests=ENV_TESTS),
+    Mutation("failed_run_unjudged", "envelope", "a failed run's missing statistics not judged", ENV,
+             "return False if not done else None", "return None", tests=ENV_TESTS),
+    Mutation("step_error_sign", "envelope", "Richardson m* = m + step_error", ENV,
+             "star[k] = m - e if m is not None", "star[k] = m + e if m is not None", tests=ENV_TESTS),
+    # -- sweep keys -----------------------------------------------------------------------------
+    Mutation("key_without_convergence", "sweep", "the convergence setting left out of the task key",
+             TASK, "(code_version(), plant, scenario_toml, str(convergence))",
+             "(code_version(), plant, scenario_toml)", tests=SWEEP_TESTS),
+    Mutation("key_without_plant", "sweep", "the plant left out of the task key", TASK,
+             "(code_version(), plant, scenario_toml, str(convergence))",
+             "(code_version(), scenario_toml, str(convergence))", tests=SWEEP_TESTS),
+    Mutation("mujoco_table_dropped_for_mujoco", "sweep", "[mujoco] left out of MuJoCo runs' keys",
+             TASK, 'if plant == "simplified" and scenario.controller.startswith("snake_mj."):',
+             'if scenario.controller.startswith("snake_mj."):', tests=SWEEP_TESTS),
+    Mutation("convergence_on_simplified", "sweep", "a simplified task keeps --convergence", TASK,
+             'conv = convergence and plant == "mujoco"', "conv = convergence", tests=SWEEP_TESTS),
+    Mutation("step_error_first_difference", "sweep", "step error m(h) - m(h/2), without the 2",
+             TASK, "2.0 * (v - w) if ok else None", "(v - w) if ok else None", tests=SWEEP_TESTS),
+    # -- env rewards ----------------------------------------------------------------------------
+    Mutation("reward_cross_track_margin", "envs", "cross-track reward margin 0.1 m, not 1 m", TASKS,
+             'tolerance(e["cross_track"], bounds=(-0.05, 0.05), margin=1.0)',
+             'tolerance(e["cross_track"], bounds=(-0.05, 0.05), margin=0.1)', tests=ENVS_TESTS),
+    Mutation("reward_speed_bounds_x10", "envs", "speed reward bounds ±0.2 m/s, not ±0.02", TASKS,
+             'tolerance(e["speed_error"], bounds=(-0.02, 0.02), margin=0.2)',
+             'tolerance(e["speed_error"], bounds=(-0.2, 0.2), margin=0.2)', tests=ENVS_TESTS),
+    Mutation("reward_sync_margin", "envs", "sync reward margin 0.1 m, not 1 m", TASKS,
+             'tolerance(e["sync_error"], bounds=(-0.05, 0.05), margin=1.0)',
+             'tolerance(e["sync_error"], bounds=(-0.05, 0.05), margin=0.1)', tests=ENVS_TESTS),
+    Mutation("reward_min_over_robots", "envs", "reward the worst robot's, not the mean", TASKS,
+             "return float(np.mean(r))", "return float(np.min(r))", tests=ENVS_TESTS),
+    Mutation("env_cross_track_from_py", "envs", "observed cross-track from p_y, not p̄_y", TASKS,
+             "ct = s.py + self._eps * np.sin(s.theta) - self._y_path", "ct = s.py - self._y_path",
+             tests=ENVS_TESTS),
+    Mutation("env_heading_error_sign", "envs", "heading error θ + θ_los (LOS sign flipped)", TASKS,
+             '"heading_error": s.theta + np.arctan(ct / self._look_ahead)',
+             '"heading_error": s.theta - np.arctan(ct / self._look_ahead)', tests=ENVS_TESTS),
+    Mutation("joint_action_bound_without_amplitude", "envs", "joint-level bound ±margin, not ±(α + margin)",
+             TASKS, "np.full((n, k), physics.scenario.gait.amplitude + PHI_REF_MARGIN)",
+             "np.full((n, k), PHI_REF_MARGIN)", tests=ENVS_TESTS),
     # -- the baseline ---------------------------------------------------------------------------
     Mutation("tolerances_x2", "baseline", "every tolerance in baseline.json doubled",
              "experiments/regression/baseline.json", transform=_scale_tolerances(2.0)),
