@@ -8,7 +8,7 @@ absolute one of values below that. The tests' cross-machine tolerances
 (``tests/helpers.py``: CROSS_MACHINE_RTOL, CROSS_MACHINE_ATOL) are set from these figures;
 docs/cross_machine.md holds the measured ones.
 
-    python experiments/platform_spread.py [--out DIR] [--only envelope|faults]
+    python experiments/platform_spread.py [--out DIR] [--only envelope|faults] [--families a,b]
 
 About 15 minutes on 2 cores (the faults part is most of it).
 """
@@ -64,6 +64,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=None, help="where the sweeps write (default: a temporary folder)")
     ap.add_argument("--only", choices=("envelope", "faults"), default=None)
+    ap.add_argument("--families", default=None, help="fault families to run (default: all), e.g. lock,push")
     args = ap.parse_args()
     out = args.out or Path(tempfile.mkdtemp(prefix="platform_spread-"))
     summary: dict = {}
@@ -76,6 +77,8 @@ def main() -> None:
         folder = ROOT / "experiments" / "faults"
         for path in sorted(folder.glob("sweep_*.toml")):
             family = path.stem.removeprefix("sweep_")
+            if args.families and family not in args.families.split(","):
+                continue
             text = re.sub(r'^scenario = "(.*)"$', lambda m: f'scenario = "{(folder / m.group(1)).as_posix()}"',
                           path.read_text(encoding="utf-8"), flags=re.M)
             (out / "faults").mkdir(parents=True, exist_ok=True)
