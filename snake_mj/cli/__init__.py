@@ -394,8 +394,9 @@ def main(argv: list[str] | None = None, *, restore_signals: bool = True) -> int:
               file=sys.stderr)
         return EXIT_FAILED
     except OSError as exc:  # the disk filled, a file vanished: the output directory is as it was
-        print(f"snake-mj: error: {exc.filename or ''}: {exc.strerror or exc}; the output "
-              "directory was left as it was", file=sys.stderr)
+        from snake_mj.core.output_dir import file_of
+        print(f"snake-mj: error: {file_of(exc) or '(no file named)'}: {exc.strerror or exc}; the "
+              "output directory was left as it was", file=sys.stderr)
         return EXIT_FAILED
     finally:
         library_log.removeHandler(log_handler)

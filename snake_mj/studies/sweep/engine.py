@@ -82,7 +82,7 @@ def run_sweep(spec: sweep_spec.SweepSpec, *, out: str | Path, workers: int | Non
     files = [*TABLES, *planned_report_files({**sweep_spec.to_dict(spec), "convergence": convergence},
                                             figure_format)]
     out_dir = OutputDir(out, planned=files, force=force)   # refuses a user's files now
-    store = RowStore(out / ROWS, create=False)
+    store = RowStore(out_dir.subdir(ROWS), create=False)   # a link there: refused (output_dir)
     wanted = {t.key for t in tasks}
     on_disk = store.keys() & wanted
     if on_disk and not resume:
@@ -96,7 +96,7 @@ def run_sweep(spec: sweep_spec.SweepSpec, *, out: str | Path, workers: int | Non
         if t.key not in done and t.key not in queued:
             queued.add(t.key)
             todo.append(t)
-    store = RowStore(out / ROWS, name=spec.name)
+    store = RowStore(out_dir.subdir(ROWS), name=spec.name)
     log.info("sweep %s: %d tasks (%d runs), %d runs done, %d to run on %s", spec.name,
              len(tasks), len(wanted), len(done), len(todo), executor.description)
     finished = False
