@@ -295,10 +295,17 @@ def _sheet(args, out: Path, code: int = EXIT_OK) -> int:
 
 
 def cmd_models(args) -> int:
-    from snake_mj.plants.mujoco.mjcf import write_models
+    from snake_mj.plants.mujoco.mjcf import generated_files, write_models
 
-    if args.write:
-        for rel in write_models(args.write):
+    if args.write:   # the output policy of every command (core.output_dir): --force, manifest
+        from snake_mj.core.output_dir import OutputDir
+        files = sorted(generated_files())
+        out = OutputDir(args.write, planned=files, force=args.force, flag="--write")
+        changed = write_models(args.write, check=True)
+        with out as stage:
+            write_models(stage)
+            out.commit(files, completed=True)
+        for rel in changed:
             print(f"wrote {args.write / rel}")
         return EXIT_OK
     changed = write_models(args.check, check=True)

@@ -160,6 +160,7 @@ def build_parser() -> argparse.ArgumentParser:
     mg.add_argument("--write", metavar="DIR", type=Path, help="write the models under DIR")
     mg.add_argument("--check", metavar="DIR", type=Path,
                     help="exit 1 if regenerating DIR would change it")
+    _add_force(md)
 
     fg = sub.add_parser("figures", help="the paper's Figs 3-11 (simplified plant)")
     fg.add_argument("--out", type=Path, default=Path("out") / "figures",
