@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -29,6 +30,25 @@ def test_check_entry_point_reports_changes(tmp_path):
     assert main(["models", "--check", str(tmp_path)]) == 0
     (tmp_path / "snake" / "snake.xml").write_text("<mujoco/>", encoding="utf-8")
     assert main(["models", "--check", str(tmp_path)]) == 1
+
+
+def test_the_committed_manifest_names_the_models():
+    """models/manifest.json is what lets `snake-mj models --write models` replace them."""
+    manifest = json.loads((MODELS / "manifest.json").read_text(encoding="utf-8"))
+    assert manifest["snake_mj_manifest"] == 1
+    assert manifest["files"] == sorted(mjcf.generated_files())
+
+
+def test_write_keeps_a_users_file_unless_forced(tmp_path, capsys):
+    mine = tmp_path / "snake" / "snake.xml"
+    mine.parent.mkdir()
+    mine.write_text("mine", encoding="utf-8")
+    assert main(["models", "--write", str(tmp_path)]) == 2
+    assert "--write " in capsys.readouterr().err and mine.read_text() == "mine"
+    assert not (tmp_path / "manifest.json").exists()
+    assert main(["models", "--write", str(tmp_path), "--force"]) == 0
+    assert main(["models", "--check", str(tmp_path)]) == 0
+    assert main(["models", "--write", str(tmp_path)]) == 0   # its own files: no --force
 
 
 @pytest.mark.parametrize("rel", sorted(mjcf.generated_files()))
