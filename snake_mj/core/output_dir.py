@@ -20,9 +20,10 @@ it wrote. So:
   staging directory (the sweep's ``rows/``), goes through the same check
   (:meth:`OutputDir.subdir`);
 - one command at a time per directory: a lock (an ``flock`` on ``.snake_mj-lock-<name>``
-  beside ``--out``, removed when the command ends; the kernel releases it if the process is
-  killed) is taken when :class:`OutputDir` is made, and a second command exits 2 at once
-  ("DIR is in use by snake-mj (pid N)");
+  beside ``--out``, or inside it where the folder beside is not writable; removed when the
+  command ends, released by the kernel if the process is killed) is taken when
+  :class:`OutputDir` is made, and a second command exits 2 at once ("DIR is in use by
+  snake-mj (pid N)"); OutputDirs of one process for one directory share it;
 - until the new run's files are moved into place (with termination signals held off for
   those few renames), the earlier run is intact: a run that dies before that, or fails before
   it has recorded anything, leaves it as it was. A staging directory holds a marker with its
