@@ -415,11 +415,11 @@ def test_a_signal_during_the_final_renames_is_absorbed(earlier, monkeypatch, sig
     out, before = earlier
     real, real_commit, sent, committing = os.replace, outputs.OutputDir.commit, [], []
 
-    def replace(src, dst):
+    def replace(src, dst, **kw):   # kw: commit moves files in by directory descriptor
         if committing and not sent:
             sent.append(True)
             os.kill(os.getpid(), getattr(signal, sig))
-        return real(src, dst)
+        return real(src, dst, **kw)
 
     def commit(self, *a, **kw):
         committing.append(True)
