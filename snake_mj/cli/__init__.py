@@ -310,10 +310,17 @@ def _sheet(args, out: Path, code: int = EXIT_OK) -> int:
 
 
 def cmd_models(args) -> int:
-    from snake_mj.plants.mujoco.mjcf import write_models
+    from snake_mj.plants.mujoco.mjcf import generated_files, write_models
 
-    if args.write:
-        for rel in write_models(args.write):
+    if args.write:   # the output policy of every command (core.output_dir): --force, manifest
+        from snake_mj.core.output_dir import OutputDir
+        files = sorted(generated_files())
+        out = OutputDir(args.write, planned=files, force=args.force, flag="--write")
+        changed = write_models(args.write, check=True)
+        with out as stage:
+            write_models(stage)
+            out.commit(files, completed=True)
+        for rel in changed:
             print(f"wrote {args.write / rel}")
         return EXIT_OK
     changed = write_models(args.check, check=True)
@@ -409,8 +416,9 @@ def main(argv: list[str] | None = None, *, restore_signals: bool = True) -> int:
               file=sys.stderr)
         return EXIT_FAILED
     except OSError as exc:  # the disk filled, a file vanished: the output directory is as it was
-        print(f"snake-mj: error: {exc.filename or ''}: {exc.strerror or exc}; the output "
-              "directory was left as it was", file=sys.stderr)
+        from snake_mj.core.output_dir import file_of
+        print(f"snake-mj: error: {file_of(exc) or '(no file named)'}: {exc.strerror or exc}; the "
+              "output directory was left as it was", file=sys.stderr)
         return EXIT_FAILED
     finally:
         library_log.removeHandler(log_handler)

@@ -99,7 +99,7 @@ def _run(spec, tasks: list[Task], executor, out: Path, resume: bool, convergence
     files = [*TABLES, *planned_report_files({**sweep_spec.to_dict(spec), "convergence": convergence},
                                             figure_format)]
     out_dir = OutputDir(out, planned=files, force=force)   # refuses a user's files now
-    store = RowStore(out / ROWS, create=False)
+    store = RowStore(out_dir.subdir(ROWS), create=False)   # a link there: refused (output_dir)
     wanted = {t.key for t in tasks}
     on_disk = store.keys() & wanted
     if on_disk and not resume:
@@ -113,7 +113,7 @@ def _run(spec, tasks: list[Task], executor, out: Path, resume: bool, convergence
         if t.key not in done and t.key not in queued:
             queued.add(t.key)
             todo.append(t)
-    store = RowStore(out / ROWS, name=spec.name)
+    store = RowStore(out_dir.subdir(ROWS), name=spec.name)
     log.info("sweep %s: %d tasks (%d runs), %d runs done, %d to run on %s", spec.name,
              len(tasks), len(wanted), len(done), len(todo), executor.description)
     finished = False
