@@ -91,13 +91,25 @@ class Experiment:
         return dataclasses.replace(self.scenario, robot=robot, simulation=sim)
 
 
+class CalibrationFailed(RuntimeError):
+    """An experiment's run failed (the plant or the model diverged): the calibration cannot
+    go on. An interruption is not this: it propagates as the KeyboardInterrupt it is."""
+
+
 def run_experiment(experiment: Experiment, *, plant="simplified",
                    robot: RobotConfig | None = None) -> RunRecord:
     """The record of ``experiment`` on ``plant`` (a name or a Plant), the plant built with
-    ``robot`` (default: the scenario's)."""
+    ``robot`` (default: the scenario's). Raises :class:`CalibrationFailed` when the run
+    fails, and the interrupt again when it was interrupted (Ctrl-C, a termination signal)."""
     sc = experiment.with_robot(robot or experiment.scenario.robot)
-    return simulate(sc, plant=plant, link_poses=False,
-                    controller=OpenLoopGait(sc, omega=experiment.omega, phi_o=experiment.phi_o))
+    try:
+        return simulate(sc, plant=plant, link_poses=False,
+                        controller=OpenLoopGait(sc, omega=experiment.omega, phi_o=experiment.phi_o))
+    except RunFailed as exc:
+        if exc.interrupt is not None:
+            raise exc.interrupt from None
+        name = plant if isinstance(plant, str) else getattr(plant, "name", "the plant")
+        raise CalibrationFailed(f"the {name} run {experiment.label} failed: {exc}") from None
 
 
 def default_design(scenario: Scenario, *, omega: float = 10.0, phi_o: float | None = None,
@@ -272,9 +284,10 @@ class _Problem:
         for e in self.experiments:
             try:
                 rec = run_experiment(e, plant="simplified", robot=robot)
-            except RunFailed as exc:
-                raise RuntimeError(f"calibration: the model diverged on {e.label} at "
-                                   f"θ = {robot}: {exc}") from exc
+            except CalibrationFailed as exc:
+                raise CalibrationFailed(f"the model failed at c_t = {robot.c_t:.6g}, c_n = "
+                                        f"{robot.c_n:.6g}, λ1 = {robot.lambda1:.6g}, λ2 = "
+                                        f"{robot.lambda2:.6g}: {exc}") from None
             out.append(block_means(rec, e, self.burn_in)[1])
         self.nfev += 1
         return out
@@ -315,6 +328,9 @@ def fit(experiments: Sequence[Experiment], records: Sequence[RunRecord], *,
       burn_in: seconds skipped at the start of every experiment before the block means.
       threshold: σ/σ_max below which a Jacobian direction is reported not identifiable.
       jacobian_step: step in log θ of the central differences at the optimum.
+
+    Raises :class:`CalibrationFailed` when a candidate's simulation fails; an interrupt
+    (KeyboardInterrupt) propagates as itself.
     """
     wall0 = time.perf_counter()
     if len(experiments) != len(records) or not experiments:

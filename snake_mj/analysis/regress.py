@@ -125,13 +125,16 @@ def load_cases(directory: str | Path, only: str | None = None) -> list[Case]:
 
 
 def run_metrics(case: Case, scenario: cfg.Scenario | None = None) -> dict[str, float | None]:
-    """Run a case (or a variant of its scenario) and return its flattened metrics."""
+    """Run a case (or a variant of its scenario) and return its flattened metrics (a failed
+    run's too: its metrics say so); an interrupt of the run propagates."""
     from snake_mj.simulation.runner import RunFailed, simulate
 
     sc = scenario or case.scenario
     try:
         record = simulate(sc, plant=case.plant)
     except RunFailed as exc:
+        if exc.interrupt is not None:   # the user's, not the case's: no result to compare
+            raise exc.interrupt from None
         record = exc.record
     m = compute_metrics(record)
     flat = flatten(m)

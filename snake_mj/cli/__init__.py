@@ -168,12 +168,17 @@ def cmd_transfer(args) -> int:
 
 
 def cmd_calibrate(args) -> int:
+    from snake_mj.analysis.calibration import CalibrationFailed
     from snake_mj.studies.calibrate import DURATION_S, run_calibration
 
     sc = cfg.load(args.config)
     out = args.out if args.out is not None else Path("out") / f"{safe_name(sc.name)}-calibration"
-    study = run_calibration(sc, out=out, force=args.force,
-                            duration=args.duration if args.duration is not None else DURATION_S)
+    try:
+        study = run_calibration(sc, out=out, force=args.force,
+                                duration=args.duration if args.duration is not None else DURATION_S)
+    except CalibrationFailed as exc:
+        print(f"snake-mj: calibration failed: {exc}; {out} was left as it was", file=sys.stderr)
+        return EXIT_FAILED
     _compile_note(args)
     if not args.quiet:
         print("\n".join(study.summary()))

@@ -35,11 +35,16 @@ from snake_mj.core.interface import JointCommand, ReducedState
 
 
 class RunFailed(RuntimeError):
-    """The run stopped early (divergence or interruption). ``record`` holds what ran."""
+    """The run stopped early (divergence or interruption). ``record`` holds what ran;
+    ``interrupt`` is the KeyboardInterrupt (or :class:`Interrupted`) that stopped it, None for
+    a failure: a caller that writes nothing of an unfinished run raises it again
+    (``raise exc.interrupt``), so an interrupt is never taken for a failed model."""
 
-    def __init__(self, message: str, record: RunRecord):
+    def __init__(self, message: str, record: RunRecord,
+                 interrupt: KeyboardInterrupt | None = None):
         super().__init__(message)
         self.record = record
+        self.interrupt = interrupt
 
 
 class Interrupted(KeyboardInterrupt):
@@ -278,7 +283,7 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
     # plants with real links (MuJoCo) report their poses, (R, N, 3) = (x, y, angle)
     poses = getattr(plant, "link_poses", None) if link_poses else None
     name = f"{type(controller).__module__}:{type(controller).__qualname__}"
-    failure = trace = None
+    failure = trace = interrupt = None
     where: tuple[float, str] | None = None   # (time [s], signal) of a failure
     wall0 = _time.perf_counter()
     next_report = 1.0
@@ -324,6 +329,7 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
     except PlantDiverged as exc:
         failure, where = str(exc), (exc.time, exc.signal)
     except KeyboardInterrupt as exc:
+        interrupt = exc
         failure, where = f"interrupted ({str(exc) or 'SIGINT'}) at t = {t:.3f} s", (t, "interrupted")
     except ConfigError:
         raise
@@ -352,5 +358,5 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
         meta["traceback"] = trace
     record = RunRecord(scenario, plant.name, t, signals, meta)
     if failure is not None:
-        raise RunFailed(failure, record)
+        raise RunFailed(failure, record, interrupt)
     return record

@@ -256,7 +256,10 @@ def run_calibration(scenario: cfg.Scenario, *, out: str | Path, force: bool = Fa
     """Run the calibration of ``scenario`` (module docstring) and write its files into
     ``out``. ``duration`` [s] is each experiment's simulated time; ``burn_in`` [s] (default
     :data:`BURN_IN_S`, a quarter of runs shorter than 24 s) what the fit skips. Raises
-    ConfigError for bad input (a user's file in ``out`` included) before anything runs."""
+    ConfigError for bad input (a user's file in ``out`` included) before anything runs,
+    :class:`~snake_mj.analysis.calibration.CalibrationFailed` when a run fails (nothing is
+    written), and an interrupt as the KeyboardInterrupt it is (``out`` is left as it was,
+    unless the files were already being moved into place: then they all are)."""
     if not (math.isfinite(duration) and duration > 0):
         raise cfg.ConfigError(f"--duration = {duration!r}: allowed range is (0, inf)")
     out_dir = OutputDir(Path(out), planned=FILES, force=force)
