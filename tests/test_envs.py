@@ -4,6 +4,7 @@ reset without recompiling, and the paper's controller as a policy against a rand
 from __future__ import annotations
 
 import itertools
+import re
 import time
 import unittest
 
@@ -227,3 +228,21 @@ def test_joint_actions_are_bounded_ramped_and_tracked(task, plant):
     assert err < 1e-3
     with pytest.raises(cfg.ConfigError, match="action = 'torque': allowed values are 'gait'"):
         load(task, action="torque")
+
+
+def test_an_action_of_another_shape_is_refused_naming_the_spec_shape():
+    """A flat action of the right size was once reshaped silently (robot-major or not, a
+    guess); another size gave numpy's reshape error."""
+    env = load("formation", random=0)
+    env.reset()
+    spec = env.action_spec()
+    for bad in (np.zeros(spec.shape).ravel(), np.zeros((2, 2)), np.zeros((3, 2, 1))):
+        with pytest.raises(cfg.ConfigError, match=re.escape(
+                f"action (phi_o, lambda_dot) has shape {bad.shape}: expected shape (3, 2)")):
+            env.step(bad)
+    ph = env.physics
+    with pytest.raises(cfg.ConfigError, match=r"set_control: control has shape \(6,\): expected "
+                       r"shape \(3, 2\)"):
+        ph.set_control(np.zeros(6))
+    with pytest.raises(cfg.ConfigError, match=r"set_joint_control: phi_ref has shape"):
+        ph.set_joint_control(np.zeros(ph.phi_ref.size))

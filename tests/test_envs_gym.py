@@ -3,6 +3,7 @@ time limit and termination on divergence."""
 
 from __future__ import annotations
 
+import re
 import warnings
 
 import numpy as np
@@ -82,3 +83,54 @@ def test_sync_vector_env_of_two_runs_and_make_finds_the_ids():
         assert env.unwrapped.dm_env.task.__class__.__name__.lower() == task
         env.reset(seed=0)
         env.step(env.action_space.sample())
+
+
+@pytest.mark.parametrize("end", ["truncated", "terminated"])
+def test_step_after_the_episode_ended_asks_for_reset(end):
+    """Gymnasium's convention (OrderEnforcing): no step before reset or after the end; the
+    dm_env below would start a new episode silently (and give a reward of None)."""
+    if end == "truncated":
+        env, action = SnakeGymEnv("track", time_limit=0.02), np.array([[0.0, 10.0]])
+    else:
+        sc = cfg.load("experiments/paper_single.toml").replace(
+            **{"mujoco.max_torque": 1e-3, "mujoco.torque_limit": 1e-3})
+        env, action = SnakeGymEnv("track", plant="mujoco", scenario=sc), np.array([[0.0, 40.0]])
+    with pytest.raises(gymnasium.error.ResetNeeded, match=r"before reset\(\)"):
+        env.step(action)
+    env.reset(seed=0)
+    done = False
+    while not done:
+        _, _, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+    assert (terminated, truncated) == (end == "terminated", end == "truncated")
+    t_end = info["time"]
+    for _ in range(2):   # asked again, never a new episode behind the caller's back
+        with pytest.raises(gymnasium.error.ResetNeeded,
+                           match=rf"step\(\) called after the episode ended \({end}\); call reset\(\)"):
+            env.step(action)
+    assert env.dm_env.physics.time() == t_end
+    obs, info = env.reset(seed=0)
+    assert info["time"] == 0.0
+    env.step(action)                                        # a new episode runs
+    env.close()
+
+
+@pytest.mark.parametrize("action", ["gait", "joints"])
+def test_an_action_must_have_exactly_the_action_space_shape(action):
+    env = SnakeGymEnv("formation", action=action, time_limit=1.0)
+    env.reset(seed=0)
+    shape = env.action_space.shape
+    good = env.action_space.sample()
+    for bad in (good.ravel(), good[:-1], good[..., None], good.T, np.zeros(3), 0.0):
+        if np.shape(bad) == shape:
+            continue
+        with pytest.raises(cfg.ConfigError,
+                           match=rf"has shape {re.escape(str(np.shape(bad)))}: expected shape "
+                           rf"{re.escape(str(shape))}"):
+            env.step(bad)
+    with pytest.raises(cfg.ConfigError, match="expected a numeric array"):
+        env.step([[0.0, "x"]] * 3)
+    assert env.dm_env.physics.time() == 0.0                  # nothing was stepped
+    _, _, terminated, truncated, info = env.step(good)       # the episode goes on
+    assert not (terminated or truncated) and info["time"] > 0
+    env.close()

@@ -15,6 +15,12 @@ or a ``spaces.Dict`` of unbounded ``Box`` es. ``reset(seed=)`` reseeds the task'
 ``terminated`` when the plant diverged (dm_env discount 0: the episode ended in a
 PhysicsError) and ``truncated`` at the time limit (discount 1); ``info`` holds the simulated
 ``time`` [s], the ``diverged`` message (or None) and the episode's drawn ``friction``.
+As Gymnasium's ``OrderEnforcing`` does, ``step`` before the first ``reset`` or after an
+episode ended (terminated or truncated) raises ``gymnasium.error.ResetNeeded`` (the dm_env
+below would silently start a new episode). An action must have exactly
+``action_space.shape`` (a flat array of the right size is refused too: a ConfigError naming
+the expected shape, the dm task's one check); its values are clipped to the bounds, not
+refused, so this is a shape check, not ``action_space.contains``.
 :func:`register` adds ``snake_mj/Track-v0`` and ``snake_mj/Formation-v0`` to
 ``gymnasium.make`` (their kwargs go to :class:`SnakeGymEnv`).
 """
@@ -24,6 +30,7 @@ from __future__ import annotations
 import gymnasium
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 
 from snake_mj.envs import load
 
@@ -42,6 +49,8 @@ class SnakeGymEnv(gymnasium.Env):
         a = self.dm_env.action_spec()
         self.action_space = spaces.Box(np.asarray(a.minimum, np.float64),
                                        np.asarray(a.maximum, np.float64), a.shape, np.float64)
+        self._done: str | None = "step() called before reset(); call reset() first"
+        """Why ``step`` needs a ``reset`` first (None: an episode is running)."""
         obs_spec = self.dm_env.observation_spec()
         self.observation_keys: dict[str, slice] = {}
         start = 0
@@ -70,12 +79,18 @@ class SnakeGymEnv(gymnasium.Env):
         if seed is not None:
             self.dm_env.task.random.seed(seed)
         ts = self.dm_env.reset()
+        self._done = None
         return self._obs(ts.observation), self._info()
 
     def step(self, action):
-        ts = self.dm_env.step(np.asarray(action, dtype=np.float64))
+        if self._done is not None:
+            raise ResetNeeded(self._done)
+        ts = self.dm_env.step(action)      # the task checks the shape (module docstring)
         last = ts.last()
         terminated = bool(last and ts.discount == 0.0)
+        if last:
+            self._done = ("step() called after the episode ended ("
+                          f"{'terminated' if terminated else 'truncated'}); call reset()")
         return (self._obs(ts.observation), float(ts.reward), terminated,
                 bool(last and not terminated), self._info())
 

@@ -49,6 +49,23 @@ from snake_mj.plants import make_plant
 from snake_mj.plants.base import PlantDiverged
 
 
+def exact_shape(what: str, value, shape: tuple[int, ...]) -> np.ndarray:
+    """``value`` as a float64 array of exactly ``shape``; ConfigError naming the expected
+    shape otherwise. Nothing is reshaped: a flat array of the right size is refused too (its
+    order, robot-major or not, would be a guess). The one check of an action's shape: the
+    tasks' ``before_step`` (so the Gymnasium adapter's ``step`` too) and
+    :meth:`SnakePhysics.set_control`, :meth:`SnakePhysics.set_joint_control`."""
+    shape = tuple(shape)
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{what} = {value!r}: expected a numeric array of shape "
+                          f"{shape}") from None
+    if a.shape != shape:
+        raise ConfigError(f"{what} has shape {a.shape}: expected shape {shape}")
+    return a
+
+
 class SnakePhysics(control.Physics):
     """``R`` snakes of ``scenario`` on the plant ``plant`` ("simplified" or "mujoco").
 
@@ -112,14 +129,15 @@ class SnakePhysics(control.Physics):
     def set_control(self, control_: np.ndarray) -> None:
         """``control_`` (R, 2): per robot (φ_o [m], λ̇ [rad/s]) to reach at the end of the
         next period (and held after it, for further sub-steps)."""
-        c = np.asarray(control_, dtype=float).reshape(self.n_robots, 2)
+        c = exact_shape("set_control: control", control_, (self.n_robots, 2))
         self.phi_o_end, self.lam_dot_end = c[:, 0].copy(), c[:, 1].copy()
         self.joint_level = False
 
     def set_joint_control(self, phi_ref: np.ndarray) -> None:
         """``phi_ref`` (R, N-1) [m]: the joint references to reach at the end of the next
         period along a ramp from the previous ones (module docstring); no gait below."""
-        self.phi_ref_end = np.array(phi_ref, dtype=float).reshape(self.phi_ref.shape)
+        self.phi_ref_end = exact_shape("set_joint_control: phi_ref", phi_ref,
+                                       self.phi_ref.shape).copy()
         self.joint_level = True
 
     def command(self) -> tuple[JointCommand, np.ndarray]:

@@ -19,7 +19,7 @@ from snake_mj.control.formation import FormationLaw
 from snake_mj.core.config import ConfigError
 from snake_mj.core.interface import InitialState
 from snake_mj.core.simplified_model import SimplifiedModel
-from snake_mj.envs.physics import SnakePhysics
+from snake_mj.envs.physics import SnakePhysics, exact_shape
 
 PHI_O_MAX = 0.05
 """Bound of the joint offset action |φ_o| [m]: about the gait amplitude α = 0.045 m, so
@@ -56,7 +56,8 @@ class PathTask(control.Task):
 
     Both are the values reached at the end of the step: the env ramps to them linearly
     (:class:`~snake_mj.envs.physics.SnakePhysics` says why). Actions are clipped to these
-    bounds; the joint law (12) runs below them.
+    bounds; the joint law (12) runs below them. An action of another shape (a flat one of
+    the right size included) is a ConfigError naming the expected shape.
 
     With ``action="joints"`` the action is instead φ_ref (R, N-1) [m] in ±(α +
     :data:`PHI_REF_MARGIN`), α = ``gait.amplitude``: the joint references reached at the end of
@@ -200,8 +201,8 @@ class PathTask(control.Task):
 
     def before_step(self, action, physics: SnakePhysics) -> None:
         spec = self.action_spec(physics)
-        a = np.asarray(action, dtype=float).reshape(spec.shape)
-        a = np.clip(a, spec.minimum, spec.maximum)
+        a = exact_shape(f"action ({spec.name})", action, spec.shape)
+        a = np.clip(a, spec.minimum, spec.maximum)   # out of bounds is clipped, not refused
         if self.action == "joints":
             physics.set_joint_control(a)
         else:
