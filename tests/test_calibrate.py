@@ -6,10 +6,12 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import pytest
 
 from snake_mj import cli
+from snake_mj.analysis import calibration as cal
 from snake_mj.core import config as cfg
 from snake_mj.studies import calibrate
 
@@ -117,3 +119,25 @@ def test_the_full_calibration_predicts_held_out_runs_at_the_operating_amplitude(
             assert abs(cal["v_theta_error_pct"]) < 5 and abs(paper["v_theta_error_pct"]) > 40
     assert study.data["fixed"] == {"c_t": 1.0, "lambda1": 0.5}
     assert all(x["identifiable"] for x in study.data["directions"])
+
+
+def test_a_duration_too_short_for_the_design_names_duration_and_its_range(tmp_path, capsys):
+    """Once a gait-period message about an 'experiment omega'; now --duration and the range this
+    scenario allows (found by the probe run, which is the same for every shorter duration), whose
+    low end is the shortest duration that gives the design its block means."""
+    out = tmp_path / "short"
+    assert cli.main(["calibrate", str(SCENARIO), "--duration", "0.5", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    m = re.search(r"--duration = 0\.5: allowed range is \[([0-9.]+), 1e\+06\] for "
+                  r"paper_formation", err)
+    assert m and err.count("\n") == 1 and "experiment omega" not in err, err
+    assert not out.exists()
+    shortest = float(m.group(1))
+    sc = cfg.load(SCENARIO)
+    with pytest.raises(cfg.ConfigError, match=rf"allowed range is \[{m.group(1)}, "):
+        calibrate.calibration_design(sc, duration=shortest - sc.simulation.dt)
+    design = calibrate.calibration_design(sc, duration=shortest)
+    burn_in = calibrate.default_burn_in(shortest)
+    e = min(design.fit + design.held_out, key=lambda e: e.omega)
+    t, blocks = cal.block_means(cal.run_experiment(e), e, burn_in)   # the slowest has one block
+    assert len(t) == 1

@@ -82,6 +82,19 @@ BAD_VALUES = [
     ("[robot]\nlink_mass = inf\n", "robot.link_mass", "inf", "(0, inf)"),
     ("[gains]\nk_theta = nan\n", "gains.k_theta", "nan", "(0, inf)"),
     ("[simulation]\nduration = -5.0\n", "simulation.duration", "-5.0", "(0, 1e+06]"),
+    # huge but finite values once passed and overflowed in the plants (numpy RuntimeWarnings)
+    ("[[formation.robots]]\nid = 1\n[[formation.robots]]\nid = 2\noffset_x = -1e308\n",
+     "formation.robots[1].offset_x", "-1e+308", "[-10000, 10000]"),
+    ("[[formation.robots]]\nid = 1\ny0 = 1e300\n", "formation.robots[0].y0", "1e+300",
+     "[-10000, 10000]"),
+    ("[[formation.robots]]\nid = 1\nvt0 = 1e9\n", "formation.robots[0].vt0", "1000000000.0",
+     "[-10, 10]"),
+    ("[[faults]]\nkind = \"push\"\nforce_y_n = 1e308\n", "faults[0].force_y_n", "1e+308",
+     "[-10000, 10000]"),
+    ("[[faults]]\nkind = \"push\"\nimpulse_x_ns = -1e5\n", "faults[0].impulse_x_ns",
+     "-100000.0", "[-1000, 1000]"),
+    ("[[faults]]\nkind = \"ground\"\nx_max = 1e308\n", "faults[0].x_max", "1e+308",
+     "[-10000, 10000]"),
 ]
 
 
@@ -197,7 +210,7 @@ def test_per_robot_errors_name_the_robot_index(tmp_path):
     robots = "".join(f"[[formation.robots]]\nid = {i}\n" for i in (1, 2)) + \
         "[[formation.robots]]\nid = 3\ny_path = nan\n"
     msg = _error(tmp_path, robots)
-    assert msg.startswith("formation.robots[2].y_path = nan: must be a finite number")
+    assert msg.startswith("formation.robots[2].y_path = nan: allowed range is [-10000, 10000]")
     msg = _error(tmp_path, "[[formation.robots]]\nid = 1\n[[formation.robots]]\nid = 2.0\n")
     assert msg.startswith("formation.robots[1].id = 2.0: expected an integer")
     assert _error(tmp_path, "[[formation.robots]]\nx0 = 1.0\n") == \

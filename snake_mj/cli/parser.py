@@ -45,6 +45,13 @@ def _positive(name: str, high: float = math.inf):
                    f"allowed range is (0, {'inf)' if high == math.inf else f'{high:g}]'}")
 
 
+def _declared(name: str, path: str):
+    """A flag that sets the scenario field ``path``: held to the range declared for it
+    (:func:`snake_mj.core.config.field_range`), so the flag and the scenario state one range."""
+    rng = cfg.field_range(path)
+    return _number(name, float, lambda v: v in rng, f"allowed range is {rng}")
+
+
 def _count(name: str, high: int):
     return _number(name, int, lambda v: 1 <= v <= high, f"allowed range is [1, {high}]")
 
@@ -65,13 +72,13 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run a scenario in closed loop")
     run.add_argument("config", type=Path, help="scenario TOML file")
     run.add_argument("--plant", choices=PLANTS, default="simplified")
-    run.add_argument("--duration", type=_positive("--duration"), help="simulated time [s]")
+    run.add_argument("--duration", type=_declared("--duration", "simulation.duration"), help="simulated time [s]")
     run.add_argument("--out", type=Path, help="output directory (default out/<scenario>-<plant>)")
     _add_output_flags(run)
 
     demo = sub.add_parser("demo", help="the paper's triangle on MuJoCo with every output "
                           "(video, recording, figures, metrics) in out/demo/")
-    demo.add_argument("--duration", type=_positive("--duration"))
+    demo.add_argument("--duration", type=_declared("--duration", "simulation.duration"))
     demo.add_argument("--out", type=Path, default=Path("out") / "demo")
     _add_output_flags(demo)
 
@@ -80,12 +87,12 @@ def build_parser() -> argparse.ArgumentParser:
     gait.add_argument("--plant", choices=PLANTS, default="simplified")
     gait.add_argument("--amplitude", type=_positive("--amplitude"), required=True,
                       help="gait amplitude: metres on the simplified plant, radians on MuJoCo")
-    gait.add_argument("--phase", type=_finite("--phase"), required=True,
+    gait.add_argument("--phase", type=_declared("--phase", "gait.phase_shift_deg"), required=True,
                       help="phase shift between joints [deg]")
     gait.add_argument("--omega", type=_finite("--omega"), required=True,
                       help="gait frequency λ̇ [rad/s]")
-    gait.add_argument("--duration", type=_positive("--duration"))
-    gait.add_argument("--kp", type=_positive("--kp"), help="servo gain [N m/rad] (MuJoCo)")
+    gait.add_argument("--duration", type=_declared("--duration", "simulation.duration"))
+    gait.add_argument("--kp", type=_declared("--kp", "mujoco.servo_kp"), help="servo gain [N m/rad] (MuJoCo)")
     gait.add_argument("--kd", type=_positive("--kd"), help="servo gain [N m s/rad] (MuJoCo)")
     gait.add_argument("--out", type=Path)
     gait.add_argument("--quiet", action="store_true")
@@ -107,7 +114,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     tr = sub.add_parser("transfer", help="run a scenario on both plants and compare")
     tr.add_argument("config", type=Path)
-    tr.add_argument("--duration", type=_positive("--duration"))
+    tr.add_argument("--duration", type=_declared("--duration", "simulation.duration"))
     tr.add_argument("--out", type=Path, help="output directory (default out/<scenario>-transfer)")
     tr.add_argument("--calibrated", type=Path, metavar="FILE",
                     help="a scenario TOML with a calibrated [model] (everything else as CONFIG): "
@@ -122,7 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
     ca = sub.add_parser("calibrate", help="fit the simplified model (c_t, c_n, λ1, λ2) to "
                         "open-loop MuJoCo runs; write a scenario whose controller believes it")
     ca.add_argument("config", type=Path, help="scenario TOML file")
-    ca.add_argument("--duration", type=_positive("--duration"),
+    ca.add_argument("--duration", type=_declared("--duration", "simulation.duration"),
                     help="simulated time of each experiment [s] (default 20)")
     ca.add_argument("--out", type=Path,
                     help="output directory (default out/<scenario>-calibration)")
@@ -169,7 +176,7 @@ def build_parser() -> argparse.ArgumentParser:
     fg.add_argument("--experiments", type=Path,
                     help="directory of paper_single.toml and paper_formation.toml "
                     "(default the package's experiments/)")
-    fg.add_argument("--duration", type=_positive("--duration"),
+    fg.add_argument("--duration", type=_declared("--duration", "simulation.duration"),
                     help="simulated time [s] of the runs (default the scenarios')")
     _add_figure_format(fg)
     _add_force(fg)

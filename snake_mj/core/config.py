@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from snake_mj.core import params
-from snake_mj.core.faults import FaultConfig, check_faults, describe_faults
+from snake_mj.core.faults import POSITION_MAX, FaultConfig, check_faults, describe_faults
 from snake_mj.core.params import ConfigError, FieldSpec, Range, param, to_dict
 
 __all__ = [
@@ -149,18 +149,19 @@ class RobotInit:
 
     id: int = param(unit="-")
     """1-based robot number, as in the paper (required; 1, 2, ..., n in order)."""
-    y_path: float = param(0.0, unit="m")
+    y_path: float = param(0.0, unit="m", ge=-POSITION_MAX, le=POSITION_MAX)
     """The robot's straight path is y = y_path."""
-    offset_x: float = param(0.0, unit="m")
+    offset_x: float = param(0.0, unit="m", ge=-POSITION_MAX, le=POSITION_MAX)
     """D_x, desired along-path position in the formation; d_ji = D_xj - D_xi."""
-    x0: float = param(0.0, unit="m")
+    x0: float = param(0.0, unit="m", ge=-POSITION_MAX, le=POSITION_MAX)
     """Initial centre-of-mass x."""
-    y0: float = param(0.0, unit="m")
+    y0: float = param(0.0, unit="m", ge=-POSITION_MAX, le=POSITION_MAX)
     """Initial centre-of-mass y."""
-    theta0_deg: float = param(0.0, unit="deg")
+    theta0_deg: float = param(0.0, unit="deg", ge=-360, le=360)
     """Initial heading."""
-    vt0: float = param(0.1, unit="m/s")
-    """Initial tangential velocity (the paper uses 0.1 to avoid the singularity of (17))."""
+    vt0: float = param(0.1, unit="m/s", ge=-10, le=10)
+    """Initial tangential velocity (the paper uses 0.1 to avoid the singularity of (17)); at
+    most 10 m/s either way, fifty times the paper's v_d."""
 
 
 @dataclass(frozen=True)
@@ -306,6 +307,15 @@ def field_specs() -> list[FieldSpec]:
     """Every leaf setting of a scenario as declared: dotted path (``formation.robots[].x0`` for
     each robot's), type, default, unit, range and choices."""
     return list(params.describe(Scenario))
+
+
+def field_range(path: str) -> Range:
+    """The declared range of the leaf setting ``path`` (e.g. ``simulation.duration``), for the
+    checks of values that reach it by another way (a CLI flag): they state the same range."""
+    for spec in params.describe(Scenario):
+        if spec.path == path and spec.range is not None:
+            return spec.range
+    raise KeyError(path)  # programming error: no such numeric field
 
 
 # --------------------------------------------------------------------------------------------

@@ -31,6 +31,15 @@ MEASUREMENT = ("noise", "bias", "quantise")
 ACTUATOR = ("limp", "torque_limit", "gain_loss")
 RANDOM = ("noise", "drop", "jitter")
 """The kinds that draw from the run's generator (seeded by simulation.seed)."""
+POSITION_MAX = 1e4
+"""Bound of the world-frame positions and offsets a scenario gives [m] (paths, formation
+offsets, starts: snake_mj.core.config; a ground patch's x, y range): 10 km, far beyond any
+formation, and small enough that sums, squares and products stay finite (1e308 overflowed)."""
+FORCE_MAX = 1e4
+"""Bound of a push's force components [N]: a thousand times a 1 kg link's weight, far beyond
+anything the snakes survive; it keeps the plants' arithmetic finite (1e308 overflowed)."""
+IMPULSE_MAX = 1e3
+"""Bound of a push's impulse components [N s] (applied as impulse/dt: 1e5 N at dt = 0.01 s)."""
 
 
 @dataclass(frozen=True)
@@ -68,12 +77,12 @@ class FaultConfig:
     """gain_loss: factor on the joint's actuator effort (1 healthy)."""
     limit_nm: float = param(0.0, unit="N m", ge=0)
     """torque_limit: hinge torque saturated to ±limit_nm (must be > 0; MuJoCo only)."""
-    x_min: float = param(0.0, unit="m")
+    x_min: float = param(0.0, unit="m", ge=-POSITION_MAX, le=POSITION_MAX)
     """ground: the patch's x range [x_min, x_max] (world frame)."""
-    x_max: float = param(0.0, unit="m")
-    y_min: float = param(0.0, unit="m")
+    x_max: float = param(0.0, unit="m", ge=-POSITION_MAX, le=POSITION_MAX)
+    y_min: float = param(0.0, unit="m", ge=-POSITION_MAX, le=POSITION_MAX)
     """ground: the patch's y range [y_min, y_max]."""
-    y_max: float = param(0.0, unit="m")
+    y_max: float = param(0.0, unit="m", ge=-POSITION_MAX, le=POSITION_MAX)
     c_t: float = param(0.0, unit="kg/s", ge=0)
     """ground: viscous c_t on the patch (viscous ground: simplified, MuJoCo viscous); 0: robot.c_t."""
     c_n: float = param(0.0, unit="kg/s", ge=0)
@@ -82,13 +91,13 @@ class FaultConfig:
     """ground: Coulomb μ_t on the patch (MuJoCo coulomb); 0: mujoco.mu_t."""
     mu_n: float = param(0.0, unit="-", ge=0)
     """ground: Coulomb μ_n on the patch; 0: mujoco.mu_n."""
-    force_x_n: float = param(0.0, unit="N")
+    force_x_n: float = param(0.0, unit="N", ge=-FORCE_MAX, le=FORCE_MAX)
     """push: world-x force held over the window."""
-    force_y_n: float = param(0.0, unit="N")
+    force_y_n: float = param(0.0, unit="N", ge=-FORCE_MAX, le=FORCE_MAX)
     """push: world-y force held over the window."""
-    impulse_x_ns: float = param(0.0, unit="N s")
+    impulse_x_ns: float = param(0.0, unit="N s", ge=-IMPULSE_MAX, le=IMPULSE_MAX)
     """push: world-x impulse, applied as impulse/dt over the control period starting at start_s."""
-    impulse_y_ns: float = param(0.0, unit="N s")
+    impulse_y_ns: float = param(0.0, unit="N s", ge=-IMPULSE_MAX, le=IMPULSE_MAX)
     """push: world-y impulse (as impulse_x_ns)."""
     link: int = param(0, unit="-", ge=0)
     """push: 1-based link it acts on (MuJoCo; the simplified plant pushes the centre of mass);

@@ -49,6 +49,9 @@ shorter than 24 s): five of the paper model's slowest time constant (1/λ1 = 2 s
 steady gaits (the start-up is not the model's: :data:`PRIOR_REASON`)."""
 PROBE_OMEGA = 10.0
 """Gait frequency [rad/s] of the run that locates the operating frequency ω0."""
+PROBE_MIN_S = 4.0
+"""The probe runs at least this long [s], whatever the experiments' duration: a shorter run
+is not steady yet, and ω0 (with the shortest duration the design allows) would move with it."""
 PHI_FRACTION = 0.1
 """φ_o of the turning runs as a fraction of the amplitude α."""
 FIT_POINTS = ((1.0, 0.6, 0.0), (1.0, 0.8, 0.0), (1.0, 1.2, 0.0), (1.0, 1.4, 0.0),
@@ -124,20 +127,54 @@ def steady(record, e: cal.Experiment, name: str) -> float:
     return float(np.mean(x[len(x) - k * n_w:]))
 
 
-def calibration_design(scenario: cfg.Scenario, *, duration: float = DURATION_S) -> Design:
-    """The design around ``scenario``'s operating point (module docstring); runs the probe."""
+def default_burn_in(duration: float) -> float:
+    """What the fit skips of a run of ``duration`` [s] by default: :data:`BURN_IN_S`, a quarter
+    of runs shorter than 24 s."""
+    return BURN_IN_S if duration >= 2.4 * BURN_IN_S else duration / 4
+
+
+def shortest_duration(omega: float, dt: float, burn_in: float | None = None) -> float:
+    """The shortest experiment duration [s] (whole control periods ``dt``) that leaves a whole
+    gait period at ``omega`` [rad/s] after the burn-in (``burn_in`` [s], or None:
+    :func:`default_burn_in` of that duration): what the fit's block means need."""
+    period = 2 * math.pi / omega
+    n_w = max(1, int(round(period / dt)))
+    k = max(1, math.ceil(period / dt - 1e-9))
+    while True:
+        d = k * dt
+        b = default_burn_in(d) if burn_in is None else burn_in
+        if (k + 1 - math.ceil(b / dt - 1e-9)) // n_w >= 1:
+            return d
+        k += 1
+
+
+def calibration_design(scenario: cfg.Scenario, *, duration: float = DURATION_S,
+                       burn_in: float | None = None) -> Design:
+    """The design around ``scenario``'s operating point (module docstring); runs the probe
+    (for ``duration``, at least :data:`PROBE_MIN_S`). ``duration`` shorter than the slowest experiment
+    needs (:func:`shortest_duration` with ``burn_in``) is a ConfigError naming --duration and
+    the range this scenario allows (known once the probe has found ω0)."""
     base = single_robot(scenario)
     alpha = base.gait.amplitude
     if alpha <= 0:
         raise cfg.ConfigError(f"gait.amplitude = {alpha!r}: calibration needs a gait, allowed "
                               "range is (0, inf)")
     dt = base.simulation.dt
-    probe = cal.Experiment(base, snap(PROBE_OMEGA, dt), 0.0, duration)
+    omega = snap(PROBE_OMEGA, dt)
+    probe = cal.Experiment(base, omega, 0.0, max(duration, PROBE_MIN_S))
     vt = steady(cal.run_experiment(probe, plant=PLANT), probe, "vt")
     if not vt > 0:
         raise cfg.ConfigError(f"{scenario.name}: the MuJoCo snake does not move forward on the "
                               f"gait (steady v_t = {vt:.3g} m/s at {PROBE_OMEGA:g} rad/s)")
     omega0 = snap(probe.omega * scenario.formation.v_d / vt, dt)
+    slowest = min(snap(omega0 * w, dt) for _, w, _ in FIT_POINTS + HELD_OUT_POINTS)
+    shortest = shortest_duration(slowest, dt, burn_in)
+    if duration < shortest - 1e-9:
+        high = cfg.field_range("simulation.duration").high
+        raise cfg.ConfigError(
+            f"--duration = {duration:g}: allowed range is [{shortest:g}, {high:g}] for "
+            f"{scenario.name} (each experiment needs a whole gait period after the burn-in; the "
+            f"slowest, at {slowest:.3g} rad/s, has a period of {2 * math.pi / slowest:.3g} s)")
     phi = PHI_FRACTION * alpha
 
     def make(points):
@@ -255,20 +292,22 @@ def run_calibration(scenario: cfg.Scenario, *, out: str | Path, force: bool = Fa
                     ) -> CalibrationStudy:
     """Run the calibration of ``scenario`` (module docstring) and write its files into
     ``out``. ``duration`` [s] is each experiment's simulated time; ``burn_in`` [s] (default
-    :data:`BURN_IN_S`, a quarter of runs shorter than 24 s) what the fit skips. Raises
-    ConfigError for bad input (a user's file in ``out`` included) before anything runs,
+    :func:`default_burn_in`) what the fit skips. Raises ConfigError for bad input (a user's
+    file in ``out`` included) before anything runs (a ``duration`` too short for the design
+    once the probe has run),
     :class:`~snake_mj.analysis.calibration.CalibrationFailed` when a run fails (nothing is
     written), and an interrupt as the KeyboardInterrupt it is (``out`` is left as it was,
     unless the files were already being moved into place: then they all are)."""
-    if not (math.isfinite(duration) and duration > 0):
-        raise cfg.ConfigError(f"--duration = {duration!r}: allowed range is (0, inf)")
+    rng = cfg.field_range("simulation.duration")
+    if duration not in rng:
+        raise cfg.ConfigError(f"--duration = {duration!r}: allowed range is {rng}")
+    if burn_in is not None and not (math.isfinite(burn_in) and 0 <= burn_in < duration):
+        raise cfg.ConfigError(f"burn_in = {burn_in!r}: allowed range is [0, duration)")
     out_dir = OutputDir(Path(out), planned=FILES, force=force)
     wall0 = time.perf_counter()
-    design = calibration_design(scenario, duration=duration)
+    design = calibration_design(scenario, duration=duration, burn_in=burn_in)
     if burn_in is None:
-        burn_in = BURN_IN_S if duration >= 2.4 * BURN_IN_S else duration / 4
-    if not (math.isfinite(burn_in) and 0 <= burn_in < duration):
-        raise cfg.ConfigError(f"burn_in = {burn_in!r}: allowed range is [0, duration)")
+        burn_in = default_burn_in(duration)
     fit_records = [cal.run_experiment(e, plant=PLANT) for e in design.fit]
     held_records = [cal.run_experiment(e, plant=PLANT) for e in design.held_out]
     measure_s = time.perf_counter() - wall0
