@@ -49,3 +49,25 @@ def test_controller_import_errors_are_bad_input(tmp_path):
     assert main(["run", str(cfg_path), "--out", str(out), "--quiet", "--no-video",
                  "--no-rrd", "--no-figures"]) == 2
     assert not out.exists()
+
+
+def test_a_scenario_executes_the_module_beside_it_and_readme_warns_so(tmp_path, monkeypatch):
+    """What README's warning is about: the `.py` beside a scenario runs as it is imported (here
+    it only leaves a file; the missing class then makes it exit 2)."""
+    from snake_mj import cli
+
+    folder = tmp_path / "downloaded"
+    folder.mkdir()
+    marker = tmp_path / "ran"
+    (folder / "beside_mod.py").write_text(f"open({str(marker)!r}, 'w').write('x')\n")
+    (folder / "s.toml").write_text('controller = "beside_mod:Missing"\n')
+    monkeypatch.chdir(tmp_path)
+    try:
+        assert cli.main(["run", str(folder / "s.toml"), "--duration", "0.1", "--quiet",
+                         "--out", str(tmp_path / "out")]) == 2
+    finally:
+        sys.modules.pop("beside_mod", None)
+    assert marker.exists()
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    section = text.split("## Your own controller", 1)[1].split("\n## ", 1)[0]
+    assert "runs Python code" in section and "folder you do not trust" in section
