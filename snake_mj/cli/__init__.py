@@ -2,7 +2,8 @@
 
 Exit codes: 0 done, 2 bad input (config values, files, arguments; nothing is written),
 1 the run failed (divergence, an exception inside the run, an interruption by Ctrl-C, SIGTERM
-or SIGHUP; what ran is written), or an output could not be written.
+or SIGHUP; what ran is written, except by calibrate and regress, which have no partial result
+to write), or an output could not be written.
 
 Each subcommand validates everything before it creates a file, then runs, then writes through
 :class:`snake_mj.core.output_dir.OutputDir` (staging, manifest, nothing of the user's overwritten).
