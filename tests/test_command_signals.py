@@ -181,3 +181,26 @@ def test_a_model_that_diverges_in_the_fit_is_exit_1_with_one_line(
     assert err.count("\n") == 1 and err.startswith("snake-mj: calibration failed: ") \
         and "simplified run" in err and "non-finite" in err, err
     assert not out.exists()
+
+
+def test_a_signal_inside_numbas_python_code_is_delivered_after_it():
+    """A kernel's first call runs numba's Python code (argument typing, the cache) under its C
+    dispatcher; a handler's exception raised there once ended a gait run as "SystemError:
+    CPUDispatcher(...) returned a result with an exception set", or was lost (exit 0). The
+    CLI's handler delivers the signal again once that code has returned."""
+    old = {n: signal.signal(getattr(signal, n), cli._on_signal) for n in ("SIGTERM", "SIGHUP")}
+    finished = []
+    inside_numba = {"__name__": "numba.core.dispatcher_stand_in", "os": os, "time": time,
+                    "signal": signal, "finished": finished}
+    exec(compile("def typeof_args():\n"
+                 "    os.kill(os.getpid(), signal.SIGTERM)\n"
+                 "    time.sleep(0.1)                   # the handler runs in here\n"
+                 "    finished.append(True)\n", "<numba stand-in>", "exec"), inside_numba)
+    try:
+        with pytest.raises(Interrupted, match="SIGTERM"):
+            inside_numba["typeof_args"]()
+            time.sleep(2.0)
+        assert finished == [True]             # numba's code ran to its end
+    finally:
+        for n, h in old.items():
+            signal.signal(getattr(signal, n), h)

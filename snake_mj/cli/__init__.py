@@ -337,15 +337,18 @@ _SIGNALS = ("SIGTERM", "SIGHUP")
 def _deferred(signum: int, frame) -> bool:
     """Whether a signal is delivered again later instead of now, where an exception raised by
     its handler would be swallowed: while numba compiles a kernel (by one of llvmlite's
-    callbacks; delivered again once it is done) and inside a finaliser (``__del__``, e.g. a
-    rerun stream's, run by the garbage collector: printed as "Exception ignored" and lost;
-    delivered again 10 ms later, and again until the finaliser has returned)."""
+    callbacks; delivered again once it is done), inside a finaliser (``__del__``, e.g. a
+    rerun stream's, run by the garbage collector: printed as "Exception ignored" and lost) and
+    inside numba's own Python code outside the compiler (a kernel's first call: its dispatcher
+    types the arguments and loads the cache; an exception there came back as a SystemError,
+    or not at all); in these two delivered again 10 ms later, until that code has returned."""
     from snake_mj.core import compiled
     if compiled.compiling():
         compiled.after_compile(lambda: os.kill(os.getpid(), signum))
         return True
     while frame is not None:
-        if frame.f_code.co_name == "__del__":
+        module = frame.f_globals.get("__name__") or ""
+        if frame.f_code.co_name == "__del__" or module.partition(".")[0] in ("numba", "llvmlite"):
             timer = threading.Timer(0.01, os.kill, (os.getpid(), signum))
             timer.daemon = True
             timer.start()
