@@ -2,7 +2,8 @@
 
 Exit codes: 0 done, 2 bad input (config values, files, arguments; nothing is written),
 1 the run failed (divergence, an exception inside the run, an interruption by Ctrl-C, SIGTERM
-or SIGHUP; what ran is written), or an output could not be written.
+or SIGHUP; what ran is written, except by calibrate and regress, which have no partial result
+to write), or an output could not be written.
 
 Each subcommand validates everything before it creates a file, then runs, then writes through
 :class:`snake_mj.core.output_dir.OutputDir` (staging, manifest, nothing of the user's overwritten).
@@ -168,12 +169,17 @@ def cmd_transfer(args) -> int:
 
 
 def cmd_calibrate(args) -> int:
+    from snake_mj.analysis.calibration import CalibrationFailed
     from snake_mj.studies.calibrate import DURATION_S, run_calibration
 
     sc = cfg.load(args.config)
     out = args.out if args.out is not None else Path("out") / f"{safe_name(sc.name)}-calibration"
-    study = run_calibration(sc, out=out, force=args.force,
-                            duration=args.duration if args.duration is not None else DURATION_S)
+    try:
+        study = run_calibration(sc, out=out, force=args.force,
+                                duration=args.duration if args.duration is not None else DURATION_S)
+    except CalibrationFailed as exc:
+        print(f"snake-mj: calibration failed: {exc}; {out} was left as it was", file=sys.stderr)
+        return EXIT_FAILED
     _compile_note(args)
     if not args.quiet:
         print("\n".join(study.summary()))
@@ -353,15 +359,18 @@ _SIGNALS = ("SIGTERM", "SIGHUP")
 def _deferred(signum: int, frame) -> bool:
     """Whether a signal is delivered again later instead of now, where an exception raised by
     its handler would be swallowed: while numba compiles a kernel (by one of llvmlite's
-    callbacks; delivered again once it is done) and inside a finaliser (``__del__``, e.g. a
-    rerun stream's, run by the garbage collector: printed as "Exception ignored" and lost;
-    delivered again 10 ms later, and again until the finaliser has returned)."""
+    callbacks; delivered again once it is done), inside a finaliser (``__del__``, e.g. a
+    rerun stream's, run by the garbage collector: printed as "Exception ignored" and lost) and
+    inside numba's own Python code outside the compiler (a kernel's first call: its dispatcher
+    types the arguments and loads the cache; an exception there came back as a SystemError,
+    or not at all); in these two delivered again 10 ms later, until that code has returned."""
     from snake_mj.core import compiled
     if compiled.compiling():
         compiled.after_compile(lambda: os.kill(os.getpid(), signum))
         return True
     while frame is not None:
-        if frame.f_code.co_name == "__del__":
+        module = frame.f_globals.get("__name__") or ""
+        if frame.f_code.co_name == "__del__" or module.partition(".")[0] in ("numba", "llvmlite"):
             timer = threading.Timer(0.01, os.kill, (os.getpid(), signum))
             timer.daemon = True
             timer.start()
