@@ -127,13 +127,13 @@ def decode_video(path) -> tuple[dict, np.ndarray]:
 
 # -- rows committed on another machine ------------------------------------------------------------
 
-CROSS_MACHINE_RTOL = 1e-6
+CROSS_MACHINE_RTOL = 1e-5
 """Relative tolerance for a metric re-run here against a row committed on another machine.
-MuJoCo and numpy round differently across CPUs (libm, SIMD paths): measured between the
-committed envelope and fault sweeps (an Intel Xeon) and re-runs on an AMD EPYC, the largest
-relative difference of a metric was 3.1e-8 (``experiments/platform_spread.py``;
-docs/cross_machine.md);
-this bound leaves a factor of 30."""
+MuJoCo and libm round differently across CPUs: between the committed envelope and fault
+sweeps (an Intel Xeon) and their re-runs on an AMD EPYC, the largest relative difference of a
+completed run's metric was 5.0e-7 (a final sample of λ̇ on MuJoCo), most are below 1e-8; this
+bound leaves a factor of 20. Points at a stability limit amplify rounding without bound and
+are not compared (docs/cross_machine.md, measured by ``experiments/platform_spread.py``)."""
 CROSS_MACHINE_ATOL = 1e-12
 """Absolute floor [SI units] for metrics that are zero up to rounding (the mean φ_o of the
 robot on y = 0 is 2e-18 on one machine and -6e-19 on the other)."""
