@@ -97,6 +97,8 @@ def test_a_signal_mid_work_is_exit_1_with_one_line_and_a_consistent_out(tmp_path
     lines = _error_lines(err)
     assert len(lines) == 1 and sig in lines[0], err
     assert "diverged" not in err and "regress" not in err
+    if command == "regress":
+        assert "nothing was written, the baseline is as it was" in err, err
     now = _tree(out)
     assert now.get("notes.txt") == NOTES
     assert not list(tmp_path.rglob("*.part*")), "a .part file was left"

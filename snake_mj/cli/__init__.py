@@ -187,6 +187,15 @@ def cmd_calibrate(args) -> int:
 
 
 def cmd_regress(args) -> int:
+    try:
+        return _regress(args)
+    except KeyboardInterrupt as exc:   # it writes only with --update, once every case ran
+        print(f"snake-mj: interrupted ({str(exc) or 'SIGINT'}); nothing was written, the "
+              "baseline is as it was", file=sys.stderr)
+        return EXIT_FAILED
+
+
+def _regress(args) -> int:
     from snake_mj.analysis import regress
     from snake_mj.core.output_dir import write_json
 
