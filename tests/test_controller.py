@@ -11,25 +11,37 @@
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 import pytest
 from scipy.linalg import expm
 
 from snake_mj.core import config
-from snake_mj.control.filters import DirtyDerivative, SecondOrderReference
+from snake_mj.control.filters import (dirty_advance_at, dirty_coefficients, dirty_derivative_at,
+                                      reference_accel_at, reference_advance_at,
+                                      reference_coefficients, reference_jerk_at)
 from snake_mj.control.formation import FormationLaw
 from snake_mj.control.gait import gait_phases, gait_reference, gait_vectors
+from snake_mj.control.laws import per_robot
 from snake_mj.core.interface import joint_control
-from snake_mj.control.guidance import los_heading, static_compensator
-from snake_mj.control.paper import PaperController
-from snake_mj.control.speed import compensator_input, speed_terms
+from snake_mj.control.guidance import los_heading_at, static_compensator_at
+from snake_mj.control.paper import PaperController, PaperParams, paper_params
+from snake_mj.control.speed import compensator_input_at, speed_terms_at
 from snake_mj.core.simplified_model import SimplifiedModel
 from snake_mj.core.interface import ReducedState
 
 from conftest import window, window_max
 
 DECADES = [(0, 10), (10, 20), (20, 30), (30, 40), (40, 50), (50, 60)]
+
+
+def _params(sc: config.Scenario | None = None, **changes) -> PaperParams:
+    """The controller's parameter set for ``sc`` (the defaults) with ``changes``."""
+    sc = sc or config.Scenario()
+    p = paper_params(sc, SimplifiedModel.from_config(sc.controller_model()),
+                     FormationLaw.from_scenario(sc))
+    return p._replace(**{k: float(v) for k, v in changes.items()})
 
 
 # --------------------------------------------------------------------------------------------
@@ -80,17 +92,19 @@ def test_los_heading_and_its_derivatives():
         return -np.arctan(e_of(t) / d)
     t0, h = 0.4, 1e-4
     e, ed, edd = e_of(t0), -0.2 + 0.1 * t0, 0.1
-    th, thd, thdd = los_heading(np.array([e]), np.array([ed]), np.array([edd]), d)
+    p = _params(look_ahead=d)
+    th, thd, thdd = per_robot(los_heading_at, np.array([e]), np.array([ed]), np.array([edd]), p=p)
     assert th[0] == pytest.approx(-math.atan(e / d))
     assert thd[0] == pytest.approx((theta_of(t0 + h) - theta_of(t0 - h)) / (2 * h), rel=1e-7)
     assert thdd[0] == pytest.approx((theta_of(t0 + h) - 2 * theta_of(t0) + theta_of(t0 - h)) / h**2,
                                     rel=1e-5)
     # points towards the path: positive cross-track error → negative heading, and |θ_ref| < π/2
-    assert los_heading(np.array([5.0]), np.zeros(1), np.zeros(1), d)[0][0] < 0
-    assert abs(los_heading(np.array([1e9]), np.zeros(1), np.zeros(1), d)[0][0]) < math.pi / 2
+    assert los_heading_at(5.0, 0.0, 0.0, p)[0] < 0
+    assert abs(los_heading_at(1e9, 0.0, 0.0, p)[0]) < math.pi / 2
 
 
 KW = dict(lambda1=0.5, lambda2=20.0, n_links=10, k_theta=0.1, vt_min=0.05)
+PK = _params(**KW)
 
 
 def test_static_compensator_turns_15_into_18():
@@ -98,7 +112,7 @@ def test_static_compensator_turns_15_into_18():
     rng = np.random.default_rng(3)
     err, thd, thdd, s_sum = (rng.normal(0, 0.1, 5) for _ in range(4))
     vt = rng.uniform(0.06, 0.4, 5)
-    phi_o, guarded = static_compensator(err, thd, thdd, vt, s_sum, **KW)
+    phi_o, guarded = per_robot(static_compensator_at, err, thd, thdd, vt, s_sum, p=PK)
     assert not guarded.any()
     l1, l2 = KW["lambda1"], KW["lambda2"]
     err_dot = rng.normal(0, 0.1, 5)
@@ -108,14 +122,12 @@ def test_static_compensator_turns_15_into_18():
 
 @pytest.mark.parametrize("vt", [0.0, -0.1, 1e-300, -5.0])
 def test_static_compensator_guard_at_small_or_negative_vt(vt):
-    phi_o, guarded = static_compensator(np.array([0.2]), np.array([0.01]), np.array([0.0]),
-                                        np.array([vt]), np.array([0.0]), **KW)
-    assert guarded[0]
-    assert np.isfinite(phi_o[0])
+    phi_o, guarded = static_compensator_at(0.2, 0.01, 0.0, vt, 0.0, PK)
+    assert guarded
+    assert np.isfinite(phi_o)
     # the guarded value is (17) evaluated at v_t = vt_min (same sign as for a slow forward snake)
-    ref, _ = static_compensator(np.array([0.2]), np.array([0.01]), np.array([0.0]),
-                                np.array([KW["vt_min"]]), np.array([0.0]), **KW)
-    assert phi_o[0] == pytest.approx(ref[0])
+    ref, _ = static_compensator_at(0.2, 0.01, 0.0, KW["vt_min"], 0.0, PK)
+    assert phi_o == pytest.approx(ref)
 
 
 def _state(n_robots=1, k=9, **over):
@@ -162,6 +174,16 @@ def test_controller_guard_delta1_zero(paper_single):
         assert _all_finite(out)
 
 
+class _SpeedTerms(NamedTuple):
+    """What :func:`~snake_mj.control.speed.speed_terms_at` returns, by name."""
+    pt_err: np.ndarray
+    vt_err: np.ndarray
+    z1: np.ndarray
+    delta1: np.ndarray
+    delta2: np.ndarray
+    guarded: np.ndarray
+
+
 def test_speed_terms_definitions_and_delta1_guard():
     """δ1 = ηC with η = −(c_p/(N m)) Φ_refᵀ A D̄, z1 = ṽ_t + k_z0 p̃_t (24); δ1 → 0 guarded."""
     mdl = SimplifiedModel.from_config(config.RobotConfig())
@@ -170,10 +192,16 @@ def test_speed_terms_definitions_and_delta1_guard():
     phi_ref = S + np.array([0.002, -0.001])[:, None]
     common = dict(pt=np.array([1.0, 2.0]), pt_ref=np.array([1.1, 1.9]), vt=np.array([0.15, 0.25]),
                   vn=np.array([0.01, -0.02]), vt_ref=np.array([0.2, 0.2]),
-                  vt_ref_dot=np.array([0.0, 0.01]), phi_o_dot=np.array([0.001, 0.0]),
-                  A_Dbar=mdl.A_Dbar, m=mdl.m, n_links=mdl.n, c_t=mdl.c_t, c_p=mdl.c_p,
-                  k_z0=5.0, k_z1=0.5, delta1_min=1e-4)
-    st = speed_terms(phi_ref=phi_ref, C=C, **common)
+                  vt_ref_dot=np.array([0.0, 0.01]), phi_o_dot=np.array([0.001, 0.0]))
+    p = _params(m=mdl.m, n_links=mdl.n, c_t=mdl.c_t, c_p=mdl.c_p, k_z0=5.0, k_z1=0.5,
+                delta1_min=1e-4)
+
+    def speed_terms(phi_ref, C):
+        c = common
+        return _SpeedTerms(*per_robot(speed_terms_at, c["pt"], c["pt_ref"], c["vt"], c["vn"],
+                                      c["vt_ref"], c["vt_ref_dot"], phi_ref, C, c["phi_o_dot"],
+                                      shared=(mdl.A_Dbar,), p=p))
+    st = speed_terms(phi_ref, C)
     eta = -(mdl.c_p / (mdl.n * mdl.m)) * phi_ref @ mdl.A_Dbar
     np.testing.assert_allclose(st.delta1, (eta * C).sum(-1))
     np.testing.assert_allclose(st.z1, (common["vt"] - 0.2) + 5.0 * (common["pt"] - common["pt_ref"]))
@@ -187,102 +215,110 @@ def test_speed_terms_definitions_and_delta1_guard():
                - common["vt_ref_dot"] + 5.0 * vt_err)
     np.testing.assert_allclose(bracket, -(mdl.c_t / mdl.m + 0.5) * st.z1, atol=1e-12)
     # δ1 → 0
-    zero = speed_terms(phi_ref=np.zeros_like(phi_ref), C=C, **common)
+    zero = speed_terms(np.zeros_like(phi_ref), C)
     assert zero.guarded.all()
     np.testing.assert_allclose(np.abs(zero.delta1), 1e-4)
     assert np.isfinite(zero.delta2).all()
 
 
 def test_compensator_input_35():
-    u, z2 = compensator_input(np.array([0.1]), np.array([0.02]), np.array([10.0]),
-                              np.array([12.0]), np.array([0.5]), 0.1)
-    assert z2[0] == pytest.approx(-2.0)
-    assert u[0] == pytest.approx(-0.1 * 0.02 + 0.5 - 0.1 * (-2.0))
+    u, z2 = compensator_input_at(0.1, 0.02, 10.0, 12.0, 0.5, _params(k_z2=0.1))
+    assert z2 == pytest.approx(-2.0)
+    assert u == pytest.approx(-0.1 * 0.02 + 0.5 - 0.1 * (-2.0))
 
 
 def test_reference_filter_19_is_exact_under_zero_order_hold():
     """The φ_o filter advances (19) exactly over dt with its input held; ÿ, y⃛ consistent."""
     w, z, dt = 4.0, 1.0, 0.01
-    f = SecondOrderReference(w, z, dt, 1)
+    coef = reference_coefficients(w, z, dt)
     a = np.array([[0, 1], [-w * w, -2 * z * w]])
     b = np.array([0.0, w * w])
-    r = np.array([0.02])
+    r, y, y_dot = 0.02, 0.0, 0.0
     for _ in range(100):
-        f.advance(r)
+        y, y_dot = reference_advance_at(y, y_dot, r, *coef)
     big = np.zeros((3, 3))
     big[:2, :2], big[:2, 2] = a, b
     x = (expm(big * 1.0) @ np.array([0.0, 0.0, 0.02]))[:2]
-    assert f.y[0] == pytest.approx(x[0], rel=1e-10)
-    assert f.y_dot[0] == pytest.approx(x[1], rel=1e-10)
-    np.testing.assert_allclose(f.accel(r), (a @ x + b * 0.02)[1], rtol=1e-10)
-    np.testing.assert_allclose(f.jerk(f.accel(r)), (a @ (a @ x + b * 0.02))[1], rtol=1e-10)
+    assert y == pytest.approx(x[0], rel=1e-10)
+    assert y_dot == pytest.approx(x[1], rel=1e-10)
+    y_ddot = reference_accel_at(y, y_dot, r, w, z)
+    assert y_ddot == pytest.approx((a @ x + b * 0.02)[1], rel=1e-10)
+    assert reference_jerk_at(y_dot, y_ddot, w, z) == pytest.approx((a @ (a @ x + b * 0.02))[1],
+                                                                   rel=1e-10)
     for _ in range(2000):
-        f.advance(r)
-    assert f.y[0] == pytest.approx(0.02, rel=1e-9)      # unit DC gain
+        y, y_dot = reference_advance_at(y, y_dot, r, *coef)
+    assert y == pytest.approx(0.02, rel=1e-9)      # unit DC gain
 
 
 @pytest.mark.parametrize("dt, tau", [(0.01, 0.1), (0.002, 0.01), (0.01, 0.02)])
 def test_dirty_derivative_is_exact_for_a_sampled_ramp(dt, tau):
     """The δ̇2 estimate of (35) must not be biased: for a sampled ramp its steady value is the
     slope (a 1/τ gain would overestimate by ≈ 1 + dt/(2τ), which slowed z2 in (36))."""
-    f = DirtyDerivative(tau, dt, 1)
-    f.reset(np.zeros(1))
-    slope = 3.0
+    gain, decay = dirty_coefficients(tau, dt)
+    x_f, slope = 0.0, 3.0
     for k in range(int(20 * tau / dt) + 50):
-        x = np.array([slope * k * dt])
-        est = f.derivative(x)
-        f.advance(x)
-    assert est[0] == pytest.approx(slope, rel=1e-9)
+        x = slope * k * dt
+        est = dirty_derivative_at(x, x_f, gain)
+        x_f = dirty_advance_at(x, x_f, decay)
+    assert est == pytest.approx(slope, rel=1e-9)
 
 
 class _Assembled:
-    """The paper controller's period assembled from the public law functions tested above
-    (the pre-compilation ``PaperController.step``): the oracle for the compiled kernel's wiring."""
+    """The paper controller's period assembled in Python from the laws' kernels tested above,
+    each applied robot by robot (:func:`per_robot`; the pre-compilation ``PaperController.step``):
+    the oracle for the compiled kernel's wiring."""
 
     def __init__(self, sc, state):
         self.sc, self.mdl, n = sc, SimplifiedModel.from_config(sc.robot), state.n_robots
-        robots = sc.formation.robots
-        self.y_path = np.array([rb.y_path for rb in robots])
-        self.law = FormationLaw(sc.formation.gamma_matrix(), [rb.offset_x for rb in robots],
-                                sc.formation.v_d, sc.formation.a)
+        self.y_path = np.array([rb.y_path for rb in sc.formation.robots])
+        self.law = FormationLaw.from_scenario(sc)
+        self.p = _params(sc)
         self.phases = gait_phases(sc.robot.n_links - 1, sc.gait.phase_shift)
-        self.po = SecondOrderReference(sc.filter.omega_n, sc.filter.damping, sc.simulation.dt, n)
-        self.d2 = DirtyDerivative(sc.filter.delta2_tau, sc.simulation.dt, n)
-        self.th = SecondOrderReference(sc.guidance.derivative_filter_omega, 1.0, sc.simulation.dt, n)
+        dt = sc.simulation.dt
+        self.po_coef = reference_coefficients(sc.filter.omega_n, sc.filter.damping, dt)
+        self.th_coef = reference_coefficients(sc.guidance.derivative_filter_omega, 1.0, dt)
+        self.d2_gain, self.d2_decay = dirty_coefficients(sc.filter.delta2_tau, dt)
+        self.po, self.po_dot = np.zeros(n), np.zeros(n)
+        self.th, self.th_dot = np.zeros(n), np.zeros(n)
+        self.d2_lag = np.zeros(n)
         self.lam, self.lam_dot, self.pt_ref = np.zeros(n), np.zeros(n), np.array(state.pt)
         self.first = True
 
     def step(self, st):
-        sc, mdl, g, dt = self.sc, self.mdl, self.sc.gains, self.sc.simulation.dt
+        sc, mdl, p, dt = self.sc, self.mdl, self.p, self.sc.simulation.dt
+        flt, fo = sc.filter, sc.guidance.derivative_filter_omega
         c, s = np.cos(st.theta), np.sin(st.theta)
         e = st.py + mdl.eps * s - self.y_path
+        zero = 0 * e
         if sc.guidance.reference_derivatives == "model":
             vbar_n = st.vn + mdl.eps * st.v_theta
             vt_dot = mdl.tangential_accel(st.vt, st.vn, st.phi.sum(-1), mdl.coupling(st.phi, st.v_phi))
             e_ddot = (vt_dot * s + mdl.vbar_n_rate(st.v_theta, vbar_n) * c
                       + st.v_theta * (st.vt * c - vbar_n * s))
-            th, thd, thdd = los_heading(e, st.vt * s + vbar_n * c, e_ddot, sc.guidance.look_ahead)
+            th, thd, thdd = per_robot(los_heading_at, e, st.vt * s + vbar_n * c, e_ddot, p=p)
             los = th
         else:
-            los = los_heading(e, 0 * e, 0 * e, sc.guidance.look_ahead)[0]
+            los = per_robot(los_heading_at, e, zero, zero, p=p)[0]
             if self.first:
-                self.th.reset(los)
-            th, thd, thdd = self.th.y, self.th.y_dot, self.th.accel(los)
+                self.th, self.th_dot = los.copy(), np.zeros_like(los)
+            th, thd = self.th, self.th_dot
+            thdd = per_robot(reference_accel_at, th, thd, los, shared=(fo, 1.0))
         S, C = gait_vectors(self.lam, sc.gait.amplitude, self.phases)
-        cmd, guard = static_compensator(st.theta - th, thd, thdd, st.vt, S.sum(-1),
-                                        lambda1=mdl.lambda1, lambda2=mdl.lambda2, n_links=mdl.n,
-                                        k_theta=g.k_theta, vt_min=sc.guidance.vt_min)
-        po, pod, podd = self.po.y, self.po.y_dot, self.po.accel(cmd)
+        cmd, guard = per_robot(static_compensator_at, st.theta - th, thd, thdd, st.vt,
+                               S.sum(-1), p=p)
+        po, pod = self.po, self.po_dot
+        podd = per_robot(reference_accel_at, po, pod, cmd, shared=(flt.omega_n, flt.damping))
         vt_ref, vt_ref_dot, _ = self.law.reference(st.px, st.vt * c - st.vn * s)
-        t = speed_terms(pt=st.pt, pt_ref=self.pt_ref, vt=st.vt, vn=st.vn, vt_ref=vt_ref,
-                        vt_ref_dot=vt_ref_dot, phi_ref=S + po[:, None], C=C, phi_o_dot=pod,
-                        A_Dbar=mdl.A_Dbar, m=mdl.m, n_links=mdl.n, c_t=mdl.c_t, c_p=mdl.c_p,
-                        k_z0=g.k_z0, k_z1=g.k_z1, delta1_min=sc.filter.delta1_min)
+        t = _SpeedTerms(*per_robot(speed_terms_at, st.pt, self.pt_ref, st.vt, st.vn, vt_ref,
+                                   vt_ref_dot, S + po[:, None], C, pod, shared=(mdl.A_Dbar,),
+                                   p=p))
         if self.first:
-            self.d2.reset(t.delta2)
-        u, z2 = compensator_input(t.z1, t.delta1, self.lam_dot, t.delta2,
-                                  self.d2.derivative(t.delta2), g.k_z2)
-        refs = gait_reference(S, C, self.lam_dot, u, po, pod, podd, self.po.jerk(podd))
+            self.d2_lag = t.delta2.copy()
+        d2_dot = per_robot(dirty_derivative_at, t.delta2, self.d2_lag, shared=(self.d2_gain,))
+        u, z2 = per_robot(compensator_input_at, t.z1, t.delta1, self.lam_dot, t.delta2, d2_dot,
+                          p=p)
+        jerk = per_robot(reference_jerk_at, pod, podd, shared=(flt.omega_n, flt.damping))
+        refs = gait_reference(S, C, self.lam_dot, u, po, pod, podd, jerk)
         sig = {"theta_ref": th, "theta_ref_dot": thd, "theta_los": los, "vt_ref": vt_ref,
                "vt_ref_dot": vt_ref_dot, "pt_ref": self.pt_ref, "lambda": self.lam,
                "lambda_dot": self.lam_dot, "u_lambda": u, "phi_o": po, "phi_o_cmd": cmd,
@@ -290,9 +326,9 @@ class _Assembled:
                "vt_guard": guard, "delta1_guard": t.guarded}
         self.lam = self.lam + self.lam_dot * dt + 0.5 * u * dt * dt
         self.lam_dot, self.pt_ref = self.lam_dot + u * dt, self.pt_ref + vt_ref * dt
-        self.po.advance(cmd)
-        self.d2.advance(t.delta2)
-        self.th.advance(los)
+        self.po, self.po_dot = per_robot(reference_advance_at, po, pod, cmd, shared=self.po_coef)
+        self.d2_lag = per_robot(dirty_advance_at, t.delta2, self.d2_lag, shared=(self.d2_decay,))
+        self.th, self.th_dot = per_robot(reference_advance_at, th, thd, los, shared=self.th_coef)
         self.first = False
         return refs, sig
 
@@ -330,9 +366,9 @@ def test_mismatched_lengths_raise_instead_of_reading_past_an_array(paper_single)
     (as the numpy laws' broadcasting did) rather than read or write past one."""
     one, two = np.zeros(1), np.zeros(2)
     with pytest.raises(ValueError):
-        los_heading(two, one, np.zeros(3), 2.0)
+        per_robot(los_heading_at, two, one, np.zeros(3), p=_params())
     with pytest.raises(ValueError):
-        compensator_input(two, two, np.zeros(3), two, two, 0.1)
+        per_robot(compensator_input_at, two, two, np.zeros(3), two, two, p=_params())
     S, C = gait_vectors(two, 0.045, gait_phases(9, 0.7))
     with pytest.raises(ValueError):
         gait_reference(S, C, np.zeros(3), two, two, two, two, two)
@@ -353,11 +389,10 @@ def test_the_laws_are_the_compiled_kernels():
 
     kernels = [gait.gait_vectors_at, gait.gait_reference_at, gait._gait_vectors,
                gait._gait_reference, guidance.los_angle_at, guidance.los_heading_at,
-               guidance.static_compensator_at, guidance._los_heading,
-               guidance._static_compensator, speed.speed_terms_at, speed.compensator_input_at,
-               speed._speed_terms, speed._compensator_input, formation.g_at, formation.g_prime_at,
-               formation.sync_error_at, formation.formation_reference_at, formation._reference,
-               formation._g, filters.reference_accel_at, filters.reference_jerk_at,
+               guidance.static_compensator_at, speed.speed_terms_at, speed.compensator_input_at,
+               formation.g_at, formation.g_prime_at, formation.sync_error_at,
+               formation.formation_reference_at, formation._sync_error,
+               filters.reference_accel_at, filters.reference_jerk_at,
                filters.reference_advance_at, filters.dirty_derivative_at,
                filters.dirty_advance_at, paper.paper_step]
     assert all(hasattr(k, "py_func") == compiled.enabled() for k in kernels)

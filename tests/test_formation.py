@@ -9,7 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from snake_mj.control.formation import FormationLaw
+from snake_mj.control.formation import FormationLaw, g_at, g_prime_at
+from snake_mj.control.laws import per_robot
 
 from conftest import window, window_max
 
@@ -69,19 +70,26 @@ def test_a_robot_ahead_of_its_slot_is_slowed_down(law):
 
 
 def test_g_is_bounded_by_a_odd_and_increasing(law):
+    a = law.a
+
+    def g(x):                           # g and g' of (51) elementwise: the kernels themselves
+        return per_robot(g_at, x, shared=(a,))
+
+    def g_prime(x):
+        return per_robot(g_prime_at, x, shared=(a,))
     x = np.concatenate([np.linspace(-50, 50, 2001), [-1e12, 1e12]])
-    g = law.g(x)
-    assert np.all(np.abs(g) < law.a)
-    assert np.abs(g[-2:]).min() == pytest.approx(law.a, rel=1e-9)   # tends to ±a
-    assert law.g(np.array([0.0]))[0] == 0.0
-    assert np.all(np.diff(g[:-2]) > 0)
-    np.testing.assert_allclose(law.g(-x), -g)
-    assert law.g_prime(np.array([0.0]))[0] == pytest.approx(2 * law.a / np.pi)
+    gx = g(x)
+    assert np.all(np.abs(gx) < a)
+    assert np.abs(gx[-2:]).min() == pytest.approx(a, rel=1e-9)   # tends to ±a
+    assert g(np.array([0.0]))[0] == 0.0
+    assert np.all(np.diff(gx[:-2]) > 0)
+    np.testing.assert_allclose(g(-x), -gx)
+    assert g_prime(np.array([0.0]))[0] == pytest.approx(2 * a / np.pi)
     h = 1e-6
     xs = np.array([-2.0, 0.0, 0.3, 5.0])
-    np.testing.assert_allclose(law.g_prime(xs), (law.g(xs + h) - law.g(xs - h)) / (2 * h), rtol=1e-7)
+    np.testing.assert_allclose(g_prime(xs), (g(xs + h) - g(xs - h)) / (2 * h), rtol=1e-7)
     v_ref, _, _ = law.reference(np.array([100.0, -100.0, 0.0]), np.zeros(3))
-    assert np.all(np.abs(v_ref - law.v_d) < law.a)                    # v_ref ∈ (v_d − a, v_d + a)
+    assert np.all(np.abs(v_ref - law.v_d) < a)                    # v_ref ∈ (v_d − a, v_d + a)
 
 
 def test_v_ref_dot_matches_a_finite_difference(law):

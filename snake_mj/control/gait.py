@@ -22,6 +22,12 @@ def gait_phases(n_joints: int, delta: float) -> np.ndarray:
     return np.arange(n_joints) * delta
 
 
+def scenario_phases(scenario) -> np.ndarray:
+    """The scenario's (N-1,) gait phases (``robot.n_links``, ``gait.phase_shift``), contiguous."""
+    return np.ascontiguousarray(
+        gait_phases(scenario.robot.n_links - 1, scenario.gait.phase_shift), dtype=float)
+
+
 @njit
 def gait_vectors_at(lam, alpha, phase):
     """(S_i, C_i) of (15), (21): α sin(λ + (i-1)δ), α cos(λ + (i-1)δ) [m], ``phase`` = (i-1)δ."""

@@ -19,11 +19,12 @@ p_t,ref [m] and, with ``guidance.reference_derivatives = "filter"``, the θ_ref 
 from __future__ import annotations
 
 import math
+from dataclasses import fields
 
 import numpy as np
 
-from snake_mj.core.compiled import njit, warm
-from snake_mj.core.config import Scenario
+from snake_mj.core.compiled import indices, njit, pack, params, unpack, warm
+from snake_mj.core.config import GainsConfig, Scenario
 from snake_mj.core.simplified_model import SimplifiedModel
 from snake_mj.core.interface import JointCommand, ReducedState
 from snake_mj.control.base import ControlOutput
@@ -31,8 +32,8 @@ from snake_mj.control.filters import (dirty_advance_at, dirty_coefficients, dirt
                                       reference_accel_at, reference_advance_at,
                                       reference_coefficients, reference_jerk_at)
 from snake_mj.control.formation import FormationLaw, formation_reference_at
-from snake_mj.control.gait import (gait_phases, gait_reference, gait_reference_at,
-                                   gait_vectors, gait_vectors_at)
+from snake_mj.control.gait import (gait_reference, gait_reference_at, gait_vectors,
+                                   gait_vectors_at, scenario_phases)
 from snake_mj.control.guidance import los_angle_at, los_heading_at, static_compensator_at
 from snake_mj.control.speed import compensator_input_at, speed_terms_at
 
@@ -41,26 +42,49 @@ SIGNALS = ("theta_ref", "theta_ref_dot", "theta_los", "vt_ref", "vt_ref_dot", "p
 """The float signals :func:`paper_step` writes, one row each of its (15, R) output."""
 FLAGS = ("vt_guard", "delta1_guard")
 """The boolean signals, rows of its (2, R) output: the guards of (17) and (29) were active."""
-(THETA_REF, THETA_REF_DOT, THETA_LOS, VT_REF, VT_REF_DOT, PT_REF_S, LAMBDA, LAMBDA_DOT, U_LAMBDA,
- PHI_O, PHI_O_CMD, DELTA1, DELTA2, Z1, Z2) = range(len(SIGNALS))
 STATES = ("lambda", "lambda_dot", "pt_ref", "phi_o", "phi_o_dot", "delta2_lag", "theta_ref",
           "theta_ref_dot")
 """Rows of the controller's (8, R) internal state."""
-LAM, LAM_DOT, PT_REF, PO_Y, PO_YD, D2_XF, TH_Y, TH_YD = range(len(STATES))
-PARAMS = ("dt", "eps", "look_ahead", "alpha", "lambda1", "lambda2", "n_links", "k_theta",
-          "vt_min", "m", "c_t", "c_p", "k_z0", "k_z1", "k_z2", "delta1_min", "v_d", "a",
-          "po_omega", "po_damping", "po_a00", "po_a01", "po_a10", "po_a11", "po_b0", "po_b1",
-          "d2_gain", "d2_decay", "th_omega", "th_damping", "th_a00", "th_a01", "th_a10",
-          "th_a11", "th_b0", "th_b1")
-"""Entries of the packed parameter vector of :func:`paper_step`."""
-(DT, EPS, LOOK_AHEAD, ALPHA, LAMBDA1, LAMBDA2, N_LINKS, K_THETA, VT_MIN, M, C_T, C_P, K_Z0, K_Z1,
- K_Z2, DELTA1_MIN, V_D, A, PO_W, PO_Z, PO_A00, PO_A01, PO_A10, PO_A11, PO_B0, PO_B1, D2_GAIN,
- D2_DECAY, TH_W, TH_Z, TH_A00, TH_A01, TH_A10, TH_A11, TH_B0, TH_B1) = range(len(PARAMS))
+S, F, X = indices("SignalRows", SIGNALS), indices("FlagRows", FLAGS), indices("StateRows", STATES)
+"""The rows of ``sig``, ``flags``, ``x`` by name (``x[X.theta_ref, r]``; ``X.lambda_``)."""
+
+PaperParams = params("PaperParams", (
+    *(f.name for f in fields(GainsConfig)),     # [gains], every one: a new gain is here by itself
+    "dt", "eps", "look_ahead", "alpha", "lambda1", "lambda2", "n_links", "vt_min", "m", "c_t",
+    "c_p", "delta1_min", "v_d", "a",
+    # the reference filters (19) of φ_o (po_) and θ_ref (th_): (ω_n, ψ), ZOH coefficients
+    "po_omega", "po_damping", "po_a00", "po_a01", "po_a10", "po_a11", "po_b0", "po_b1",
+    "th_omega", "th_damping", "th_a00", "th_a01", "th_a10", "th_a11", "th_b0", "th_b1",
+    "d2_gain", "d2_decay"))                     # the dirty derivative of δ2 in (35)
+"""The parameters :func:`paper_step` reads, by name (``p.k_theta``): the one declaration of
+them. Built by :func:`paper_params`, crossing into the kernel as :func:`~snake_mj.core.compiled.pack`'s
+vector."""
+
+
+def paper_params(scenario: Scenario, model: SimplifiedModel, law: FormationLaw) -> PaperParams:
+    """:data:`PaperParams` of ``scenario`` with the controller's ``model`` and formation ``law``
+    (by keyword: a field left out or unknown raises TypeError)."""
+    sc, mdl, flt, dt = scenario, model, scenario.filter, scenario.simulation.dt
+    values = {f.name: getattr(sc.gains, f.name) for f in fields(GainsConfig)}
+    values.update(
+        dt=dt, eps=mdl.eps, look_ahead=sc.guidance.look_ahead, alpha=sc.gait.amplitude,
+        lambda1=mdl.lambda1, lambda2=mdl.lambda2, n_links=mdl.n, vt_min=sc.guidance.vt_min,
+        m=mdl.m, c_t=mdl.c_t, c_p=mdl.c_p, delta1_min=flt.delta1_min, v_d=law.v_d, a=law.a)
+    th_omega = sc.guidance.derivative_filter_omega
+    for prefix, omega, damping in (("po", flt.omega_n, flt.damping), ("th", th_omega, 1.0)):
+        coef = reference_coefficients(omega, damping, dt)
+        values.update({f"{prefix}_omega": omega, f"{prefix}_damping": damping})
+        values.update(zip((f"{prefix}_{c}" for c in ("a00", "a01", "a10", "a11", "b0", "b1")),
+                          coef))
+    values["d2_gain"], values["d2_decay"] = dirty_coefficients(flt.delta2_tau, dt)
+    return PaperParams(**{k: float(v) for k, v in values.items()})
+
+
 _FIELDS = ("phi", "v_phi", "theta", "v_theta", "px", "py", "vt", "vn", "pt")
 
 
 @njit
-def paper_step(first, filter_mode, p, A_Dbar, laplacian, offsets, y_path, phases,
+def paper_step(first, filter_mode, p_vec, A_Dbar, laplacian, offsets, y_path, phases,
                phi, v_phi, theta, v_theta, px, py, vt, vn, pt, vt_dot, vbar_n_dot,
                x, sig, flags, cmd):
     """One control period of :class:`PaperController` for every robot.
@@ -68,84 +92,82 @@ def paper_step(first, filter_mode, p, A_Dbar, laplacian, offsets, y_path, phases
     Evaluates the laws on the reduced state (phi ... pt), writes the signals ``sig`` (15, R)
     and ``flags`` (2, R) (:data:`SIGNALS`, :data:`FLAGS`) and the command ``cmd`` (4, R, N-1)
     = (φ_ref, φ̇_ref, φ̈_ref, φ⃛_ref), then advances the state ``x`` (8, R) (:data:`STATES`)
-    in place by one period. ``first``: the δ2 and θ_ref filters start at their first input.
-    ``filter_mode``: θ̇_ref, θ̈_ref from the θ_ref filter; otherwise from (14) through
-    ``vt_dot`` = v̇_t and ``vbar_n_dot`` = d v̄_n/dt of the simplified model (R,).
+    in place by one period. ``p_vec``: :data:`PaperParams`, packed. ``first``: the δ2 and
+    θ_ref filters start at their first input. ``filter_mode``: θ̇_ref, θ̈_ref from the θ_ref
+    filter; otherwise from (14) through ``vt_dot`` = v̇_t and ``vbar_n_dot`` = d v̄_n/dt of the
+    simplified model (R,).
     """
+    p = unpack(PaperParams, p_vec)
     n, k = theta.shape[0], phases.shape[0]
-    dt, eps, look_ahead, alpha = p[DT], p[EPS], p[LOOK_AHEAD], p[ALPHA]
+    dt, eps, alpha = p.dt, p.eps, p.alpha
     cos_t, sin_t, px_dot = np.empty(n), np.empty(n), np.empty(n)
     for r in range(n):
         cos_t[r], sin_t[r] = math.cos(theta[r]), math.sin(theta[r])
         px_dot[r] = vt[r] * cos_t[r] - vn[r] * sin_t[r]
-    S, C, phi_ref = np.empty(k), np.empty(k), np.empty(k)
+    S_, C, phi_ref = np.empty(k), np.empty(k), np.empty(k)
     for r in range(n):
         c, s = cos_t[r], sin_t[r]
         # heading reference (14), θ̇_ref, θ̈_ref
         e = py[r] + eps * s - y_path[r]                 # p̄_y - y_path
         if filter_mode:
-            theta_los = los_angle_at(e, look_ahead)
+            theta_los = los_angle_at(e, p)
             if first:
-                x[TH_Y, r], x[TH_YD, r] = theta_los, 0.0
-            theta_ref, theta_ref_dot = x[TH_Y, r], x[TH_YD, r]
-            theta_ref_ddot = reference_accel_at(theta_ref, theta_ref_dot, theta_los, p[TH_W],
-                                                p[TH_Z])
+                x[X.theta_ref, r], x[X.theta_ref_dot, r] = theta_los, 0.0
+            theta_ref, theta_ref_dot = x[X.theta_ref, r], x[X.theta_ref_dot, r]
+            theta_ref_ddot = reference_accel_at(theta_ref, theta_ref_dot, theta_los, p.th_omega,
+                                                p.th_damping)
         else:       # differentiate p̄_y through the simplified model on the reduced state
             vbar_n = vn[r] + eps * v_theta[r]
             e_dot = vt[r] * s + vbar_n * c
             e_ddot = (vt_dot[r] * s + vbar_n_dot[r] * c
                       + v_theta[r] * (vt[r] * c - vbar_n * s))
-            theta_ref, theta_ref_dot, theta_ref_ddot = los_heading_at(e, e_dot, e_ddot,
-                                                                      look_ahead)
+            theta_ref, theta_ref_dot, theta_ref_ddot = los_heading_at(e, e_dot, e_ddot, p)
             theta_los = theta_ref
         # gait (10) at the current λ, static compensator (17), its filter (19)
-        lam, lam_dot = x[LAM, r], x[LAM_DOT, r]
+        lam, lam_dot = x[X.lambda_, r], x[X.lambda_dot, r]
         S_sum = 0.0
         for i in range(k):
-            S[i], C[i] = gait_vectors_at(lam, alpha, phases[i])
-            S_sum += S[i]
+            S_[i], C[i] = gait_vectors_at(lam, alpha, phases[i])
+            S_sum += S_[i]
         phi_o_cmd, vt_guard = static_compensator_at(
-            theta[r] - theta_ref, theta_ref_dot, theta_ref_ddot, vt[r], S_sum, p[LAMBDA1],
-            p[LAMBDA2], p[N_LINKS], p[K_THETA], p[VT_MIN])
-        phi_o, phi_o_dot = x[PO_Y, r], x[PO_YD, r]
-        phi_o_ddot = reference_accel_at(phi_o, phi_o_dot, phi_o_cmd, p[PO_W], p[PO_Z])
+            theta[r] - theta_ref, theta_ref_dot, theta_ref_ddot, vt[r], S_sum, p)
+        phi_o, phi_o_dot = x[X.phi_o, r], x[X.phi_o_dot, r]
+        phi_o_ddot = reference_accel_at(phi_o, phi_o_dot, phi_o_cmd, p.po_omega, p.po_damping)
         # formation (51), speed (24)-(30), compensator (35) with the dirty derivative of δ2
-        vt_ref, vt_ref_dot, _ = formation_reference_at(r, laplacian, offsets, p[V_D], p[A],
-                                                       px, px_dot)
+        vt_ref, vt_ref_dot, _ = formation_reference_at(r, px, px_dot, laplacian, offsets, p)
         for i in range(k):
-            phi_ref[i] = S[i] + phi_o
-        pt_ref = x[PT_REF, r]
+            phi_ref[i] = S_[i] + phi_o
+        pt_ref = x[X.pt_ref, r]
         pt_err, vt_err, z1, delta1, delta2, delta1_guard = speed_terms_at(
-            phi_ref, C, A_Dbar, pt[r], pt_ref, vt[r], vn[r], vt_ref, vt_ref_dot, phi_o_dot,
-            p[M], p[N_LINKS], p[C_T], p[C_P], p[K_Z0], p[K_Z1], p[DELTA1_MIN])
+            pt[r], pt_ref, vt[r], vn[r], vt_ref, vt_ref_dot, phi_ref, C, phi_o_dot, A_Dbar, p)
         if first:
-            x[D2_XF, r] = delta2
-        delta2_dot = dirty_derivative_at(delta2, x[D2_XF, r], p[D2_GAIN])
-        u_lam, z2 = compensator_input_at(z1, delta1, lam_dot, delta2, delta2_dot, p[K_Z2])
+            x[X.delta2_lag, r] = delta2
+        delta2_dot = dirty_derivative_at(delta2, x[X.delta2_lag, r], p.d2_gain)
+        u_lam, z2 = compensator_input_at(z1, delta1, lam_dot, delta2, delta2_dot, p)
         # the command: φ_ref (10) and its derivatives
-        phi_o_dddot = reference_jerk_at(phi_o_dot, phi_o_ddot, p[PO_W], p[PO_Z])
+        phi_o_dddot = reference_jerk_at(phi_o_dot, phi_o_ddot, p.po_omega, p.po_damping)
         for i in range(k):
             cmd[0, r, i], cmd[1, r, i], cmd[2, r, i], cmd[3, r, i] = gait_reference_at(
-                S[i], C[i], lam_dot, u_lam, phi_o, phi_o_dot, phi_o_ddot, phi_o_dddot)
-        sig[THETA_REF, r], sig[THETA_REF_DOT, r], sig[THETA_LOS, r] = \
+                S_[i], C[i], lam_dot, u_lam, phi_o, phi_o_dot, phi_o_ddot, phi_o_dddot)
+        sig[S.theta_ref, r], sig[S.theta_ref_dot, r], sig[S.theta_los, r] = \
             theta_ref, theta_ref_dot, theta_los
-        sig[VT_REF, r], sig[VT_REF_DOT, r], sig[PT_REF_S, r] = vt_ref, vt_ref_dot, pt_ref
-        sig[LAMBDA, r], sig[LAMBDA_DOT, r], sig[U_LAMBDA, r] = lam, lam_dot, u_lam
-        sig[PHI_O, r], sig[PHI_O_CMD, r] = phi_o, phi_o_cmd
-        sig[DELTA1, r], sig[DELTA2, r], sig[Z1, r], sig[Z2, r] = delta1, delta2, z1, z2
-        flags[0, r], flags[1, r] = vt_guard, delta1_guard
+        sig[S.vt_ref, r], sig[S.vt_ref_dot, r], sig[S.pt_ref, r] = vt_ref, vt_ref_dot, pt_ref
+        sig[S.lambda_, r], sig[S.lambda_dot, r], sig[S.u_lambda, r] = lam, lam_dot, u_lam
+        sig[S.phi_o, r], sig[S.phi_o_cmd, r] = phi_o, phi_o_cmd
+        sig[S.delta1, r], sig[S.delta2, r], sig[S.z1, r], sig[S.z2, r] = delta1, delta2, z1, z2
+        flags[F.vt_guard, r], flags[F.delta1_guard, r] = vt_guard, delta1_guard
         # advance the internal states over one period, inputs held
-        x[LAM, r] = lam + lam_dot * dt + 0.5 * u_lam * dt * dt
-        x[LAM_DOT, r] = lam_dot + u_lam * dt
-        x[PT_REF, r] = pt_ref + vt_ref * dt
-        x[PO_Y, r], x[PO_YD, r] = reference_advance_at(
-            phi_o, phi_o_dot, phi_o_cmd, p[PO_A00], p[PO_A01], p[PO_A10], p[PO_A11], p[PO_B0],
-            p[PO_B1])
-        x[D2_XF, r] = dirty_advance_at(delta2, x[D2_XF, r], p[D2_DECAY])
+        x[X.lambda_, r] = lam + lam_dot * dt + 0.5 * u_lam * dt * dt
+        x[X.lambda_dot, r] = lam_dot + u_lam * dt
+        x[X.pt_ref, r] = pt_ref + vt_ref * dt
+        x[X.phi_o, r], x[X.phi_o_dot, r] = reference_advance_at(
+            phi_o, phi_o_dot, phi_o_cmd, p.po_a00, p.po_a01, p.po_a10, p.po_a11, p.po_b0,
+            p.po_b1)
+        x[X.delta2_lag, r] = dirty_advance_at(delta2, x[X.delta2_lag, r], p.d2_decay)
         if filter_mode:
-            x[TH_Y, r], x[TH_YD, r] = reference_advance_at(
-                theta_ref, theta_ref_dot, theta_los, p[TH_A00], p[TH_A01], p[TH_A10],
-                p[TH_A11], p[TH_B0], p[TH_B1])
+            x[X.theta_ref, r], x[X.theta_ref_dot, r] = reference_advance_at(
+                theta_ref, theta_ref_dot, theta_los, p.th_a00, p.th_a01, p.th_a10, p.th_a11,
+                p.th_b0, p.th_b1)
 
 
 class PaperController:
@@ -159,12 +181,9 @@ class PaperController:
         self.scenario = scenario
         self.model = SimplifiedModel.from_config(scenario.controller_model())
         self.dt = scenario.simulation.dt
-        self._phases = gait_phases(scenario.robot.n_links - 1, scenario.gait.phase_shift)
-        robots = scenario.formation.robots
-        self.y_path = np.array([rb.y_path for rb in robots])
-        self.formation = FormationLaw(scenario.formation.gamma_matrix(),
-                                      [rb.offset_x for rb in robots],
-                                      scenario.formation.v_d, scenario.formation.a)
+        self._phases = scenario_phases(scenario)
+        self.y_path = np.array([rb.y_path for rb in scenario.formation.robots])
+        self.formation = FormationLaw.from_scenario(scenario)
         self._filter_mode = scenario.guidance.reference_derivatives == "filter"
         self._k_p, self._k_d = float(scenario.gains.k_p), float(scenario.gains.k_d)
         self._x = np.zeros((len(STATES), scenario.n_robots))
@@ -172,37 +191,23 @@ class PaperController:
         self._first = True
 
     def _pack(self) -> None:
-        """The parameter vector and matrices of :func:`paper_step`, from the scenario, the
-        model and :attr:`formation` (read at every reset)."""
-        sc, mdl, flt, g = self.scenario, self.model, self.scenario.filter, self.scenario.gains
-        law = self.formation
-        values = dict(
-            dt=self.dt, eps=mdl.eps, look_ahead=sc.guidance.look_ahead, alpha=sc.gait.amplitude,
-            lambda1=mdl.lambda1, lambda2=mdl.lambda2, n_links=mdl.n, k_theta=g.k_theta,
-            vt_min=sc.guidance.vt_min, m=mdl.m, c_t=mdl.c_t, c_p=mdl.c_p, k_z0=g.k_z0,
-            k_z1=g.k_z1, k_z2=g.k_z2, delta1_min=flt.delta1_min, v_d=law.v_d, a=law.a)
-        # the reference filters (19) of φ_o and θ_ref: (ω_n, ψ) and their ZOH coefficients
-        th_omega = sc.guidance.derivative_filter_omega
-        for prefix, omega, damping in (("po", flt.omega_n, flt.damping), ("th", th_omega, 1.0)):
-            coef = reference_coefficients(omega, damping, self.dt)
-            values.update({f"{prefix}_omega": omega, f"{prefix}_damping": damping})
-            values.update(zip((f"{prefix}_{c}" for c in ("a00", "a01", "a10", "a11", "b0", "b1")),
-                              coef))
-        # the dirty derivative of δ2 in (35)
-        values["d2_gain"], values["d2_decay"] = dirty_coefficients(flt.delta2_tau, self.dt)
-        self._p = np.array([float(values[name]) for name in PARAMS])
+        """The parameters (:func:`paper_params`) and matrices of :func:`paper_step`, from the
+        scenario, the model and :attr:`formation` (read at every reset)."""
+        mdl, law = self.model, self.formation
+        self.params = paper_params(self.scenario, mdl, law)
+        self._p = pack(self.params)
         self._A_Dbar = np.ascontiguousarray(mdl.A_Dbar, dtype=float)
         self._laplacian = np.ascontiguousarray(law.laplacian, dtype=float)
         self._offsets = np.ascontiguousarray(law.offsets, dtype=float)
         self._y_path = np.ascontiguousarray(self.y_path, dtype=float)
-        self._phases_c = np.ascontiguousarray(self._phases, dtype=float)
+        self._phases_c = self._phases
         self._none = np.zeros(len(self._y_path))
 
     def reset(self, state: ReducedState) -> None:
         """All compensator states zero (section 8: "all the other states were set to zero")."""
         self._pack()
         self._x = np.zeros((len(STATES), state.n_robots))
-        self._x[PT_REF] = state.pt
+        self._x[X.pt_ref] = state.pt
         self._first = True  # δ2 and θ_ref filters start at their first input
         # compile (or load from the cache) for this plant's array layouts, timed once per process
         layout = "".join("C" if getattr(state, f).flags.c_contiguous else "A" for f in _FIELDS)
@@ -249,7 +254,7 @@ class PaperController:
         """(φ_o [m], λ̇ [rad/s]), each (R,): the joint offset and gait frequency the last
         :meth:`step` reaches at the end of its control period (copies of the controller's
         state; snake_mj.envs' gait-level policy acts with them)."""
-        return self._x[PO_Y].copy(), self._x[LAM_DOT].copy()
+        return self._x[X.phi_o].copy(), self._x[X.lambda_dot].copy()
 
 
 class OpenLoopGait:
@@ -263,8 +268,7 @@ class OpenLoopGait:
     def __init__(self, scenario: Scenario, *, omega: float, phi_o: float = 0.0):
         self.scenario = scenario
         self.omega = float(omega)
-        self._phases = np.ascontiguousarray(
-            gait_phases(scenario.robot.n_links - 1, scenario.gait.phase_shift), dtype=float)
+        self._phases = scenario_phases(scenario)
         self._zero = np.zeros(scenario.n_robots)
         self._phi_o = np.full(scenario.n_robots, float(phi_o))
 

@@ -104,6 +104,63 @@ def njit(fn: Callable | None = None, **options: Any):
     return wrap(fn) if fn is not None else wrap
 
 
+def params(name: str, fields) -> type:
+    """A parameter set: a NamedTuple class of float fields ``fields`` (names, in order), the one
+    declaration of what a kernel reads by name.
+
+    Python builds it by keyword (a missing or unknown name raises), :func:`pack` makes it the
+    float64 vector that crosses into the compiled code (one array: the cheapest argument), and
+    the kernel turns that vector back into the same NamedTuple with :func:`unpack`, so it reads
+    ``p.k_theta``; a name that is not declared does not compile. The order lives only here."""
+    from typing import NamedTuple
+    return NamedTuple(name, [(f, float) for f in fields])
+
+
+def indices(name: str, names) -> Any:
+    """The positions of ``names`` (rows of an array a kernel indexes) as a NamedTuple instance:
+    ``indices("Rows", ("lambda", "pt_ref")).pt_ref == 1``. A kernel reads it as a constant
+    (``x[X.pt_ref, r]`` compiles to ``x[1, r]``), so the list of names is the only declaration
+    of the order. A name that is a Python keyword gets a trailing ``_`` (``X.lambda_``)."""
+    import keyword
+    from typing import NamedTuple
+    fields = [f"{n}_" if keyword.iskeyword(n) else n for n in names]
+    return NamedTuple(name, [(f, int) for f in fields])(*range(len(fields)))
+
+
+def pack(p) -> Any:
+    """The float64 vector of the parameter set ``p`` (:func:`params`), in its field order."""
+    import numpy as np
+    return np.array(p, dtype=np.float64)
+
+
+def _unpack_python(cls, vector):
+    if len(vector) != len(cls._fields):
+        raise ValueError(f"{cls.__name__}: {len(vector)} values for {len(cls._fields)} fields")
+    return cls._make(vector)
+
+
+def _unpack_intrinsic():
+    """``unpack(cls, vector)`` for compiled kernels: one load per field into the NamedTuple (no
+    copy loop; numba's ``to_fixed_tuple`` would cost about 1 µs a call at 36 fields)."""
+    from numba import types
+    from numba.core import cgutils
+    from numba.extending import intrinsic
+
+    @intrinsic
+    def unpack(typingctx, cls, vector):
+        if not isinstance(cls, types.NamedTupleClass):
+            return None
+        n = len(cls.instance_class._fields)
+        ret = types.NamedUniTuple(types.float64, n, cls.instance_class)
+
+        def codegen(context, builder, signature, args):
+            arr = context.make_array(signature.args[1])(context, builder, args[1])
+            values = [builder.load(cgutils.gep(builder, arr.data, i)) for i in range(n)]
+            return context.make_tuple(builder, ret, values)
+        return ret(cls, vector), codegen
+    return unpack
+
+
 def warm(name: str, fn: Callable[[], Any]) -> float:
     """Run ``fn`` (a call that triggers compilation or a cache load) once per process and
     record how long it took [s] under ``name`` (:func:`compile_times`)."""
@@ -142,6 +199,12 @@ def after_compile(fn: Callable[[], Any]) -> None:
 def compile_times() -> dict[str, float]:
     """Seconds each :func:`warm` call took in this process (compilation or cache load)."""
     return dict(_compile_s)
+
+
+unpack = _unpack_intrinsic() if _numba is not None else _unpack_python
+"""``unpack(cls, vector)``: the parameter set ``cls`` (:func:`params`) of a vector made by
+:func:`pack`, inside a kernel (compiled: the vector's length is not checked; it is
+``len(cls._fields)`` by construction)."""
 
 
 if _numba is None and not _DISABLED:  # pragma: no cover

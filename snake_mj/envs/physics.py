@@ -42,7 +42,7 @@ import math
 import numpy as np
 from dm_control.rl import control
 
-from snake_mj.control.gait import gait_phases, gait_reference, gait_vectors
+from snake_mj.control.gait import gait_reference, gait_vectors, scenario_phases
 from snake_mj.core.config import ConfigError, Scenario
 from snake_mj.core.interface import InitialState, JointCommand, ReducedState
 from snake_mj.plants import make_plant
@@ -64,8 +64,7 @@ class SnakePhysics(control.Physics):
         self.plant = make_plant(scenario, plant)
         self.dt = float(scenario.simulation.dt)
         n = scenario.n_robots
-        self._phases = np.ascontiguousarray(
-            gait_phases(scenario.robot.n_links - 1, scenario.gait.phase_shift), dtype=float)
+        self._phases = scenario_phases(scenario)
         self._alpha = float(scenario.gait.amplitude)
         self._k_p, self._k_d = float(scenario.gains.k_p), float(scenario.gains.k_d)
         self._zero = np.zeros(n)

@@ -150,8 +150,7 @@ class PathTask(control.Task):
             self._y_path = np.array([rb.y_path for rb in robots])
             self._look_ahead = float(sc.guidance.look_ahead)
             self._v_d = float(sc.formation.v_d)
-            self._law = FormationLaw(sc.formation.gamma_matrix(), [rb.offset_x for rb in robots],
-                                     sc.formation.v_d, sc.formation.a)
+            self._law = FormationLaw.from_scenario(sc)
             self._friction0 = physics.nominal_friction()
             (t, n), r = self._friction0.values(), self.friction_range
             if not n * (1 - r) > t * (1 + r):

@@ -29,8 +29,7 @@ def derive(scenario: cfg.Scenario, signals: dict[str, np.ndarray]) -> dict[str, 
     y_path = np.array([rb.y_path for rb in robots])
     pbx, pby, vbn = mdl.transformed(signals["theta"], signals["px"], signals["py"],
                                     signals["vn"], signals["v_theta"])
-    law = FormationLaw(scenario.formation.gamma_matrix(), [rb.offset_x for rb in robots],
-                       scenario.formation.v_d, scenario.formation.a)
+    law = FormationLaw.from_scenario(scenario)
     nan = np.full_like(signals["theta"], np.nan)
     out = {
         "pbar_x": pbx, "pbar_y": pby, "vbar_n": vbn, "cross_track": pby - y_path,
