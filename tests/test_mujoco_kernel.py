@@ -77,6 +77,47 @@ def test_address_table_aliases_its_arrays():
             capi.table([bad])
 
 
+_VIEWS = {"f1": "f64_1d", "f2": "f64_2d", "i1": "i64_1d", "capi.i64_3d": "i64_3d",
+          "capi.i32_2d": "i32_2d"}
+
+
+def test_the_kernel_reads_every_slot_by_its_declared_view():
+    """kernel.SLOTS is the table's one declaration: run_period reads each slot once, by name
+    (``tab[T.name]``), through the view the declaration gives it (a slot read as another type
+    would reinterpret its memory; no compiler sees that)."""
+    import inspect
+    import re
+
+    src = inspect.getsource(kernel.run_period.py_func if compiled.enabled() else kernel.run_period)
+    reads = re.findall(r"([\w.]+)\(tab\[T\.(\w+)\]\)", src)
+    reads += [(None, name) for name in re.findall(r"tab\[T\.(\w+), 0\]", src)]  # addresses
+    declared = dict(kernel.SLOTS)
+    assert sorted(name for _, name in reads) == sorted(declared)
+    for view, name in reads:
+        assert (_VIEWS[view] if view else "addr") == declared[name], name
+    assert kernel.N_SLOTS == len(kernel.SLOTS) == len(kernel.T)
+    assert [getattr(kernel.T, name) for name, _ in kernel.SLOTS] == list(range(kernel.N_SLOTS))
+
+
+def test_the_plant_fills_the_slots_by_name_and_type():
+    """The plant gives every slot by name; a missing, unknown or mistyped slot is refused."""
+    plant = MujocoPlant(scenario(1))
+    for (name, view), arr in zip(kernel.SLOTS, plant._arrays):
+        assert (view == "addr") == isinstance(arr, (int, np.integer)), name
+    values = {name: arr for (name, _), arr in zip(kernel.SLOTS, plant._arrays)}
+    table, _ = kernel.slot_table(values)
+    assert np.array_equal(table, plant._table)
+    with pytest.raises(ValueError, match="missing \\['tau'\\]"):
+        kernel.slot_table({k: v for k, v in values.items() if k != "tau"})
+    with pytest.raises(ValueError, match="unknown \\['extra'\\]"):
+        kernel.slot_table({**values, "extra": np.zeros(1)})
+    swapped = {**values, "qpos": values["xipos"], "xipos": values["qpos"]}
+    with pytest.raises(ValueError, match="slot 'qpos' takes f64_1d"):
+        kernel.slot_table(swapped)
+    with pytest.raises(ValueError, match="slot 'count0' takes i64_1d"):
+        kernel.slot_table({**values, "count0": np.zeros(2)})
+
+
 def _command(plant, seed=3) -> JointCommand:
     rng = np.random.default_rng(seed)
     shape = plant.torque.shape

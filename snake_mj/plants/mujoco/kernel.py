@@ -11,7 +11,9 @@ MuJoCo calls go through capi.py by address. The step sequence: docs/mujoco_plant
 
 from __future__ import annotations
 
-from snake_mj.core.compiled import njit
+import numpy as np
+
+from snake_mj.core.compiled import indices, njit
 from snake_mj.plants.mujoco import capi
 from snake_mj.plants.mujoco.actuation import (law_accel_at, law_coefficients, pfl_torque,
                                               reference_at, servo_ctrl_at, setpoint_step)
@@ -27,18 +29,57 @@ COMPUTED_TORQUE, SERVO_JOINT_LAW, SERVO_REFERENCE = 0, 1, 2
 F_MODE, F_VISCOUS, F_LITERAL, F_TRACE, F_BADQACC, F_BADCTRL, F_FAULTS = range(7)
 N_FLAGS = 7
 C_LIMIT, C_S_LAW, C_S_PHI = range(3)
-# rows of the address table (capi.table) run_period takes
-(T_FN, T_M, T_D, T_FLAGS, T_CONSTS, T_LAY,
- T_QPOS, T_QVEL, T_APPLIED, T_MASS, T_PASSIVE, T_BIAS, T_CONSTRAINT, T_QACC, T_SENSOR, T_CTRL,
- T_ACT, T_XIPOS, T_XANCHOR, T_XAXIS, T_CVEL, T_WNUM,
- T_EXT, T_DOF_BODY, T_DOF_KIND, T_FORCE, T_FQ, T_IDX, T_B, T_X, T_MX, T_LU, T_FF, T_SPQ, T_SPQD,
- T_COEF, T_TAU, T_CPREV, T_TORQUE, T_COUNT0, T_WARN_IDS, T_WARN0, T_WEIGHTS, T_EST_STATE,
- T_ANGLES,
- T_GAIN, T_TLIM, T_LIMP, T_CT_LINK, T_CN_LINK) = range(50)
-N_SLOTS = 50
-# (T_GAIN, T_TLIM, T_LIMP: the actuator faults, (R (N-1),) gain [-], limit [N m], limp 0 / 1;
-#  read only while flags[F_FAULTS]. T_CT_LINK, T_CN_LINK: (R N,) the viscous coefficients of
-#  each link this period [kg/s], the nominal ones unless a ground patch is under the link.)
+# the address table (capi.table) run_period takes: one row per slot, in this order, each read
+# through the view named beside it ("addr": an address, the row's first entry). The one
+# declaration: the plant fills the slots by name (slot_table), the kernel reads tab[T.name].
+SLOTS = (
+    ("fn", "i64_1d"), ("m", "addr"), ("d", "addr"),          # capi.FN, mjModel, mjData
+    ("flags", "i64_1d"), ("consts", "f64_1d"), ("lay", "i64_1d"),
+    # mjData's own arrays
+    ("qpos", "f64_1d"), ("qvel", "f64_1d"), ("applied", "f64_1d"), ("mass", "f64_1d"),
+    ("passive", "f64_1d"), ("bias", "f64_1d"), ("constraint", "f64_1d"), ("qacc", "f64_1d"),
+    ("sensor", "f64_1d"), ("ctrl", "f64_1d"), ("act", "f64_1d"), ("xipos", "f64_2d"),
+    ("xanchor", "f64_2d"), ("xaxis", "f64_2d"), ("cvel", "f64_2d"), ("wnum", "i32_2d"),
+    # the plant's buffers
+    ("ext", "f64_2d"), ("dof_body", "i64_1d"), ("dof_kind", "i64_1d"), ("force", "f64_2d"),
+    ("fq", "f64_1d"), ("idx", "i64_3d"), ("b", "f64_1d"), ("x", "f64_1d"), ("mx", "f64_1d"),
+    ("lu", "f64_2d"), ("ff", "f64_1d"), ("spq", "f64_1d"), ("spqd", "f64_1d"),
+    ("coef", "f64_2d"), ("tau", "f64_1d"), ("cprev", "f64_1d"), ("torque", "f64_1d"),
+    ("count0", "i64_1d"), ("warn_ids", "i64_1d"), ("warn0", "i64_1d"), ("weights", "f64_2d"),
+    ("est_state", "f64_1d"), ("angles", "f64_2d"),
+    # the actuator faults, (R (N-1),) gain [-], limit [N m], limp 0 / 1 (read only while
+    # flags[F_FAULTS]); the viscous coefficients of each link this period, (R N,) [kg/s] (the
+    # nominal ones unless a ground patch is under the link)
+    ("gain", "f64_1d"), ("tlim", "f64_1d"), ("limp", "f64_1d"), ("ct_link", "f64_1d"),
+    ("cn_link", "f64_1d"))
+T = indices("Slots", [name for name, _ in SLOTS])
+"""The row of each slot by name: ``tab[T.qpos]``."""
+N_SLOTS = len(SLOTS)
+_DTYPES = {"f64": np.float64, "i64": np.int64, "i32": np.int32}
+
+
+def slot_table(values: dict) -> tuple[np.ndarray, list]:
+    """(the address table, the arrays behind it) of ``values``: slot name -> array or address,
+    every slot of :data:`SLOTS` exactly once, each array of its slot's dtype and dimension
+    (else ValueError naming the slot). Keep the arrays alive as long as the table."""
+    names = [name for name, _ in SLOTS]
+    if set(values) != set(names):
+        raise ValueError(f"address table: missing {sorted(set(names) - set(values))}, "
+                         f"unknown {sorted(set(values) - set(names))}")
+    for name, view in SLOTS:
+        v = values[name]
+        if view == "addr":
+            ok = isinstance(v, (int, np.integer))
+        else:
+            kind, ndim = view.split("_")
+            ok = (isinstance(v, np.ndarray) and v.dtype == _DTYPES[kind]
+                  and v.ndim == int(ndim[0]))
+        if not ok:
+            raise ValueError(f"address table: slot {name!r} takes {view}, got "
+                             f"{getattr(v, 'dtype', type(v).__name__)} "
+                             f"{getattr(v, 'shape', '')}")
+    arrays = [values[name] for name in names]
+    return capi.table(arrays), arrays
 
 
 @njit
@@ -85,35 +126,35 @@ def run_period(tab, k0, k1, n, h, t_end, k_p, k_d, c0, c1, c2, c3, est_out, trac
     counter beyond its count at reset or a non-finite / huge qpos, qvel after the period (the
     caller raises the matching PlantDiverged).
 
-    ``tab``: the address table (rows ``T_*``: capi.FN, the mjModel / mjData addresses,
+    ``tab``: the address table (:data:`SLOTS`, rows ``T.*``: capi.FN, the mjModel / mjData addresses,
     mjData's own arrays, the plant's buffers). ``c0 .. c3``: the command's φ_ref, φ̇_ref, φ̈_ref,
-    φ⃛_ref (R, N-1); a literal command's law at step k0 is given in the ``T_EXT`` buffer instead
+    φ⃛_ref (R, N-1); a literal command's law at step k0 is given in the ``ext`` slot instead
     ((2, R (N-1)): q̈_des, or (q_ref, q̇_ref) for the reference set point; then k1 = k0 + 1).
     ``est_out``: the estimator's output; ``trace``: (n, 2 R (N-1) + nv) q̈_des, τ, qacc per
     step when ``flags[F_TRACE]``.
     """
     f1, f2, i1 = capi.f64_1d, capi.f64_2d, capi.i64_1d
-    fn, m, d = i1(tab[T_FN]), tab[T_M, 0], tab[T_D, 0]
-    flags, consts, lay = i1(tab[T_FLAGS]), f1(tab[T_CONSTS]), i1(tab[T_LAY])
-    qpos, qvel, applied, M = f1(tab[T_QPOS]), f1(tab[T_QVEL]), f1(tab[T_APPLIED]), f1(tab[T_MASS])
-    passive, bias, constraint = f1(tab[T_PASSIVE]), f1(tab[T_BIAS]), f1(tab[T_CONSTRAINT])
-    qacc, sensordata = f1(tab[T_QACC]), f1(tab[T_SENSOR])
-    ctrl, act = f1(tab[T_CTRL]), f1(tab[T_ACT])
-    xipos, xanchor = f2(tab[T_XIPOS]), f2(tab[T_XANCHOR])
-    xaxis, cvel = f2(tab[T_XAXIS]), f2(tab[T_CVEL])
-    wnum = capi.i32_2d(tab[T_WNUM])[:, 1]          # the counters of (lastinfo, number)
-    ext = f2(tab[T_EXT])
-    dof_body, dof_kind = i1(tab[T_DOF_BODY]), i1(tab[T_DOF_KIND])
-    force, fq = f2(tab[T_FORCE]), f1(tab[T_FQ])
-    idx, b, x = capi.i64_3d(tab[T_IDX]), f1(tab[T_B]), f1(tab[T_X])
-    mx, lu = f1(tab[T_MX]), f2(tab[T_LU])
-    ff, sp_q, sp_qd = f1(tab[T_FF]), f1(tab[T_SPQ]), f1(tab[T_SPQD])
-    coef, tau, cprev = f2(tab[T_COEF]), f1(tab[T_TAU]), f1(tab[T_CPREV])
-    torque_out, count0 = f1(tab[T_TORQUE]), i1(tab[T_COUNT0])
-    warn_ids, warn0 = i1(tab[T_WARN_IDS]), i1(tab[T_WARN0])
-    weights, est_state, angles = f2(tab[T_WEIGHTS]), f1(tab[T_EST_STATE]), f2(tab[T_ANGLES])
-    gain, tlim, limp = f1(tab[T_GAIN]), f1(tab[T_TLIM]), f1(tab[T_LIMP])
-    ct_link, cn_link = f1(tab[T_CT_LINK]), f1(tab[T_CN_LINK])
+    fn, m, d = i1(tab[T.fn]), tab[T.m, 0], tab[T.d, 0]
+    flags, consts, lay = i1(tab[T.flags]), f1(tab[T.consts]), i1(tab[T.lay])
+    qpos, qvel, applied, M = f1(tab[T.qpos]), f1(tab[T.qvel]), f1(tab[T.applied]), f1(tab[T.mass])
+    passive, bias, constraint = f1(tab[T.passive]), f1(tab[T.bias]), f1(tab[T.constraint])
+    qacc, sensordata = f1(tab[T.qacc]), f1(tab[T.sensor])
+    ctrl, act = f1(tab[T.ctrl]), f1(tab[T.act])
+    xipos, xanchor = f2(tab[T.xipos]), f2(tab[T.xanchor])
+    xaxis, cvel = f2(tab[T.xaxis]), f2(tab[T.cvel])
+    wnum = capi.i32_2d(tab[T.wnum])[:, 1]          # the counters of (lastinfo, number)
+    ext = f2(tab[T.ext])
+    dof_body, dof_kind = i1(tab[T.dof_body]), i1(tab[T.dof_kind])
+    force, fq = f2(tab[T.force]), f1(tab[T.fq])
+    idx, b, x = capi.i64_3d(tab[T.idx]), f1(tab[T.b]), f1(tab[T.x])
+    mx, lu = f1(tab[T.mx]), f2(tab[T.lu])
+    ff, sp_q, sp_qd = f1(tab[T.ff]), f1(tab[T.spq]), f1(tab[T.spqd])
+    coef, tau, cprev = f2(tab[T.coef]), f1(tab[T.tau]), f1(tab[T.cprev])
+    torque_out, count0 = f1(tab[T.torque]), i1(tab[T.count0])
+    warn_ids, warn0 = i1(tab[T.warn_ids]), i1(tab[T.warn0])
+    weights, est_state, angles = f2(tab[T.weights]), f1(tab[T.est_state]), f2(tab[T.angles])
+    gain, tlim, limp = f1(tab[T.gain]), f1(tab[T.tlim]), f1(tab[T.limp])
+    ct_link, cn_link = f1(tab[T.ct_link]), f1(tab[T.cn_link])
     faults = flags[F_FAULTS] != 0
     s_phi = consts[C_S_PHI]
     R, K = lay[L_R], lay[L_N] - 1

@@ -108,45 +108,41 @@ class MujocoPlant:
         self._consts = consts = np.zeros(3)
         consts[K_.C_LIMIT], consts[K_.C_S_LAW] = self.max_torque, self.law.s
         consts[K_.C_S_PHI] = self.estimator.s_phi
-        slots = {K_.T_FN: capi.FN, K_.T_M: m._address, K_.T_D: d._address, K_.T_FLAGS: self._flags,
-                 K_.T_CONSTS: consts, K_.T_LAY: lay.packed(), K_.T_QPOS: d.qpos, K_.T_QVEL: d.qvel,
-                 K_.T_APPLIED: d.qfrc_applied, K_.T_MASS: d.M, K_.T_PASSIVE: d.qfrc_passive,
-                 K_.T_BIAS: d.qfrc_bias, K_.T_CONSTRAINT: d.qfrc_constraint, K_.T_QACC: d.qacc,
-                 K_.T_SENSOR: d.sensordata, K_.T_CTRL: d.ctrl, K_.T_ACT: d.actuator_force,
-                 K_.T_XIPOS: d.xipos, K_.T_XANCHOR: d.xanchor, K_.T_XAXIS: d.xaxis,
-                 K_.T_CVEL: d.cvel, K_.T_WNUM: capi.warning_stats(d)}
+        slots = dict(fn=capi.FN, m=m._address, d=d._address, flags=self._flags, consts=consts,
+                     lay=lay.packed(), qpos=d.qpos, qvel=d.qvel, applied=d.qfrc_applied,
+                     mass=d.M, passive=d.qfrc_passive, bias=d.qfrc_bias,
+                     constraint=d.qfrc_constraint, qacc=d.qacc, sensor=d.sensordata,
+                     ctrl=d.ctrl, act=d.actuator_force, xipos=d.xipos, xanchor=d.xanchor,
+                     xaxis=d.xaxis, cvel=d.cvel, wnum=capi.warning_stats(d))
         fr = self.friction
-        slots.update({K_.T_DOF_BODY: fr.dof_body, K_.T_DOF_KIND: fr.dof_kind,
-                      K_.T_FORCE: fr.force.reshape(-1, 3), K_.T_FQ: fr.qfrc} if fr is not None else
-                     {K_.T_DOF_BODY: np.zeros(0, np.int64), K_.T_DOF_KIND: np.zeros(0, np.int64),
-                      K_.T_FORCE: np.zeros((0, 3)), K_.T_FQ: np.zeros(nv)})
+        slots.update(dict(dof_body=fr.dof_body, dof_kind=fr.dof_kind,
+                          force=fr.force.reshape(-1, 3), fq=fr.qfrc) if fr is not None else
+                     dict(dof_body=np.zeros(0, np.int64), dof_kind=np.zeros(0, np.int64),
+                          force=np.zeros((0, 3)), fq=np.zeros(nv)))
         p = self.pfl
-        slots.update({K_.T_IDX: p.idx, K_.T_X: p.x, K_.T_MX: p.mx, K_.T_LU: p.lu} if p is not None else
-                     {K_.T_IDX: np.zeros((R, 1, 1), np.int64), K_.T_X: np.zeros(nv),
-                      K_.T_MX: np.zeros(nv), K_.T_LU: np.zeros((1, 2))})
+        slots.update(dict(idx=p.idx, x=p.x, mx=p.mx, lu=p.lu) if p is not None else
+                     dict(idx=np.zeros((R, 1, 1), np.int64), x=np.zeros(nv), mx=np.zeros(nv),
+                          lu=np.zeros((1, 2))))
         sp, zero = self.setpoint, np.zeros(R * K)
         self._tau = np.zeros(R * K)
         self._constraint_prev = np.zeros(nv)
         self._ext = np.zeros((2, R * K))
         self._zero_cmd = (np.zeros((R, K)),) * 4
         est = self.estimator
-        slots.update({
-            K_.T_EXT: self._ext, K_.T_B: np.zeros(nv),
-            K_.T_FF: self.servo.ff if self.servo is not None else zero,
-            K_.T_SPQ: sp.q.reshape(-1) if sp is not None else zero,
-            K_.T_SPQD: sp.qd.reshape(-1) if sp is not None else zero,
-            K_.T_COEF: self.law.coef, K_.T_TAU: self._tau, K_.T_CPREV: self._constraint_prev,
-            K_.T_TORQUE: self.torque.reshape(-1), K_.T_COUNT0: np.zeros(2, dtype=np.int64),
-            K_.T_WARN_IDS: self._warn_ids, K_.T_WARN0: self._warn0, K_.T_WEIGHTS: est.weights,
-            K_.T_EST_STATE: est.state, K_.T_ANGLES: est.angles})
+        slots.update(
+            ext=self._ext, b=np.zeros(nv), ff=self.servo.ff if self.servo is not None else zero,
+            spq=sp.q.reshape(-1) if sp is not None else zero,
+            spqd=sp.qd.reshape(-1) if sp is not None else zero,
+            coef=self.law.coef, tau=self._tau, cprev=self._constraint_prev,
+            torque=self.torque.reshape(-1), count0=np.zeros(2, dtype=np.int64),
+            warn_ids=self._warn_ids, warn0=self._warn0, weights=est.weights,
+            est_state=est.state, angles=est.angles)
         self._faults = faults = MujocoFaults(self)
         ct_link = fr.ct_link if fr is not None else np.zeros(R * lay.n_links)
         cn_link = fr.cn_link if fr is not None else np.zeros(R * lay.n_links)
-        slots.update({K_.T_GAIN: faults.gain, K_.T_TLIM: faults.limit, K_.T_LIMP: faults.limp,
-                      K_.T_CT_LINK: ct_link, K_.T_CN_LINK: cn_link})
-        assert sorted(slots) == list(range(K_.N_SLOTS))
-        self._arrays = [slots[i] for i in range(K_.N_SLOTS)]   # kept alive with the table
-        self._table = capi.table(self._arrays)
+        slots.update(gain=faults.gain, tlim=faults.limit, limp=faults.limp, ct_link=ct_link,
+                     cn_link=cn_link)
+        self._table, self._arrays = K_.slot_table(slots)   # the arrays kept alive with it
         self._trace = np.zeros((1, 1))
         self._trace_steps = 0
         self._dt, self._n = None, 0
