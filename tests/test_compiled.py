@@ -63,3 +63,46 @@ def test_the_cli_says_when_a_run_compiled_kernels(monkeypatch, capsys):
     monkeypatch.setattr(compiled, "compile_times", lambda: {"mujoco plant": 0.4})   # a cache load
     cli._compile_note(SimpleNamespace(quiet=False))
     assert capsys.readouterr().err == ""
+
+
+# -- parameter sets by name (compiled.params, pack, unpack, indices) ---------------------------
+
+Gains = compiled.params("Gains", ("k_a", "k_b", "k_c"))
+
+
+@compiled.njit
+def _read_by_name(vector):
+    p = compiled.unpack(Gains, vector)
+    return p.k_a, p.k_b, p.k_c
+
+
+@compiled.njit
+def _read_whole(vector):
+    return compiled.unpack(Gains, vector)
+
+
+def test_a_parameter_set_crosses_into_a_kernel_by_name():
+    """Built by keyword, packed in its field order, unpacked by the same class: each name reads
+    its own value whatever order the caller wrote them in."""
+    p = Gains(k_c=3.0, k_a=1.0, k_b=2.0)
+    assert list(compiled.pack(p)) == [1.0, 2.0, 3.0]
+    assert _read_by_name(compiled.pack(p)) == (1.0, 2.0, 3.0)
+    assert tuple(_read_whole(compiled.pack(p))) == tuple(p)
+    with pytest.raises(TypeError):
+        Gains(k_a=1.0, k_b=2.0)                         # a gain left out
+    with pytest.raises(TypeError):
+        Gains(k_a=1.0, k_b=2.0, k_c=3.0, k_d=4.0)       # one not declared
+
+
+def test_a_name_that_is_not_declared_does_not_compile():
+    @compiled.njit
+    def misspelt(vector):
+        return compiled.unpack(Gains, vector).k_d
+
+    with pytest.raises(Exception, match="k_d"):     # numba's TypingError / AttributeError
+        misspelt(compiled.pack(Gains(1.0, 2.0, 3.0)))
+
+
+def test_indices_name_the_rows():
+    rows = compiled.indices("Rows", ("lambda", "pt_ref", "z1"))
+    assert (rows.lambda_, rows.pt_ref, rows.z1) == (0, 1, 2)

@@ -381,6 +381,35 @@ def test_mismatched_lengths_raise_instead_of_reading_past_an_array(paper_single)
         ctl.step(0.0, _state(k=5))
 
 
+def test_the_paper_parameters_reach_the_kernel_by_name():
+    """PaperParams is the one declaration: every [gains] field is in it by itself, each field
+    the scenario sets arrives under its own name inside paper_step's kernels (a distinct value
+    per field, read back through the kernel's unpack), and a law reads what it needs by name."""
+    from dataclasses import fields
+
+    from snake_mj.control import paper
+    from snake_mj.core.compiled import njit, pack, unpack
+
+    assert {f.name for f in fields(config.GainsConfig)} <= set(PaperParams._fields)
+    sc = config.Scenario().replace(**{"gains.k_theta": 0.37, "gains.k_z2": 0.29,
+                                      "guidance.look_ahead": 3.1, "formation.a": 0.07})
+    p = _params(sc)
+    assert (p.k_theta, p.k_z2, p.look_ahead, p.a) == (0.37, 0.29, 3.1, 0.07)
+    distinct = PaperParams(*(float(i + 1) for i in range(len(PaperParams._fields))))
+
+    @njit
+    def read_back(vector):
+        return unpack(paper.PaperParams, vector)
+
+    assert tuple(read_back(pack(distinct))) == tuple(distinct)
+    ctl = PaperController(sc)
+    assert np.array_equal(ctl._p, pack(ctl.params)) and ctl.params.k_theta == 0.37
+    # a law reads its gains by name from any parameter set that has them
+    phi_o, _ = static_compensator_at(0.2, 0.01, 0.0, 0.1, 0.0, p)
+    phi_o_k, _ = static_compensator_at(0.2, 0.01, 0.0, 0.1, 0.0, p._replace(k_theta=0.74))
+    assert phi_o_k - phi_o == pytest.approx(-0.37 * 0.2 / (p.lambda2 * 0.1))
+
+
 def test_the_laws_are_the_compiled_kernels():
     """With numba, every law the tests above call runs as the compiled kernel the controller
     uses (no Python copy beside it); without numba, the same functions run as Python."""
