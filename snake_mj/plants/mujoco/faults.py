@@ -2,8 +2,8 @@
 
 :class:`MujocoFaults` holds what :class:`.plant.MujocoPlant`'s fault methods set (the contract
 of issue 14) and writes it where the physics reads it: the compiled loop's per-joint gain /
-limit / limp arrays and its per-link viscous coefficients (kernel.py ``T_GAIN`` ..
-``T_CN_LINK``), the servos' gains and force ranges, the joint-lock equalities of a lockable
+limit / limp arrays and its per-link viscous coefficients (kernel.SLOTS ``gain`` ..
+``cn_link``), the servos' gains and force ranges, the joint-lock equalities of a lockable
 scene (``d.eq_active``, ``d.eq_data``), ``model.pair_friction`` of the link-floor pairs and
 ``data.xfrc_applied``. Healthy, every one of them is what the plant had without this module,
 so default runs are bit-identical. Physics and measured rigidity: docs/plant_faults.md.
