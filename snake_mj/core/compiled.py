@@ -112,19 +112,24 @@ def params(name: str, fields) -> type:
     float64 vector that crosses into the compiled code (one array: the cheapest argument), and
     the kernel turns that vector back into the same NamedTuple with :func:`unpack`, so it reads
     ``p.k_theta``; a name that is not declared does not compile. The order lives only here."""
+    import sys
     from typing import NamedTuple
-    return NamedTuple(name, [(f, float) for f in fields])
+    cls = NamedTuple(name, [(f, float) for f in fields])
+    cls.__module__ = sys._getframe(1).f_globals["__name__"]
+    return cls
 
 
 def indices(name: str, names) -> Any:
-    """The positions of ``names`` (rows of an array a kernel indexes) as a NamedTuple instance:
-    ``indices("Rows", ("lambda", "pt_ref")).pt_ref == 1``. A kernel reads it as a constant
-    (``x[X.pt_ref, r]`` compiles to ``x[1, r]``), so the list of names is the only declaration
-    of the order. A name that is a Python keyword gets a trailing ``_`` (``X.lambda_``)."""
+    """The positions of ``names`` (rows of an array a kernel indexes) as an IntEnum:
+    ``indices("Rows", ("lambda", "pt_ref")).pt_ref == 1``. A kernel reads a member as a
+    constant (``x[X.pt_ref, r]`` compiles to ``x[1, r]``; an IntEnum costs the compiler about
+    2 ms a use, a NamedTuple constant 15), so the list of names is the only declaration of the
+    order. A name that is a Python keyword gets a trailing ``_`` (``X.lambda_``)."""
+    import enum
     import keyword
-    from typing import NamedTuple
+    import sys
     fields = [f"{n}_" if keyword.iskeyword(n) else n for n in names]
-    return NamedTuple(name, [(f, int) for f in fields])(*range(len(fields)))
+    return enum.IntEnum(name, fields, start=0, module=sys._getframe(1).f_globals["__name__"])
 
 
 def pack(p) -> Any:
