@@ -45,7 +45,8 @@ FLAGS = ("vt_guard", "delta1_guard")
 STATES = ("lambda", "lambda_dot", "pt_ref", "phi_o", "phi_o_dot", "delta2_lag", "theta_ref",
           "theta_ref_dot")
 """Rows of the controller's (8, R) internal state."""
-S, F, X = indices("SignalRows", SIGNALS), indices("FlagRows", FLAGS), indices("StateRows", STATES)
+SIG, FLAG = indices("SignalRows", SIGNALS), indices("FlagRows", FLAGS)
+X = indices("StateRows", STATES)
 """The rows of ``sig``, ``flags``, ``x`` by name (``x[X.theta_ref, r]``; ``X.lambda_``)."""
 
 PaperParams = params("PaperParams", (
@@ -104,7 +105,7 @@ def paper_step(first, filter_mode, p_vec, A_Dbar, laplacian, offsets, y_path, ph
     for r in range(n):
         cos_t[r], sin_t[r] = math.cos(theta[r]), math.sin(theta[r])
         px_dot[r] = vt[r] * cos_t[r] - vn[r] * sin_t[r]
-    S_, C, phi_ref = np.empty(k), np.empty(k), np.empty(k)
+    S, C, phi_ref = np.empty(k), np.empty(k), np.empty(k)
     for r in range(n):
         c, s = cos_t[r], sin_t[r]
         # heading reference (14), θ̇_ref, θ̈_ref
@@ -127,8 +128,8 @@ def paper_step(first, filter_mode, p_vec, A_Dbar, laplacian, offsets, y_path, ph
         lam, lam_dot = x[X.lambda_, r], x[X.lambda_dot, r]
         S_sum = 0.0
         for i in range(k):
-            S_[i], C[i] = gait_vectors_at(lam, alpha, phases[i])
-            S_sum += S_[i]
+            S[i], C[i] = gait_vectors_at(lam, alpha, phases[i])
+            S_sum += S[i]
         phi_o_cmd, vt_guard = static_compensator_at(
             theta[r] - theta_ref, theta_ref_dot, theta_ref_ddot, vt[r], S_sum, p)
         phi_o, phi_o_dot = x[X.phi_o, r], x[X.phi_o_dot, r]
@@ -136,7 +137,7 @@ def paper_step(first, filter_mode, p_vec, A_Dbar, laplacian, offsets, y_path, ph
         # formation (51), speed (24)-(30), compensator (35) with the dirty derivative of δ2
         vt_ref, vt_ref_dot, _ = formation_reference_at(r, px, px_dot, laplacian, offsets, p)
         for i in range(k):
-            phi_ref[i] = S_[i] + phi_o
+            phi_ref[i] = S[i] + phi_o
         pt_ref = x[X.pt_ref, r]
         pt_err, vt_err, z1, delta1, delta2, delta1_guard = speed_terms_at(
             pt[r], pt_ref, vt[r], vn[r], vt_ref, vt_ref_dot, phi_ref, C, phi_o_dot, A_Dbar, p)
@@ -148,14 +149,15 @@ def paper_step(first, filter_mode, p_vec, A_Dbar, laplacian, offsets, y_path, ph
         phi_o_dddot = reference_jerk_at(phi_o_dot, phi_o_ddot, p.po_omega, p.po_damping)
         for i in range(k):
             cmd[0, r, i], cmd[1, r, i], cmd[2, r, i], cmd[3, r, i] = gait_reference_at(
-                S_[i], C[i], lam_dot, u_lam, phi_o, phi_o_dot, phi_o_ddot, phi_o_dddot)
-        sig[S.theta_ref, r], sig[S.theta_ref_dot, r], sig[S.theta_los, r] = \
+                S[i], C[i], lam_dot, u_lam, phi_o, phi_o_dot, phi_o_ddot, phi_o_dddot)
+        sig[SIG.theta_ref, r], sig[SIG.theta_ref_dot, r], sig[SIG.theta_los, r] = \
             theta_ref, theta_ref_dot, theta_los
-        sig[S.vt_ref, r], sig[S.vt_ref_dot, r], sig[S.pt_ref, r] = vt_ref, vt_ref_dot, pt_ref
-        sig[S.lambda_, r], sig[S.lambda_dot, r], sig[S.u_lambda, r] = lam, lam_dot, u_lam
-        sig[S.phi_o, r], sig[S.phi_o_cmd, r] = phi_o, phi_o_cmd
-        sig[S.delta1, r], sig[S.delta2, r], sig[S.z1, r], sig[S.z2, r] = delta1, delta2, z1, z2
-        flags[F.vt_guard, r], flags[F.delta1_guard, r] = vt_guard, delta1_guard
+        sig[SIG.vt_ref, r], sig[SIG.vt_ref_dot, r] = vt_ref, vt_ref_dot
+        sig[SIG.pt_ref, r], sig[SIG.lambda_, r], sig[SIG.lambda_dot, r] = pt_ref, lam, lam_dot
+        sig[SIG.u_lambda, r], sig[SIG.phi_o, r], sig[SIG.phi_o_cmd, r] = u_lam, phi_o, phi_o_cmd
+        sig[SIG.delta1, r], sig[SIG.delta2, r] = delta1, delta2
+        sig[SIG.z1, r], sig[SIG.z2, r] = z1, z2
+        flags[FLAG.vt_guard, r], flags[FLAG.delta1_guard, r] = vt_guard, delta1_guard
         # advance the internal states over one period, inputs held
         x[X.lambda_, r] = lam + lam_dot * dt + 0.5 * u_lam * dt * dt
         x[X.lambda_dot, r] = lam_dot + u_lam * dt
