@@ -117,7 +117,7 @@ MUTATIONS = [
     Mutation("theta_filter_omega_ignored", "control", "θ_ref filter frequency hard-coded at its default",
              PAPER, "th_omega = sc.guidance.derivative_filter_omega", "th_omega = 2.0"),
     Mutation("delta2_tau_ignored", "control", "δ2 dirty-derivative τ hard-coded at its default", PAPER,
-             "dirty_coefficients(flt.delta2_tau, self.dt)", "dirty_coefficients(0.1, self.dt)"),
+             "dirty_coefficients(flt.delta2_tau, dt)", "dirty_coefficients(0.1, dt)"),
     Mutation("los_on_py", "control", "LOS error from p_y instead of p̄_y", PAPER,
              "e = py[r] + eps * s - y_path[r]", "e = py[r] - y_path[r]"),
     Mutation("no_feedforward", "control", "joint law (12) without its φ̈_ref feedforward", IFACE,
