@@ -14,7 +14,7 @@ Prints, for the paper's triangle (simplified plant, 30 fps, ``"track"`` camera):
   numpy/Pillow captioner on the drawn frame, and MuJoCo's ``mjr_overlay`` text drawn into the
   frame before read-back (the same texts), interleaved frame by frame, and the encoding
   (wall and ffmpeg CPU per frame); the ratios are caption cost / (draw + encode);
-- faults (:mod:`~snake_mj.presentation.video.faults`): per frame, posing, drawing and
+- faults (:mod:`~snake_mj.presentation.video.fault_overlay`): per frame, posing, drawing and
   captioning the triangle with :data:`BENCH_FAULTS` (a ground patch, a locked joint on every
   robot, a push, heading noise) drawn, against the same record with ``faults=False``,
   interleaved frame by frame (``--faults-only``: this part alone);

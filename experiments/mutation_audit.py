@@ -150,7 +150,7 @@ MUTATIONS = [
              "snake_mj/plants/mujoco/estimator.py", "self.s_phi = float(joint_map.length / joint_map.sign)",
              "self.s_phi = float(1.1 * joint_map.length / joint_map.sign)"),
     Mutation("substeps_ignored", "plants", "simulation.substeps read but not used",
-             "snake_mj/plants/simplified.py", "self._substeps = scenario.simulation.substeps",
+             "snake_mj/plants/simplified/plant.py", "self._substeps = scenario.simulation.substeps",
              "self._substeps = 1"),
     # -- metrics --------------------------------------------------------------------------------
     Mutation("cross_track_from_py", "metrics", "cross-track from p_y instead of p̄_y", DERIVED,

@@ -10,7 +10,7 @@ import pytest
 
 from snake_mj.cli import main
 from snake_mj.core import config as cfg
-from snake_mj.core.faults import check_plant
+from snake_mj.core.fault_config import check_plant
 from snake_mj.studies.sweep.spec import from_dict as sweep_from_dict, points
 
 

@@ -85,7 +85,7 @@ def test_simplified_closed_form_is_13_under_joint_control(paper_formation, k_p, 
 
 
 def test_simplified_gain_fault_closed_form_is_g_times_joint_control(paper_formation):
-    """The GAIN fault's closed form (φ̈ = g ū, simplified_faults) against the same integration."""
+    """The GAIN fault's closed form (φ̈ = g ū, plants.simplified.fault_state) against the same integration."""
     rng = np.random.default_rng(25)
     plant = _random_plant(paper_formation, rng)
     r, k = plant.x.shape[0], plant._k

@@ -492,7 +492,7 @@ def test_the_model_and_the_plant_run_compiled_or_as_the_same_python(paper_format
     import sys
 
     from snake_mj.core import compiled, simplified_model
-    from snake_mj.plants import simplified
+    from snake_mj.plants.simplified import plant as simplified
     for fn in (simplified_model.body_rates, simplified_model.derivatives, simplified.advance):
         assert hasattr(fn, "py_func") == compiled.enabled()
     code = ("import json; from snake_mj.core import config, compiled;"

@@ -1,5 +1,5 @@
 """Faults drawn in the video (issue 14, "recorded and visible"): ground patches, faulted joints,
-push arrows and the caption's fault line (snake_mj.presentation.video.faults, scene, caption),
+push arrows and the caption's fault line (snake_mj.presentation.video.fault_overlay, scene, caption),
 all from the record; a fault-free drawing unchanged.
 
 A 4 s simplified run of the paper's triangle with a ground patch from 1 s, a locked joint
@@ -17,7 +17,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from snake_mj.core import config as cfg  # noqa: E402
-from snake_mj.presentation.video import caption, faults  # noqa: E402
+from snake_mj.presentation.video import caption, fault_overlay  # noqa: E402
 from snake_mj.presentation.video.write import VideoScene  # noqa: E402
 from snake_mj.simulation.runner import simulate  # noqa: E402
 
@@ -81,15 +81,15 @@ def test_fault_marks_follow_the_records_fault_active(faulted):
 
 
 def test_fault_texts_name_kind_robot_joint_and_size():
-    from snake_mj.core.faults import FaultConfig
+    from snake_mj.core.fault_config import FaultConfig
 
-    assert faults.fault_text(FaultConfig(kind="noise", field="theta", sigma=0.1)) == \
+    assert fault_overlay.fault_text(FaultConfig(kind="noise", field="theta", sigma=0.1)) == \
         "noise all θ σ=0.1 rad"
-    assert faults.fault_text(FaultConfig(kind="lock", robot=2, joint=5)) == "lock r2 j5"
-    assert faults.fault_text(FaultConfig(kind="gain_loss", robot=1, gain=0.5)) == \
+    assert fault_overlay.fault_text(FaultConfig(kind="lock", robot=2, joint=5)) == "lock r2 j5"
+    assert fault_overlay.fault_text(FaultConfig(kind="gain_loss", robot=1, gain=0.5)) == \
         "gain_loss r1 all joints ×0.5"
-    assert faults.fault_text(FaultConfig(kind="stop", robot=3)) == "stop r3"
-    assert faults.fault_text(FaultConfig(kind="delay", periods=3)) == "delay all 3 periods"
+    assert fault_overlay.fault_text(FaultConfig(kind="stop", robot=3)) == "stop r3"
+    assert fault_overlay.fault_text(FaultConfig(kind="delay", periods=3)) == "delay all 3 periods"
 
 
 @pytest.mark.slow

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from snake_mj.core import params
-from snake_mj.core.faults import POSITION_MAX, FaultConfig, check_faults, describe_faults
+from snake_mj.core.fault_config import POSITION_MAX, FaultConfig, check_faults, describe_faults
 from snake_mj.core.params import ConfigError, FieldSpec, Range, param, to_dict
 
 __all__ = [
@@ -272,7 +272,7 @@ class Scenario:
     model: ModelConfig = field(default_factory=ModelConfig)
     """The controller's model where it is not the robot's (``[model]``; defaults: the robot's)."""
     faults: tuple[FaultConfig, ...] = ()
-    """Faults and disturbances (``[[faults]]``, snake_mj.core.faults; docs/faults.md); none by
+    """Faults and disturbances (``[[faults]]``, snake_mj.core.fault_config; docs/faults.md); none by
     default."""
 
     @property

@@ -4,7 +4,7 @@ returns, and the joint law (12) every plant evaluates on that command.
 The one definition of (12) is :func:`joint_control` (a command's :meth:`JointCommand.accel`
 calls it on the command's reference at τ). The plants run it in specialised forms that are
 equal to it for a plain :class:`JointCommand` (tests/test_joint_law.py checks each on the same
-inputs): the simplified plant's closed form of (13) (:func:`snake_mj.plants.simplified.advance`)
+inputs): the simplified plant's closed form of (13) (:func:`snake_mj.plants.simplified.plant.advance`)
 and the MuJoCo plant's cubic in τ (:func:`snake_mj.plants.mujoco.actuation.law_coefficients`,
 ``law_accel_at``). A command of any other type (:func:`evaluated_literally`) is evaluated
 literally on both plants: its own ``accel`` at their own rate.

@@ -24,12 +24,12 @@ from typing import NamedTuple
 import numpy as np
 
 from snake_mj.core.config import ConfigError, Scenario
-from snake_mj.core.faults import check_plant, describe_faults
+from snake_mj.core.fault_config import check_plant, describe_faults
 from snake_mj.control.base import ControlOutput, Controller
 from snake_mj.plants import Plant, make_plant
 from snake_mj.plants.base import PlantDiverged
 from snake_mj.simulation.derived import derive
-from snake_mj.simulation.faults import FaultRuntime
+from snake_mj.simulation.fault_runtime import FaultRuntime
 from snake_mj.simulation.record import RunRecord
 from snake_mj.core.interface import JointCommand, ReducedState
 
@@ -238,7 +238,7 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
              link_poses: bool = True) -> RunRecord:
     """Run ``scenario`` in closed loop and return the record.
 
-    The scenario's ``[[faults]]`` act through a :class:`~snake_mj.simulation.faults.FaultRuntime`
+    The scenario's ``[[faults]]`` act through a :class:`~snake_mj.simulation.fault_runtime.FaultRuntime`
     (docs/faults.md): the controller reads the measured state, the plant gets the command after
     drops and stops, the record keeps the true state plus ``fault_active`` and
     ``measured_<field>``. Without faults the loop is the fault-free one.

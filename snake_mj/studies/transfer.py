@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from snake_mj.core.faults import check_plant
+from snake_mj.core.fault_config import check_plant
 from snake_mj.analysis import compare
 from snake_mj.analysis.metrics import compute_metrics
 from snake_mj.core import config as cfg

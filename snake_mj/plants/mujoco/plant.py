@@ -21,7 +21,7 @@ from snake_mj.plants.base import PlantDiverged, merged_friction, per_robot
 from snake_mj.plants.mujoco import capi, kernel
 from snake_mj.plants.mujoco.actuation import ComputedTorque, JointLaw, JointLawSetPoint, Servo
 from snake_mj.plants.mujoco.estimator import Estimator
-from snake_mj.plants.mujoco.faults import MujocoFaults
+from snake_mj.plants.mujoco.fault_state import MujocoFaults
 from snake_mj.plants.mujoco.friction import ViscousFriction
 from snake_mj.plants.mujoco.mjcf import Layout, SnakeGeometry, scene_spec, tail_pose
 

@@ -4,7 +4,7 @@ its posing, frame by frame, from link poses, a camera and the trail points so fa
 
 Nothing collides and nothing is stepped: links, floor, stripes and light are mocap bodies,
 the trails are meshes whose vertices are rewritten (the renderer re-uploads them). A run's
-faults (:mod:`~snake_mj.presentation.video.faults`) add ground patches, joint markers and push
+faults (:mod:`~snake_mj.presentation.video.fault_overlay`) add ground patches, joint markers and push
 arrows, shown frame by frame. Lengths in metres, times in seconds.
 """
 
@@ -18,7 +18,7 @@ import numpy as np
 
 from snake_mj.core import palette
 from snake_mj.presentation.video import cameras
-from snake_mj.presentation.video import faults as _faults
+from snake_mj.presentation.video import fault_overlay
 from snake_mj.presentation.video.cameras import FOVY_DEG, AZIMUTH_DEG
 
 __all__ = ["SceneModel", "TrailPoints", "floor_levels", "FLOOR_LEVELS", "MIN_RADIUS_PX"]
@@ -163,7 +163,7 @@ class SceneModel:
       show_robots: draw the snakes (False gives the empty scene, for comparisons).
       ghosts: a second, translucent set of the robots' links (:data:`GHOST_ALPHA`), posed by
         ``apply(ghost_poses=)``: the other plant of a transfer video.
-      faults: the run's :class:`~snake_mj.presentation.video.faults.FaultMarks` (None: no
+      faults: the run's :class:`~snake_mj.presentation.video.fault_overlay.FaultMarks` (None: no
         fault geoms, the fault-free model); each frame's are shown by ``apply(faults_on=)``.
     """
 
@@ -286,8 +286,8 @@ class SceneModel:
         along its x axis) per push; all hidden until a frame shows them. Returns the patches'
         geom names and the joints' and arrows' body names."""
         fm = self.fault_marks
-        patch_rgb = [c / 255 for c in _faults.PATCH_RGB]
-        fault_rgb = [c / 255 for c in _faults.FAULT_RGB]
+        patch_rgb = [c / 255 for c in fault_overlay.PATCH_RGB]
+        fault_rgb = [c / 255 for c in fault_overlay.FAULT_RGB]
         patches, self._patch_alpha = [], []
         for p, rect in enumerate(fm.patches):
             names, alpha = self._add_patch(spec, f"fault_patch{p}", rect, patch_rgb)
@@ -411,13 +411,13 @@ class SceneModel:
                    ) -> tuple[list[str], list[float]]:
         """A ground patch (x_min, x_max, y_min, y_max) [m]: its own light and dark checker
         squares, opaque, in the floor's colours blended with ``rgb`` by
-        :data:`~snake_mj.presentation.video.faults.PATCH_ALPHA`, each just above the floor's
+        :data:`~snake_mj.presentation.video.fault_overlay.PATCH_ALPHA`, each just above the floor's
         (lighting is linear in the colour, so this is the look of a translucent patch without
         blending, which llvmpipe pays per pixel: +1.0 ms a frame against +0.2 ms, measured with
         experiments/bench_video.py); one blended quad for a patch of more than
         :data:`_PATCH_MAX_SQUARES` squares. Returns the geoms' names and shown opacities."""
         x0, x1, y0, y1 = (float(v) for v in rect)
-        a = _faults.PATCH_ALPHA
+        a = fault_overlay.PATCH_ALPHA
         n_sq = ((x1 - x0) / FLOOR_SQUARE + 2) * ((y1 - y0) / FLOOR_SQUARE + 2)
         if self.reflections or n_sq > _PATCH_MAX_SQUARES:  # one blended quad over it all
             hx, hy = (x1 - x0) / 2, (y1 - y0) / 2

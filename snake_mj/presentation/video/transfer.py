@@ -24,7 +24,7 @@ from snake_mj.presentation.video.caption import (Captioner, caption_spec, plant_
                                                  record_values)
 from snake_mj.presentation.video.encode import (Encoder, check_size, check_target, discard,
                                                 ffmpeg_exe, part_path)
-from snake_mj.presentation.video.faults import fault_marks
+from snake_mj.presentation.video.fault_overlay import fault_marks
 from snake_mj.presentation.video.render import FrameRenderer
 from snake_mj.presentation.video.scene import SceneModel, TrailPoints, floor_levels
 from snake_mj.simulation.derived import link_poses

@@ -12,7 +12,7 @@ import numpy as np
 
 from snake_mj.presentation.video import cameras
 from snake_mj.presentation.video.caption import Captioner, caption_spec, record_values
-from snake_mj.presentation.video.faults import fault_marks
+from snake_mj.presentation.video.fault_overlay import fault_marks
 from snake_mj.presentation.video.encode import (Encoder, check_size, check_target, discard,
                                                 ffmpeg_exe, part_path)
 from snake_mj.presentation.video.render import FrameRenderer
@@ -33,11 +33,11 @@ class VideoScene:
       record: the run.
       fps, width, height, camera, trail, reflections: as in :func:`write_video`.
       show_robots: draw the snakes (False gives the empty scene, for comparisons).
-      faults: draw the record's faults (:mod:`~snake_mj.presentation.video.faults`; False:
+      faults: draw the record's faults (:mod:`~snake_mj.presentation.video.fault_overlay`; False:
         the fault-free drawing, for comparisons).
 
     ``values`` (K, R, 4): the caption panel's values per frame (:func:`record_values`);
-    ``faults``: the frames' :class:`~snake_mj.presentation.video.faults.FaultMarks`, None
+    ``faults``: the frames' :class:`~snake_mj.presentation.video.fault_overlay.FaultMarks`, None
     when the record has no faults (or they are not drawn).
     """
 
@@ -146,7 +146,7 @@ def write_video(record: RunRecord, path: str | Path, *, fps: float = 30, width: 
       caption: draw the captions (:mod:`~snake_mj.presentation.video.caption`: scenario,
         plant, time, each robot's errors, the active faults; where and why a stopped run
         stopped). A record with faults also gets them drawn in the scene
-        (:mod:`~snake_mj.presentation.video.faults`).
+        (:mod:`~snake_mj.presentation.video.fault_overlay`).
       crf, preset: x264 constant rate factor (lower: better and larger) and speed preset
         (``"ultrafast"`` keeps the encoder from being the bottleneck; docs/video.md,
         *Encoding*, measures ``"veryfast"``).

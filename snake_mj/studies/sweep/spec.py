@@ -26,7 +26,7 @@ import numpy as np
 from snake_mj.analysis.envelope import Criteria
 from snake_mj.core import config as cfg
 from snake_mj.core import params
-from snake_mj.core.faults import check_plant
+from snake_mj.core.fault_config import check_plant
 from snake_mj.core.params import ConfigError, param
 
 PLANTS = ("simplified", "mujoco")

@@ -7,7 +7,7 @@ Each entry is one :class:`FaultConfig`: a ``kind``, a window [``start_s``, ``end
 validation step); :func:`check_plant` refuses, before a run starts, a fault that has no meaning
 on the plant it would run on. :func:`ground_patches` resolves ``ground`` entries to the
 :class:`~snake_mj.core.ground.GroundPatch` values the plants take. What each kind does on each
-plant, the seed and the record: docs/faults.md. The runtime is snake_mj.simulation.faults.
+plant, the seed and the record: docs/faults.md. The runtime is snake_mj.simulation.fault_runtime.
 """
 
 from __future__ import annotations

@@ -42,9 +42,9 @@ from snake_mj.core.ground import patch_index
 from snake_mj.core.simplified_model import (SimplifiedModel, body_rates, coupling_row,
                                              derivatives, pack)
 from snake_mj.core.interface import InitialState, JointCommand, ReducedState, evaluated_literally
-from snake_mj.plants import faults as checks
+from snake_mj.plants import fault_checks as checks
 from snake_mj.plants.base import PlantDiverged, merged_friction, per_robot
-from snake_mj.plants.simplified_faults import COAST, GAIN, NOMINAL, SimplifiedFaults
+from snake_mj.plants.simplified.fault_state import COAST, GAIN, NOMINAL, SimplifiedFaults
 
 
 OK, DOMAIN, NON_FINITE, SHAPE = 0, 1, 2, 3
@@ -123,7 +123,7 @@ def advance(x, phi_ref, phi_dot_ref, phi_ddot_ref, phi_dddot_ref, table, k_p, k_
     ``substeps`` RK4 steps of the body states (:func:`_rk4_body`).
     ``status`` is one of :data:`OK`, :data:`DOMAIN`, :data:`NON_FINITE`, :data:`SHAPE`.
 
-    Per joint, ``mode`` (R, N-1) (:mod:`snake_mj.plants.simplified_faults`): NOMINAL, the
+    Per joint, ``mode`` (R, N-1) (:mod:`snake_mj.plants.simplified.fault_state`): NOMINAL, the
     closed form of (13); GAIN, φ̈ = g ū with g = ``gain`` (exp(A_g τ) entries in ``gtab``
     (R, N-1, 2 substeps, 4); the particular solution of the ramped φ̈_ref in closed form);
     COAST, g = 0 (φ̈ = 0); LOCKED, φ = ``lock_phi``, φ̇ = 0. Per robot: ``coef`` (R, 6) its

@@ -2,7 +2,7 @@
 (per-robot friction) and pushes on the centre of mass (docs/plant_faults.md).
 
 :class:`SimplifiedFaults` holds the fault state; the plant's one kernel
-(:func:`snake_mj.plants.simplified.advance`) takes it every period, healthy or not (a healthy
+(:func:`snake_mj.plants.simplified.plant.advance`) takes it every period, healthy or not (a healthy
 plant: every joint NOMINAL, no push, its own coefficients, so the terms vanish exactly).
 Per joint (``mode``):
 
@@ -28,7 +28,7 @@ NOMINAL, GAIN, COAST, LOCKED = 0, 1, 2, 3
 
 class SimplifiedFaults:
     """Fault state of one simplified plant (R robots, K = N-1 joints): the per-joint and
-    per-robot arguments of :func:`snake_mj.plants.simplified.advance`; ``active`` says whether
+    per-robot arguments of :func:`snake_mj.plants.simplified.plant.advance`; ``active`` says whether
     any fault is set (the plant then works out the ground under each robot and the gain tables)."""
 
     def __init__(self, n_robots: int, n_joints: int):
@@ -52,7 +52,7 @@ class SimplifiedFaults:
 
     def gain_tables(self, table_of, k_p: float, k_d: float, dt: float, substeps: int) -> np.ndarray:
         """(R, K, 2 substeps, 4) exp(A_g τ) entries of the GAIN joints (``table_of`` is
-        simplified._period_table, cached per gain); zeros elsewhere."""
+        plant._period_table, cached per gain); zeros elsewhere."""
         key = (k_p, k_d, dt, substeps, self.mode.tobytes(), self.gain.tobytes())
         if key == self._gtab_key:
             return self._gtab

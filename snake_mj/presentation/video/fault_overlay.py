@@ -36,7 +36,7 @@ _SYMBOL = {"theta": "θ", "phi": "φ", "v_theta": "v_θ", "v_phi": "v_φ"}
 
 def fault_text(f, units: dict[str, str] | None = None) -> str:
     """One entry as the caption lists it: ``"lock r2 j5"``, ``"noise θ σ=0.1 rad all"``."""
-    from snake_mj.core.faults import FIELD_UNITS
+    from snake_mj.core.fault_config import FIELD_UNITS
 
     units = units or FIELD_UNITS
     fld, unit = _SYMBOL.get(f.field, f.field), units.get(f.field, "")

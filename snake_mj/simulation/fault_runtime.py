@@ -25,7 +25,7 @@ from dataclasses import fields
 import numpy as np
 
 from snake_mj.core.config import ConfigError, Scenario
-from snake_mj.core.faults import ACTUATOR, JOINT_FIELDS, MEASUREMENT, check_plant, ground_patch
+from snake_mj.core.fault_config import ACTUATOR, JOINT_FIELDS, MEASUREMENT, check_plant, ground_patch
 from snake_mj.core.interface import JointCommand, ReducedState
 
 _STATE = tuple(f.name for f in fields(ReducedState))

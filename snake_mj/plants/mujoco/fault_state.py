@@ -16,7 +16,7 @@ import numpy as np
 
 from snake_mj.core.config import ConfigError
 from snake_mj.core.ground import patch_index
-from snake_mj.plants import faults as checks
+from snake_mj.plants import fault_checks as checks
 from snake_mj.plants.mujoco import kernel
 
 
