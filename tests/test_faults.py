@@ -93,6 +93,48 @@ def test_actuator_torque_faults_have_no_meaning_on_the_simplified_plant(tmp_path
     assert "simplified plant" in capsys.readouterr().err and not out.exists()
 
 
+class _PlantWithoutFaultAPI:
+    """A plant of the Plant protocol only (reset, state, step, close): no plant-side faults."""
+
+    def __init__(self, scenario):
+        from snake_mj.plants.simplified import SimplifiedPlant
+        self._p = SimplifiedPlant(scenario)
+        self.name = "simplified"
+
+    time = property(lambda self: self._p.time)
+
+    def reset(self, initial=None):
+        return self._p.reset(initial)
+
+    def state(self):
+        return self._p.state()
+
+    def step(self, command, dt):
+        self._p.step(command, dt)
+
+    def close(self):
+        self._p.close()
+
+
+def test_both_plants_implement_the_fault_api_and_a_plant_without_it_is_refused_naming_the_fault():
+    from snake_mj.plants.base import FaultablePlant
+    from snake_mj.plants.mujoco.plant import MujocoPlant
+    from snake_mj.plants.simplified import SimplifiedPlant
+    from snake_mj.simulation.runner import simulate
+    assert issubclass(SimplifiedPlant, FaultablePlant) and issubclass(MujocoPlant, FaultablePlant)
+    noise = {"kind": "noise", "field": "theta", "sigma": 0.1}
+    sc = _with([noise, {"kind": "push", "robot": 2, "force_x_n": 1.0, "start_s": 0.5}])
+    plant = _PlantWithoutFaultAPI(sc)
+    assert not isinstance(plant, FaultablePlant)
+    with pytest.raises(cfg.ConfigError, match=r"^faults\[1\] \(push\): the simplified plant "
+                                              r"\(_PlantWithoutFaultAPI\) does not implement the "
+                                              r"plant-side fault API \(snake_mj.plants.base.FaultablePlant"):
+        simulate(sc, plant=plant, duration=0.05)
+    # faults the runtime carries out itself need no fault API from the plant
+    rec = simulate(_with([noise]), plant=_PlantWithoutFaultAPI(sc), duration=0.05)
+    assert rec["fault_active"].all()
+
+
 def test_a_ground_patch_needs_coefficients_of_the_plants_ground():
     sc = _with([{"kind": "ground", "x_max": 2.0, "y_max": 2.0, "mu_t": 0.2, "mu_n": 0.5}])
     with pytest.raises(cfg.ConfigError, match=r"faults\[0\] \(ground\).*simplified plant"):

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -45,6 +45,35 @@ class Plant(Protocol):
 
     def close(self) -> None:
         """Release resources."""
+
+
+@runtime_checkable
+class FaultablePlant(Protocol):
+    """The plant-side fault API (docs/faults.md, docs/plant_faults.md) that the fault runtime
+    (:class:`snake_mj.simulation.fault_runtime.FaultRuntime`) calls at a fault window's edges.
+    Both plants implement it; the runtime checks ``isinstance(plant, FaultablePlant)`` before
+    a run with a plant-side fault (lock, limp, torque_limit, gain_loss, ground, push).
+
+    Every argument is per robot (R) and, where it says so, per joint (R, N-1); the healthy
+    values (gain 1, no limit, nothing limp or locked, no patch, no push) change nothing."""
+
+    def set_actuator_faults(self, *, gain, limit, limp) -> None:
+        """From the next period on, per joint: ``gain`` [-] on the joint law (or actuator
+        torque), saturation ±``limit`` [N m] (np.inf: none), ``limp`` (no actuator torque)."""
+
+    def lock_joints(self, locked) -> None:
+        """Hold the True joints (R, N-1) at their angles now, release the False ones."""
+
+    def set_ground_patches(self, patches) -> None:
+        """Ground patches (:class:`snake_mj.core.ground.GroundPatch`) from the next period on;
+        empty: the uniform ground."""
+
+    def ground_patch_of(self) -> np.ndarray:
+        """The index of the patch under each robot (or link) this period, -1: none."""
+
+    def set_push(self, force, link) -> None:
+        """Hold the force (R, 2) [N] (world x-y) on each robot (link ``link[r]``; the simplified
+        plant: its centre of mass) from now on; zeros: none."""
 
 
 def merged_friction(current: dict[str, float], changes: dict[str, float | None]) -> dict[str, float]:

@@ -7,8 +7,8 @@ The runner (snake_mj.simulation.runner) builds one :class:`FaultRuntime` for a r
   controller reads (delay, then noise, bias, quantise, in list order);
 * :meth:`FaultRuntime.command` turns the controller's command into the one the plant gets
   (dropped updates hold the last command, a stopped robot's gait is frozen) and, at window
-  edges, calls the plants' fault methods (docs/faults.md: lock_joints, set_actuator_faults,
-  set_ground_patches, set_push);
+  edges, calls the plant's fault methods (the :class:`~snake_mj.plants.base.FaultablePlant`
+  protocol: lock_joints, set_actuator_faults, set_ground_patches, set_push);
 * :meth:`FaultRuntime.advance` steps the plant, split at the jitter δ where there is one.
 
 Every random draw comes from one ``numpy.random.default_rng(simulation.seed)``, in list order
@@ -27,11 +27,11 @@ import numpy as np
 from snake_mj.core.config import ConfigError, Scenario
 from snake_mj.core.fault_config import ACTUATOR, JOINT_FIELDS, MEASUREMENT, check_plant, ground_patch
 from snake_mj.core.interface import JointCommand, ReducedState
+from snake_mj.plants.base import FaultablePlant
 
 _STATE = tuple(f.name for f in fields(ReducedState))
-_NEEDS = {"lock": "lock_joints", "limp": "set_actuator_faults",
-          "torque_limit": "set_actuator_faults", "gain_loss": "set_actuator_faults",
-          "ground": "set_ground_patches", "push": "set_push"}
+PLANT_SIDE = ("lock", "ground", "push") + ACTUATOR
+"""The fault kinds the plant carries out (through :class:`FaultablePlant`)."""
 _EPS = 1e-9
 
 
@@ -57,11 +57,12 @@ class FaultRuntime:
 
     def __init__(self, scenario: Scenario, plant):
         check_plant(scenario, plant.name)
-        for i, f in enumerate(scenario.faults):
-            need = _NEEDS.get(f.kind)
-            if need and not callable(getattr(plant, need, None)):
-                raise ConfigError(f"{f.label(i)}: the {plant.name} plant of this build has no "
-                                  f"{need}() (the plant-side fault API, docs/faults.md)")
+        plant_side = [(i, f) for i, f in enumerate(scenario.faults) if f.kind in PLANT_SIDE]
+        if plant_side and not isinstance(plant, FaultablePlant):
+            i, f = plant_side[0]
+            raise ConfigError(f"{f.label(i)}: the {plant.name} plant ({type(plant).__name__}) "
+                              "does not implement the plant-side fault API "
+                              "(snake_mj.plants.base.FaultablePlant, docs/faults.md)")
         self.sc, self.plant, self.faults = scenario, plant, scenario.faults
         self.dt = scenario.simulation.dt
         self.R, self.K = scenario.n_robots, scenario.robot.n_links - 1
@@ -74,7 +75,7 @@ class FaultRuntime:
         self.measured = _STATE if "delay" in kinds else tuple(n for n in _STATE if n in touched)
         """The state fields recorded as ``measured_<field>`` (what the controller read)."""
         self._timing = bool(kinds & {"drop", "jitter", "stop"})
-        self._plant_side = bool(kinds & set(_NEEDS))
+        self._plant_side = bool(plant_side)
         self._patches = [(i, ground_patch(f, scenario, plant.name))
                          for i, f in enumerate(self.faults) if f.kind == "ground"]
         self.active = np.zeros(len(self.faults), dtype=bool)
@@ -196,7 +197,7 @@ class FaultRuntime:
         limp, locked = np.zeros((R, K), dtype=bool), np.zeros((R, K), dtype=bool)
         force, link = np.zeros((R, 2)), np.full(R, (K + 2) // 2 - 1, dtype=np.int64)
         for i, f in enumerate(self.faults):
-            if not act[i] or f.kind not in _NEEDS:
+            if not act[i] or f.kind not in PLANT_SIDE:
                 continue
             idx = self._index(f, "phi")
             if f.kind == "lock":
@@ -256,6 +257,6 @@ class FaultRuntime:
         out = {"fault_active": self.active.copy()}
         for name in self.measured:
             out[f"measured_{name}"] = getattr(seen, name)
-        if self._patches and callable(getattr(self.plant, "ground_patch_of", None)):
+        if self._patches:
             out["ground_patch"] = np.asarray(self.plant.ground_patch_of())
         return out
