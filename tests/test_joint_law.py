@@ -285,6 +285,53 @@ def test_constant_acceleration_law_runs_on_both_plants(plant, changes, accel, mo
     assert np.abs(rec["phi_ref"]).max() > 0.01      # while the plain law would follow the gait
 
 
+TIMING_FAULTS = [{"kind": "drop", "probability": 1.0, "start_s": 0.2},
+                 {"kind": "jitter", "max_s": 0.008},
+                 {"kind": "stop", "robot": 2, "start_s": 0.3, "end_s": 0.7},
+                 {"kind": "delay", "periods": 3}]
+
+
+@pytest.mark.parametrize("plant, changes, fault", [
+    (*PLANTS[i], f) for i in (0, 2) for f in TIMING_FAULTS
+    if not (i == 2 and f["kind"] == "jitter")],   # Euler over δ and dt - δ: not the periods' sum
+    ids=[f"{n}-{f['kind']}" for n in ("rk4", "euler") for f in TIMING_FAULTS
+         if not (n == "euler" and f["kind"] == "jitter")])
+def test_a_custom_law_keeps_its_own_law_through_command_faults(plant, changes, fault, monkeypatch):
+    """ū = c through the fault runtime: a dropped update holds the previous command continued,
+    a jitter steps part of the period with it, a stop freezes a robot's reference, a delay
+    lags the measurement; each time the plant still runs the subclass's law (the joints do
+    what φ̈ = c implies from rest, as without faults), not the plain law (12) on the held
+    reference (the runtime used to rebuild a plain JointCommand there)."""
+    monkeypatch.setattr(ConstantAccel, "ACCEL", 0.02)
+    sc = scenario(2, **changes).replace(faults=[fault])
+    rec = simulate(sc, plant=plant, controller=Retyped(sc, ConstantAccel), duration=1.0,
+                   link_poses=False)
+    assert rec.meta.get("failure") is None and rec["fault_active"].any()
+    t, dt = rec.t[:, None, None], sc.simulation.dt
+    if changes["simulation.integrator"] == "euler":
+        n = np.round(t / dt)
+        want_phi = 0.02 * dt * dt * n * (n - 1) / 2
+    else:
+        want_phi = 0.02 * t * t / 2
+    np.testing.assert_allclose(rec["v_phi"], np.broadcast_to(0.02 * t, rec["v_phi"].shape),
+                               rtol=0, atol=1e-14)
+    np.testing.assert_allclose(rec["phi"], np.broadcast_to(want_phi, rec["phi"].shape),
+                               rtol=0, atol=1e-14)
+
+
+@pytest.mark.slow
+def test_a_custom_law_keeps_its_own_law_through_dropped_updates_on_mujoco(monkeypatch):
+    """As above on MuJoCo (semi-implicit Euler sum c h² m(m+1)/2 over m physics steps)."""
+    monkeypatch.setattr(ConstantAccel, "ACCEL", 0.02)
+    sc = scenario(1).replace(faults=[TIMING_FAULTS[0]])
+    rec = simulate(sc, plant="mujoco", controller=Retyped(sc, ConstantAccel), duration=0.5,
+                   link_poses=False)
+    h, t = sc.mujoco.timestep, rec.t[:, None, None]
+    m = np.round(t / h)
+    np.testing.assert_allclose(rec["phi"], np.broadcast_to(0.02 * h * h * m * (m + 1) / 2,
+                                                           rec["phi"].shape), rtol=0, atol=1e-8)
+
+
 @pytest.mark.parametrize("changes", [{"simulation.integrator": "rk4"},
                                      {"simulation.integrator": "rk4", "simulation.substeps": 2},
                                      {"simulation.integrator": "euler"}],

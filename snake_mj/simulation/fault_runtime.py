@@ -13,14 +13,16 @@ The runner (snake_mj.simulation.runner) builds one :class:`FaultRuntime` for a r
 
 Every random draw comes from one ``numpy.random.default_rng(simulation.seed)``, in list order
 each period, and only while a random fault is active. A held command keeps running its own
-reference: its third-order Taylor extension (JointCommand) evaluated at its age.
+reference: its third-order Taylor extension (JointCommand) evaluated at its age. A command
+the runtime holds, mixes or freezes keeps its type (``dataclasses.replace``), so a
+JointCommand subclass keeps running its own law (:func:`~snake_mj.core.interface.evaluated_literally`).
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import fields
+from dataclasses import fields, replace
 
 import numpy as np
 
@@ -36,19 +38,22 @@ _EPS = 1e-9
 
 
 def shifted(cmd: JointCommand, tau: float) -> JointCommand:
-    """``cmd`` continued ``tau`` [s] into its period: its reference and derivatives there."""
+    """``cmd`` continued ``tau`` [s] into its period: its reference and derivatives there
+    (same type and other fields: a subclass keeps its law)."""
     if tau == 0.0:
         return cmd
     ref, ref_dot, ref_ddot = cmd.reference(tau)
-    return JointCommand(ref, ref_dot, ref_ddot, cmd.phi_dddot_ref, cmd.k_p, cmd.k_d)
+    return replace(cmd, phi_ref=ref, phi_dot_ref=ref_dot, phi_ddot_ref=ref_ddot)
 
 
 def _rows(mask: np.ndarray, a: JointCommand, b: JointCommand) -> JointCommand:
-    """Rows (robots) of ``a`` where ``mask``, of ``b`` elsewhere."""
+    """Rows (robots) of ``a``'s reference where ``mask``, of ``b``'s elsewhere; otherwise ``b``
+    (its type, gains and other fields)."""
     m = mask[:, None]
-    return JointCommand(np.where(m, a.phi_ref, b.phi_ref), np.where(m, a.phi_dot_ref, b.phi_dot_ref),
-                        np.where(m, a.phi_ddot_ref, b.phi_ddot_ref),
-                        np.where(m, a.phi_dddot_ref, b.phi_dddot_ref), b.k_p, b.k_d)
+    return replace(b, phi_ref=np.where(m, a.phi_ref, b.phi_ref),
+                   phi_dot_ref=np.where(m, a.phi_dot_ref, b.phi_dot_ref),
+                   phi_ddot_ref=np.where(m, a.phi_ddot_ref, b.phi_ddot_ref),
+                   phi_dddot_ref=np.where(m, a.phi_dddot_ref, b.phi_dddot_ref))
 
 
 class FaultRuntime:
@@ -172,7 +177,9 @@ class FaultRuntime:
             for r in stops:
                 ref[r] = self._frozen[r]
             zero = np.zeros_like(ref)
-            applied = _rows(mask, JointCommand(ref, zero, zero, zero, cmd.k_p, cmd.k_d), applied)
+            frozen = replace(applied, phi_ref=ref, phi_dot_ref=zero, phi_ddot_ref=zero,
+                             phi_dddot_ref=zero)
+            applied = _rows(mask, frozen, applied)
         self._held = held
         return applied
 
