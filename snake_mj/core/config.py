@@ -61,20 +61,32 @@ class RobotConfig:
     """λ2, gain from joint offset to turning in (7)."""
 
 
+MODEL_FIELDS = ("c_t", "c_n", "lambda1", "lambda2")
+"""The fields of :class:`RobotConfig` a ``[model]`` may set for the controller."""
+
+
+def _robot_values(*names: str):
+    """Class decorator: a field per name of :class:`RobotConfig`, of its type and unit, default
+    0 (meaning "the robot's value") and range [0, inf): the fields are declared once, on
+    the robot."""
+    robot = {f.name: f for f in dataclasses.fields(RobotConfig)}
+
+    def add(cls: type) -> type:
+        for name in names:
+            cls.__annotations__[name] = robot[name].type
+            setattr(cls, name, param(0.0, unit=robot[name].metadata["unit"], ge=0))
+        return cls
+    return add
+
+
 @dataclass(frozen=True)
+@_robot_values(*MODEL_FIELDS)
 class ModelConfig:
     """What the controller believes: the simplified model's parameters where they differ from
-    the plant's (a calibrated model). A field left at 0 means "the robot's value"; the plants
-    always use ``[robot]`` (:meth:`Scenario.controller_model` gives the controller's robot)."""
-
-    c_t: float = param(0.0, unit="kg/s", ge=0)
-    """The controller's c_t; 0: robot.c_t."""
-    c_n: float = param(0.0, unit="kg/s", ge=0)
-    """The controller's c_n; 0: robot.c_n. The resolved c_n must exceed the resolved c_t."""
-    lambda1: float = param(0.0, unit="1/s", ge=0)
-    """The controller's λ1; 0: robot.lambda1."""
-    lambda2: float = param(0.0, unit="1/(m s)", ge=0)
-    """The controller's λ2; 0: robot.lambda2."""
+    the plant's (a calibrated model). Its fields are :data:`MODEL_FIELDS` of
+    :class:`RobotConfig` (c_t, c_n [kg/s], λ1 [1/s], λ2 [1/(m s)]); a field left at 0 means
+    "the robot's value"; the resolved c_n must exceed the resolved c_t. The plants always use
+    ``[robot]`` (:meth:`Scenario.controller_model` gives the controller's robot)."""
 
 
 @dataclass(frozen=True)
@@ -282,8 +294,8 @@ class Scenario:
     def controller_model(self) -> RobotConfig:
         """The robot the controller believes: ``robot`` with the nonzero ``[model]`` fields in
         place of its c_t, c_n, λ1, λ2 (the plants use ``robot`` itself)."""
-        overrides = {f.name: getattr(self.model, f.name) for f in dataclasses.fields(ModelConfig)
-                     if getattr(self.model, f.name) != 0}
+        overrides = {name: getattr(self.model, name) for name in MODEL_FIELDS
+                     if getattr(self.model, name) != 0}
         return dataclasses.replace(self.robot, **overrides) if overrides else self.robot
 
     def replace(self, **sections: Any) -> "Scenario":
