@@ -71,3 +71,19 @@ def test_a_scenario_executes_the_module_beside_it_and_readme_warns_so(tmp_path, 
     text = (ROOT / "README.md").read_text(encoding="utf-8")
     section = text.split("## Your own controller", 1)[1].split("\n## ", 1)[0]
     assert "runs Python code" in section and "folder you do not trust" in section
+
+
+def test_the_default_controller_is_imported_directly_and_a_named_one_from_its_string(monkeypatch):
+    from snake_mj.control.paper import PaperController
+    from snake_mj.simulation import runner
+    asked = []
+
+    def by_string(path, search=()):
+        asked.append(path)
+        return PaperController
+    monkeypatch.setattr(runner, "load_controller_class", by_string)
+    sc = config.Scenario()
+    assert sc.controller == config.DEFAULT_CONTROLLER
+    assert type(runner.make_controller(sc)) is PaperController and asked == []
+    runner.make_controller(sc.replace(controller="my_module:MyController"))
+    assert asked == ["my_module:MyController"]

@@ -31,7 +31,7 @@ from snake_mj.core.params import ConfigError, FieldSpec, Range, param, to_dict
 __all__ = [
     "ConfigError", "FieldSpec", "Range", "param", "to_dict", "RobotConfig", "GaitConfig",
     "GainsConfig", "GuidanceConfig", "FilterConfig", "RobotInit", "FormationConfig",
-    "SimulationConfig", "MujocoConfig", "ModelConfig", "FaultConfig", "Scenario", "field_specs", "from_dict", "validate", "load",
+    "SimulationConfig", "MujocoConfig", "ModelConfig", "FaultConfig", "Scenario", "DEFAULT_CONTROLLER", "field_specs", "from_dict", "validate", "load",
     "read_toml", "dumps_toml",
 ]
 
@@ -265,14 +265,19 @@ class MujocoConfig:
     """Divergence guard: a commanded joint torque beyond this stops the run."""
 
 
+DEFAULT_CONTROLLER = "snake_mj.control.paper:PaperController"
+"""``Scenario.controller`` when none is named: the paper's controller."""
+
+
 @dataclass(frozen=True)
 class Scenario:
     """A complete scenario: everything a run depends on."""
 
     name: str = "scenario"
-    controller: str = "snake_mj.control.paper:PaperController"
+    controller: str = DEFAULT_CONTROLLER
     """The controller class, ``"package.module:Class"``, built as ``Class(scenario)`` and
-    implementing :class:`snake_mj.control.base.Controller`. The paper's is the default."""
+    implementing :class:`snake_mj.control.base.Controller`. The paper's is the default
+    (:data:`DEFAULT_CONTROLLER`, imported directly, not through this string)."""
     robot: RobotConfig = field(default_factory=RobotConfig)
     gait: GaitConfig = field(default_factory=GaitConfig)
     gains: GainsConfig = field(default_factory=GainsConfig)

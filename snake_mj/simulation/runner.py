@@ -23,7 +23,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from snake_mj.core.config import ConfigError, Scenario
+from snake_mj.core.config import DEFAULT_CONTROLLER, ConfigError, Scenario
 from snake_mj.core.fault_config import check_plant, describe_faults
 from snake_mj.control.base import ControlOutput, Controller
 from snake_mj.plants import Plant, make_plant
@@ -79,9 +79,13 @@ def load_controller_class(path: str, search: Iterable[str] = ()) -> type:
 
 
 def make_controller(scenario: Scenario, search: Iterable[str] = ()) -> Controller:
-    """The scenario's controller (``scenario.controller``), imported as
-    :func:`load_controller_class` does."""
-    cls = load_controller_class(scenario.controller, search)
+    """The scenario's controller (``scenario.controller``): the paper's (the default,
+    :data:`~snake_mj.core.config.DEFAULT_CONTROLLER`) imported directly, any other imported
+    from its string as :func:`load_controller_class` does."""
+    if scenario.controller == DEFAULT_CONTROLLER:
+        from snake_mj.control.paper import PaperController as cls
+    else:
+        cls = load_controller_class(scenario.controller, search)
     try:
         controller = cls(scenario)
     except Exception as exc:  # a user's class failing to build is bad input, not a crash
