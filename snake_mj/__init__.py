@@ -9,9 +9,8 @@ The public API::
     sweep = snake_mj.load_sweep("experiments/sweeps/transfer_envelope.toml", quick=True)
     table = snake_mj.run_sweep(sweep, out="out/envelope").rows     # one row per point and plant
 
-Layers, each importing only from those before it (docs/architecture.md): ``core`` →
-``control``, ``plants`` → ``simulation`` → ``analysis`` → ``presentation`` → ``studies`` →
-``cli``.
+The subpackages are layers, each importing only from those below it: the one table of
+them is docs/architecture.md ("Layers"; tests/test_architecture.py checks it).
 """
 
 from __future__ import annotations

@@ -1,18 +1,21 @@
 """The package's shape: layers that only point down, small modules, no prints in the library.
 
-Layers (docs/architecture.md), lowest first: core → control, plants (siblings that never
-import each other) → simulation → analysis, envs (siblings too) → presentation → studies →
-cli. Every import of a snake_mj module, at the top of a file or inside a function, is checked.
+Layers (the table of docs/architecture.md, checked here against LAYERS and the package),
+lowest first: core → control, plants (siblings that never import each other) → simulation →
+analysis, envs (siblings too) → presentation → studies → cli. Every import of a snake_mj
+module, at the top of a file or inside a function, is checked.
 """
 
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "snake_mj"
+ARCHITECTURE = PACKAGE.parent / "docs" / "architecture.md"
 LAYERS = {"core": 0, "control": 1, "plants": 1, "simulation": 2, "analysis": 3, "envs": 3,
           "presentation": 4, "studies": 5, "cli": 6}
 MAX_LINES = 600
@@ -67,6 +70,47 @@ def violations(module: str, source: str) -> list[str]:
 def test_every_module_is_in_a_layer():
     layers = {_layer(_module(p)) for p in MODULES} - {None}
     assert layers == set(LAYERS), f"modules outside the declared layers: {layers - set(LAYERS)}"
+
+
+def layer_table(text: str) -> dict[str, tuple[int, str]]:
+    """{layer: (number, package)} of the table under "## Layers" in ``text``."""
+    section = text.split("\n## Layers\n", 1)[1].split("\n## ", 1)[0]
+    rows = {}
+    for line in section.splitlines():
+        m = re.match(r"\|\s*(\d+)\s*\|\s*(\w+)\s*\|\s*`([\w.]+)`\s*\|", line)
+        if m:
+            assert m.group(2) not in rows, f"layer {m.group(2)} twice in the table"
+            rows[m.group(2)] = (int(m.group(1)), m.group(3))
+    return rows
+
+
+def test_the_one_layer_table_is_the_layers_and_the_packages():
+    """docs/architecture.md's table names each layer of LAYERS at its number, as the package
+    snake_mj.<layer>, and every package of snake_mj/; README only points there, and a package
+    docstring that names its layer names this one."""
+    table = layer_table(ARCHITECTURE.read_text(encoding="utf-8"))
+    assert {k: n for k, (n, _) in table.items()} == LAYERS
+    assert all(pkg == f"snake_mj.{k}" for k, (_, pkg) in table.items()), table
+    packages = {p.parent.name for p in PACKAGE.glob("*/__init__.py")}
+    assert packages == set(table), f"packages {sorted(packages ^ set(table))} not in both"
+    readme = (PACKAGE.parent / "README.md").read_text(encoding="utf-8")
+    where = readme.split("\n## What is where\n", 1)[1].split("\n## ", 1)[0]
+    assert "docs/architecture.md" in where
+    assert not re.search(r"^\|\s*(\d+\s*\|\s*)?(" + "|".join(LAYERS) + r")\s*\|", where, re.M | re.I), \
+        "README's What is where holds a layer table again"
+    assert "docs/architecture.md" in ast.get_docstring(ast.parse((PACKAGE / "__init__.py").read_text()))
+    for name in packages:
+        doc = ast.get_docstring(ast.parse((PACKAGE / name / "__init__.py").read_text(encoding="utf-8")))
+        said = re.match(r"Layer (\d+), (\w+):", doc or "")
+        if said:
+            assert (int(said.group(1)), said.group(2)) == (LAYERS[name], name), f"snake_mj.{name}: {said.group(0)}"
+
+
+def test_the_layer_table_parser_reads_rows_and_skips_the_rest():
+    text = ("# A\n\n## Layers\n\n| # | layer | package | owns |\n|---|---|---|---|\n"
+            "| 0 | core | `snake_mj.core` | x |\n| 1 | control | `snake_mj.control` | y \\| z |\n"
+            "\n## Next\n\n| 2 | studies | `snake_mj.studies` | not this table |\n")
+    assert layer_table(text) == {"core": (0, "snake_mj.core"), "control": (1, "snake_mj.control")}
 
 
 @pytest.mark.parametrize("path", MODULES, ids=lambda p: str(p.relative_to(PACKAGE)))
