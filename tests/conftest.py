@@ -38,6 +38,36 @@ def window_max(record, name: str, spans, robot: int = 0) -> list[float]:
     return [float(x[window(record, a, b)].max()) for a, b in spans]
 
 
+@pytest.fixture(scope="session", autouse=True)
+def compiled_kernels() -> dict[str, float]:
+    """Compile the kernels (or load them from numba's cache) once, before the first test, so
+    that ``--durations`` times the tests and not the compiler: a few periods of the paper's
+    controller on each plant (simplified rk4, euler and a faulted period; MuJoCo computed
+    torque and servos). Returns :func:`snake_mj.core.compiled.compile_times`; nothing to do
+    without numba (SNAKE_MJ_NO_JIT=1)."""
+    from snake_mj.core import compiled
+    if not compiled.enabled():
+        return {}
+    robots = [{"id": 1, "y_path": 1.0}]
+    base = config.Scenario().replace(**{"formation.robots": robots})
+    gain = [{"kind": "gain_loss", "robot": 1, "joint": 2, "gain": 0.5}]
+    for plant, changes in (("simplified", {}), ("simplified", {"simulation.integrator": "euler"}),
+                           ("simplified", {"faults": gain}), ("mujoco", {}),
+                           ("mujoco", {"mujoco.actuation": "servo"})):
+        simulate(base.replace(**changes), plant=plant, duration=0.03, link_poses=False)
+    return compiled.compile_times()
+
+
+def pytest_terminal_summary(terminalreporter):
+    """Say how long the kernels took to compile (or load) before the tests, outside every
+    test's duration."""
+    from snake_mj.core import compiled
+    times = compiled.compile_times()
+    if times:
+        terminalreporter.write_line(f"kernels compiled or loaded from numba's cache before the tests: "
+                                    f"{sum(times.values()):.1f} s ({len(times)} warm-ups)")
+
+
 @pytest.fixture(scope="session")
 def experiments_dir() -> Path:
     return EXPERIMENTS
