@@ -177,3 +177,26 @@ def committed_row_differences(row: dict, old: dict, *, skip, period_s: float) ->
         elif v != o:
             diffs.append(f"{k}: {o!r} -> {v!r}")
     return diffs
+
+
+ROUNDING = 1e-15
+"""Relative size of the differences two kernel branches may leave in the same numbers."""
+
+
+def assert_equal_to_rounding(actual, desired, err_msg: str = "") -> None:
+    """``actual`` equals ``desired`` to :data:`ROUNDING` of each signal's size (its largest
+    magnitude over time, per column), not bit for bit: the healthy settings of a fault run
+    through another kernel branch (a faulted period, per-link coefficients, a lockable scene)
+    than the fault-free run, and two branches may round differently (the compiler may
+    reassociate or fuse each one's arithmetic its own way)."""
+    actual, desired = np.asarray(actual, dtype=float), np.asarray(desired, dtype=float)
+    assert actual.shape == desired.shape, f"{err_msg}: shape {actual.shape} != {desired.shape}"
+    scale = np.abs(desired).max(axis=0) if desired.size and desired.ndim else np.abs(desired)
+    diff = np.abs(actual - desired)
+    bad = ~(diff <= ROUNDING * (scale + np.abs(desired)))
+    bad &= ~(np.isnan(actual) & np.isnan(desired))
+    if bad.any():
+        worst = tuple(int(i) for i in np.unravel_index(np.argmax(np.where(bad, diff, -1.0)), diff.shape))
+        raise AssertionError(f"{err_msg}: {int(bad.sum())} of {diff.size} values differ by more "
+                             f"than {ROUNDING:g} of the signal's size; at {worst}: "
+                             f"{actual[worst]!r} != {desired[worst]!r}")

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers import assert_equal_to_rounding
 
 import snake_mj
 from snake_mj.control.paper import OpenLoopGait
@@ -275,8 +276,8 @@ def test_a_ground_patch_on_mujoco_acts_per_link_and_slows_the_gait(one, healthy_
     h = healthy_ol("mujoco", 5.0)
     r = open_loop(one, [patch], duration=5.0, plant="mujoco")
     u = open_loop(one, [], duration=5.0, plant="mujoco", c_t=2.0, c_n=4.0)
-    for name in u.signals:   # a patch under every link is that ground, bit for bit
-        np.testing.assert_array_equal(r[name], u[name], err_msg=name)
+    for name in u.signals:   # a patch under every link is that ground (per-link coefficients:
+        assert_equal_to_rounding(r[name], u[name], err_msg=name)   # another branch, to rounding)
     q = mean_since(r, "vt", 3.0)[0] / mean_since(h, "vt", 3.0)[0]
     assert 0.4 < q < 0.7     # (c_n - c_t) / c_t halves: 0.5 on the model, measured 0.55 here
     half = open_loop(one, [{**patch, "x_min": 0.2}], duration=2.0, plant="mujoco")
@@ -339,8 +340,8 @@ def test_a_torque_limit_above_the_joints_peak_changes_nothing_and_below_it_lags_
     h = healthy_ol("mujoco", 4.0)
     above = open_loop(one, [{"kind": "torque_limit", "joint": 5, "limit_nm": 12.0, "start_s": 1.0}],
                       duration=4.0, plant="mujoco")
-    for name in h.signals:
-        np.testing.assert_array_equal(above[name], h[name], err_msg=name)
+    for name in h.signals:   # a limit never reached: the fault-free run, to rounding
+        assert_equal_to_rounding(above[name], h[name], err_msg=name)
     errs = [joint_rms(h, 3.0)[0, 4]]
     for limit in (8.0, 6.0):
         r = open_loop(one, [{"kind": "torque_limit", "joint": 5, "limit_nm": limit, "start_s": 1.0}],
@@ -372,8 +373,8 @@ def test_every_plant_side_kind_is_inactive_before_its_window_and_acts_in_it(tria
     n = len(r.t)
     before = r.t < t0 - 1e-9
     assert before.sum() == round(t0 / 0.01) < n             # t = 0 .. t0 - dt
-    for name in r0.signals:
-        np.testing.assert_array_equal(r[name][before], r0[name][:n][before], err_msg=name)
+    for name in r0.signals:   # to rounding: a lock runs MuJoCo's lockable scene, another model
+        assert_equal_to_rounding(r[name][before], r0[name][:n][before], err_msg=name)
     assert not np.array_equal(r["phi"], r0["phi"][:n])      # it acts in its window
     np.testing.assert_array_equal(r["fault_active"][:, 0], r.t >= t0 - 1e-9)
 

@@ -1,13 +1,13 @@
 """The plant-side faults of issue 14 on both plants (docs/plant_faults.md): each method's
 effect at the same state, that reset() clears it, and that the healthy defaults leave a run
-bit-identical. The loops here drive the plants directly with the open-loop gait (10), (12)
+as it was (to rounding: another kernel branch may round differently). The loops here drive the plants directly with the open-loop gait (10), (12)
 at a fixed frequency (no speed or heading control answering the fault)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers import scenario
+from helpers import assert_equal_to_rounding, scenario
 
 from snake_mj.control.paper import OpenLoopGait
 from snake_mj.core.config import ConfigError
@@ -61,7 +61,7 @@ def mj_pair(kind: str, n_robots: int = 1, lockable: bool = False, t: float = 1.0
     return plants, ctl
 
 
-# -- bit-identity of the healthy defaults ----------------------------------------------------
+# -- the healthy defaults change nothing (to rounding) -----------------------------------------
 
 
 @pytest.mark.parametrize("kind", list(MJ_KINDS))
@@ -79,7 +79,7 @@ def test_mujoco_healthy_defaults_change_nothing(kind):
     p.set_ground_patches([])
     p.set_push(np.zeros((R, 2)), np.zeros(R, dtype=int))
     b = trajectory(run(p, ctl, 150))
-    assert np.array_equal(a, b)
+    assert_equal_to_rounding(b, a)      # the lockable scene: another model, its own rounding
 
 
 def test_simplified_healthy_defaults_change_nothing():
@@ -96,12 +96,12 @@ def test_simplified_healthy_defaults_change_nothing():
     p.set_ground_patches([])
     p.set_push(np.zeros((R, 2)), np.zeros(R, dtype=int))
     assert not p._faults.active
-    assert np.array_equal(a, trajectory(run(p, ctl, 200)))
+    assert np.array_equal(a, trajectory(run(p, ctl, 200)))     # the very same branch
     # the faulted path (the ground under each robot, the gain tables) with every fault healthy
-    # gives the healthy numbers
+    # gives the healthy numbers, to rounding (another branch of the kernel)
     p.reset()
     p._faults.active = True
-    assert np.array_equal(a, trajectory(run(p, ctl, 200)))
+    assert_equal_to_rounding(trajectory(run(p, ctl, 200)), a)
 
 
 # -- actuator faults ---------------------------------------------------------------------------
@@ -148,7 +148,7 @@ def test_simplified_gain_scales_the_joint_acceleration():
     dva, dvb = a.state().v_phi[0, 3] - v0, b.state().v_phi[0, 3] - v0
     assert dva == pytest.approx(u * h, rel=1e-2)
     assert dvb == pytest.approx(0.5 * dva, rel=1e-2)
-    assert np.array_equal(a.state().v_phi[0, :3], b.state().v_phi[0, :3])
+    assert_equal_to_rounding(b.state().v_phi[0, :3], a.state().v_phi[0, :3])   # healthy joints
     with pytest.raises(ConfigError, match="no meaning on the simplified plant"):
         b.set_actuator_faults(gain=gain, limit=np.full((1, K), 1.0), limp=np.zeros((1, K), bool))
     with pytest.raises(ConfigError, match="no meaning on the simplified plant"):
@@ -326,7 +326,7 @@ def test_mujoco_reset_clears_every_fault():
     run(p, ctl, 30, t0=0.3)
     p.reset()
     assert (p.ground_patch_of() == -1).all() and not p.data.eq_active.any()
-    assert np.array_equal(a, trajectory(run(p, ctl, 80)))
+    assert_equal_to_rounding(trajectory(run(p, ctl, 80)), a)
 
 
 def test_simplified_euler_integrator_faults():
