@@ -25,13 +25,13 @@ from pathlib import Path
 from typing import Any, Literal
 
 from snake_mj.core import params
-from snake_mj.core.faults import POSITION_MAX, FaultConfig, check_faults, describe_faults
+from snake_mj.core.fault_config import POSITION_MAX, FaultConfig, check_faults, describe_faults
 from snake_mj.core.params import ConfigError, FieldSpec, Range, param, to_dict
 
 __all__ = [
     "ConfigError", "FieldSpec", "Range", "param", "to_dict", "RobotConfig", "GaitConfig",
     "GainsConfig", "GuidanceConfig", "FilterConfig", "RobotInit", "FormationConfig",
-    "SimulationConfig", "MujocoConfig", "ModelConfig", "FaultConfig", "Scenario", "field_specs", "from_dict", "validate", "load",
+    "SimulationConfig", "MujocoConfig", "ModelConfig", "FaultConfig", "Scenario", "DEFAULT_CONTROLLER", "field_specs", "from_dict", "validate", "load",
     "read_toml", "dumps_toml",
 ]
 
@@ -61,20 +61,32 @@ class RobotConfig:
     """λ2, gain from joint offset to turning in (7)."""
 
 
+MODEL_FIELDS = ("c_t", "c_n", "lambda1", "lambda2")
+"""The fields of :class:`RobotConfig` a ``[model]`` may set for the controller."""
+
+
+def _robot_values(*names: str):
+    """Class decorator: a field per name of :class:`RobotConfig`, of its type and unit, default
+    0 (meaning "the robot's value") and range [0, inf): the fields are declared once, on
+    the robot."""
+    robot = {f.name: f for f in dataclasses.fields(RobotConfig)}
+
+    def add(cls: type) -> type:
+        for name in names:
+            cls.__annotations__[name] = robot[name].type
+            setattr(cls, name, param(0.0, unit=robot[name].metadata["unit"], ge=0))
+        return cls
+    return add
+
+
 @dataclass(frozen=True)
+@_robot_values(*MODEL_FIELDS)
 class ModelConfig:
     """What the controller believes: the simplified model's parameters where they differ from
-    the plant's (a calibrated model). A field left at 0 means "the robot's value"; the plants
-    always use ``[robot]`` (:meth:`Scenario.controller_model` gives the controller's robot)."""
-
-    c_t: float = param(0.0, unit="kg/s", ge=0)
-    """The controller's c_t; 0: robot.c_t."""
-    c_n: float = param(0.0, unit="kg/s", ge=0)
-    """The controller's c_n; 0: robot.c_n. The resolved c_n must exceed the resolved c_t."""
-    lambda1: float = param(0.0, unit="1/s", ge=0)
-    """The controller's λ1; 0: robot.lambda1."""
-    lambda2: float = param(0.0, unit="1/(m s)", ge=0)
-    """The controller's λ2; 0: robot.lambda2."""
+    the plant's (a calibrated model). Its fields are :data:`MODEL_FIELDS` of
+    :class:`RobotConfig` (c_t, c_n [kg/s], λ1 [1/s], λ2 [1/(m s)]); a field left at 0 means
+    "the robot's value"; the resolved c_n must exceed the resolved c_t. The plants always use
+    ``[robot]`` (:meth:`Scenario.controller_model` gives the controller's robot)."""
 
 
 @dataclass(frozen=True)
@@ -253,14 +265,19 @@ class MujocoConfig:
     """Divergence guard: a commanded joint torque beyond this stops the run."""
 
 
+DEFAULT_CONTROLLER = "snake_mj.control.paper:PaperController"
+"""``Scenario.controller`` when none is named: the paper's controller."""
+
+
 @dataclass(frozen=True)
 class Scenario:
     """A complete scenario: everything a run depends on."""
 
     name: str = "scenario"
-    controller: str = "snake_mj.control.paper:PaperController"
+    controller: str = DEFAULT_CONTROLLER
     """The controller class, ``"package.module:Class"``, built as ``Class(scenario)`` and
-    implementing :class:`snake_mj.control.base.Controller`. The paper's is the default."""
+    implementing :class:`snake_mj.control.base.Controller`. The paper's is the default
+    (:data:`DEFAULT_CONTROLLER`, imported directly, not through this string)."""
     robot: RobotConfig = field(default_factory=RobotConfig)
     gait: GaitConfig = field(default_factory=GaitConfig)
     gains: GainsConfig = field(default_factory=GainsConfig)
@@ -272,7 +289,7 @@ class Scenario:
     model: ModelConfig = field(default_factory=ModelConfig)
     """The controller's model where it is not the robot's (``[model]``; defaults: the robot's)."""
     faults: tuple[FaultConfig, ...] = ()
-    """Faults and disturbances (``[[faults]]``, snake_mj.core.faults; docs/faults.md); none by
+    """Faults and disturbances (``[[faults]]``, snake_mj.core.fault_config; docs/faults.md); none by
     default."""
 
     @property
@@ -282,8 +299,8 @@ class Scenario:
     def controller_model(self) -> RobotConfig:
         """The robot the controller believes: ``robot`` with the nonzero ``[model]`` fields in
         place of its c_t, c_n, λ1, λ2 (the plants use ``robot`` itself)."""
-        overrides = {f.name: getattr(self.model, f.name) for f in dataclasses.fields(ModelConfig)
-                     if getattr(self.model, f.name) != 0}
+        overrides = {name: getattr(self.model, name) for name in MODEL_FIELDS
+                     if getattr(self.model, name) != 0}
         return dataclasses.replace(self.robot, **overrides) if overrides else self.robot
 
     def replace(self, **sections: Any) -> "Scenario":

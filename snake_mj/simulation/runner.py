@@ -23,13 +23,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from snake_mj.core.config import ConfigError, Scenario
-from snake_mj.core.faults import check_plant, describe_faults
+from snake_mj.core.config import DEFAULT_CONTROLLER, ConfigError, Scenario
+from snake_mj.core.fault_config import check_plant, describe_faults
 from snake_mj.control.base import ControlOutput, Controller
 from snake_mj.plants import Plant, make_plant
 from snake_mj.plants.base import PlantDiverged
 from snake_mj.simulation.derived import derive
-from snake_mj.simulation.faults import FaultRuntime
+from snake_mj.simulation.fault_runtime import FaultRuntime
 from snake_mj.simulation.record import RunRecord
 from snake_mj.core.interface import JointCommand, ReducedState
 
@@ -79,9 +79,13 @@ def load_controller_class(path: str, search: Iterable[str] = ()) -> type:
 
 
 def make_controller(scenario: Scenario, search: Iterable[str] = ()) -> Controller:
-    """The scenario's controller (``scenario.controller``), imported as
-    :func:`load_controller_class` does."""
-    cls = load_controller_class(scenario.controller, search)
+    """The scenario's controller (``scenario.controller``): the paper's (the default,
+    :data:`~snake_mj.core.config.DEFAULT_CONTROLLER`) imported directly, any other imported
+    from its string as :func:`load_controller_class` does."""
+    if scenario.controller == DEFAULT_CONTROLLER:
+        from snake_mj.control.paper import PaperController as cls
+    else:
+        cls = load_controller_class(scenario.controller, search)
     try:
         controller = cls(scenario)
     except Exception as exc:  # a user's class failing to build is bad input, not a crash
@@ -238,7 +242,7 @@ def simulate(scenario: Scenario, *, plant: Plant | str = "simplified",
              link_poses: bool = True) -> RunRecord:
     """Run ``scenario`` in closed loop and return the record.
 
-    The scenario's ``[[faults]]`` act through a :class:`~snake_mj.simulation.faults.FaultRuntime`
+    The scenario's ``[[faults]]`` act through a :class:`~snake_mj.simulation.fault_runtime.FaultRuntime`
     (docs/faults.md): the controller reads the measured state, the plant gets the command after
     drops and stops, the record keeps the true state plus ``fault_active`` and
     ``measured_<field>``. Without faults the loop is the fault-free one.

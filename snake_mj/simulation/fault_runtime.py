@@ -7,48 +7,53 @@ The runner (snake_mj.simulation.runner) builds one :class:`FaultRuntime` for a r
   controller reads (delay, then noise, bias, quantise, in list order);
 * :meth:`FaultRuntime.command` turns the controller's command into the one the plant gets
   (dropped updates hold the last command, a stopped robot's gait is frozen) and, at window
-  edges, calls the plants' fault methods (docs/faults.md: lock_joints, set_actuator_faults,
-  set_ground_patches, set_push);
+  edges, calls the plant's fault methods (the :class:`~snake_mj.plants.base.FaultablePlant`
+  protocol: lock_joints, set_actuator_faults, set_ground_patches, set_push);
 * :meth:`FaultRuntime.advance` steps the plant, split at the jitter δ where there is one.
 
 Every random draw comes from one ``numpy.random.default_rng(simulation.seed)``, in list order
 each period, and only while a random fault is active. A held command keeps running its own
-reference: its third-order Taylor extension (JointCommand) evaluated at its age.
+reference: its third-order Taylor extension (JointCommand) evaluated at its age. A command
+the runtime holds, mixes or freezes keeps its type (``dataclasses.replace``), so a
+JointCommand subclass keeps running its own law (:func:`~snake_mj.core.interface.evaluated_literally`).
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import fields
+from dataclasses import fields, replace
 
 import numpy as np
 
 from snake_mj.core.config import ConfigError, Scenario
-from snake_mj.core.faults import ACTUATOR, JOINT_FIELDS, MEASUREMENT, check_plant, ground_patch
+from snake_mj.core.fault_config import ACTUATOR, JOINT_FIELDS, MEASUREMENT, check_plant, ground_patch
 from snake_mj.core.interface import JointCommand, ReducedState
+from snake_mj.plants.base import FaultablePlant
 
 _STATE = tuple(f.name for f in fields(ReducedState))
-_NEEDS = {"lock": "lock_joints", "limp": "set_actuator_faults",
-          "torque_limit": "set_actuator_faults", "gain_loss": "set_actuator_faults",
-          "ground": "set_ground_patches", "push": "set_push"}
+PLANT_SIDE = ("lock", "ground", "push") + ACTUATOR
+"""The fault kinds the plant carries out (through :class:`FaultablePlant`)."""
 _EPS = 1e-9
 
 
 def shifted(cmd: JointCommand, tau: float) -> JointCommand:
-    """``cmd`` continued ``tau`` [s] into its period: its reference and derivatives there."""
+    """``cmd`` continued ``tau`` [s] into its period: its reference and derivatives there
+    (same type and other fields: a subclass keeps its law)."""
     if tau == 0.0:
         return cmd
     ref, ref_dot, ref_ddot = cmd.reference(tau)
-    return JointCommand(ref, ref_dot, ref_ddot, cmd.phi_dddot_ref, cmd.k_p, cmd.k_d)
+    return replace(cmd, phi_ref=ref, phi_dot_ref=ref_dot, phi_ddot_ref=ref_ddot)
 
 
 def _rows(mask: np.ndarray, a: JointCommand, b: JointCommand) -> JointCommand:
-    """Rows (robots) of ``a`` where ``mask``, of ``b`` elsewhere."""
+    """Rows (robots) of ``a``'s reference where ``mask``, of ``b``'s elsewhere; otherwise ``b``
+    (its type, gains and other fields)."""
     m = mask[:, None]
-    return JointCommand(np.where(m, a.phi_ref, b.phi_ref), np.where(m, a.phi_dot_ref, b.phi_dot_ref),
-                        np.where(m, a.phi_ddot_ref, b.phi_ddot_ref),
-                        np.where(m, a.phi_dddot_ref, b.phi_dddot_ref), b.k_p, b.k_d)
+    return replace(b, phi_ref=np.where(m, a.phi_ref, b.phi_ref),
+                   phi_dot_ref=np.where(m, a.phi_dot_ref, b.phi_dot_ref),
+                   phi_ddot_ref=np.where(m, a.phi_ddot_ref, b.phi_ddot_ref),
+                   phi_dddot_ref=np.where(m, a.phi_dddot_ref, b.phi_dddot_ref))
 
 
 class FaultRuntime:
@@ -57,11 +62,12 @@ class FaultRuntime:
 
     def __init__(self, scenario: Scenario, plant):
         check_plant(scenario, plant.name)
-        for i, f in enumerate(scenario.faults):
-            need = _NEEDS.get(f.kind)
-            if need and not callable(getattr(plant, need, None)):
-                raise ConfigError(f"{f.label(i)}: the {plant.name} plant of this build has no "
-                                  f"{need}() (the plant-side fault API, docs/faults.md)")
+        plant_side = [(i, f) for i, f in enumerate(scenario.faults) if f.kind in PLANT_SIDE]
+        if plant_side and not isinstance(plant, FaultablePlant):
+            i, f = plant_side[0]
+            raise ConfigError(f"{f.label(i)}: the {plant.name} plant ({type(plant).__name__}) "
+                              "does not implement the plant-side fault API "
+                              "(snake_mj.plants.base.FaultablePlant, docs/faults.md)")
         self.sc, self.plant, self.faults = scenario, plant, scenario.faults
         self.dt = scenario.simulation.dt
         self.R, self.K = scenario.n_robots, scenario.robot.n_links - 1
@@ -74,7 +80,7 @@ class FaultRuntime:
         self.measured = _STATE if "delay" in kinds else tuple(n for n in _STATE if n in touched)
         """The state fields recorded as ``measured_<field>`` (what the controller read)."""
         self._timing = bool(kinds & {"drop", "jitter", "stop"})
-        self._plant_side = bool(kinds & set(_NEEDS))
+        self._plant_side = bool(plant_side)
         self._patches = [(i, ground_patch(f, scenario, plant.name))
                          for i, f in enumerate(self.faults) if f.kind == "ground"]
         self.active = np.zeros(len(self.faults), dtype=bool)
@@ -171,7 +177,9 @@ class FaultRuntime:
             for r in stops:
                 ref[r] = self._frozen[r]
             zero = np.zeros_like(ref)
-            applied = _rows(mask, JointCommand(ref, zero, zero, zero, cmd.k_p, cmd.k_d), applied)
+            frozen = replace(applied, phi_ref=ref, phi_dot_ref=zero, phi_ddot_ref=zero,
+                             phi_dddot_ref=zero)
+            applied = _rows(mask, frozen, applied)
         self._held = held
         return applied
 
@@ -196,7 +204,7 @@ class FaultRuntime:
         limp, locked = np.zeros((R, K), dtype=bool), np.zeros((R, K), dtype=bool)
         force, link = np.zeros((R, 2)), np.full(R, (K + 2) // 2 - 1, dtype=np.int64)
         for i, f in enumerate(self.faults):
-            if not act[i] or f.kind not in _NEEDS:
+            if not act[i] or f.kind not in PLANT_SIDE:
                 continue
             idx = self._index(f, "phi")
             if f.kind == "lock":
@@ -256,6 +264,6 @@ class FaultRuntime:
         out = {"fault_active": self.active.copy()}
         for name in self.measured:
             out[f"measured_{name}"] = getattr(seen, name)
-        if self._patches and callable(getattr(self.plant, "ground_patch_of", None)):
+        if self._patches:
             out["ground_patch"] = np.asarray(self.plant.ground_patch_of())
         return out
