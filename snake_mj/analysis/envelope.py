@@ -121,6 +121,82 @@ def failed_criteria(row: dict[str, Any], criteria: Criteria = Criteria()) -> lis
 
 
 # --------------------------------------------------------------------------------------------
+# The outcome of a run: transfers, the first criterion it misses, or how it failed
+# --------------------------------------------------------------------------------------------
+
+LAMBDA_DOT_BURST = 60.0
+"""[rad/s] A λ̇ burst: |λ̇| of any robot above this. Measured on MuJoCo (triangle, viscous):
+the start-up peak of a run that transfers is 13–42 rad/s; each run seen diverging through the
+speed loop passed 60 rad/s and reached 86–299 rad/s at the torque guard
+(docs/transfer_envelope.md, *Outcomes*)."""
+HEADING_LOSS = math.pi / 2
+"""[rad] Heading loss: |θ − θ_ref| of any robot above this (the snake points across or
+against its path). Start-up runaways stay below 0.55 rad to the failure; the runs seen losing
+the heading passed π/2 0.2–1.2 s before the failure and reached 2.3–22 rad."""
+STARTUP_S = 2.0
+"""[s] A λ̇ burst at or before this time is the start-up runaway, a later one a late
+divergence. In the committed envelope 283 of the 305 MuJoCo failures that end with every
+|θ| < 1 rad fail by 1.5 s, 5 more by 2 s, the other 17 between 2.0 and 17.8 s."""
+EVIDENCE = ("lambda_dot_burst_s", "heading_loss_s")
+"""The record's evidence :func:`outcome` reads (metrics.json keys and sweep-table columns):
+the first time [s] |λ̇| > LAMBDA_DOT_BURST and |θ − θ_ref| > HEADING_LOSS (any robot), None
+if never (snake_mj.analysis.metrics.outcome_evidence)."""
+OUTCOMES = {
+    "transfers": "completed and meets every criterion",
+    "misses_sync": "completed; the first criterion it misses is sync_err",
+    "misses_cross_track": "completed; the first criterion it misses is cross_track",
+    "misses_speed": "completed; the first criterion it misses is vt (the speed)",
+    "heading_loss": "failed; |θ − θ_ref| passed HEADING_LOSS before any λ̇ burst",
+    "startup_runaway": "failed; λ̇ burst (|λ̇| > LAMBDA_DOT_BURST) by STARTUP_S, heading kept until then",
+    "late_divergence": "failed; λ̇ burst after STARTUP_S, heading kept until then",
+    "simplified_diverged": "failed on the simplified plant: its own state diverged",
+    "diverged": "failed (a divergence guard) with neither a λ̇ burst nor a heading loss",
+    "exception": "failed: the controller or the plant raised",
+    "interrupted": "stopped by the user",
+    "error": "no result (the sweep's worker could not run it)",
+}
+"""Every outcome :func:`outcome` gives, with its meaning, in the order reports list them."""
+_MISSES = {"sync_err": "misses_sync", "cross_track": "misses_cross_track", "vt": "misses_speed"}
+
+
+def outcome(row: dict[str, Any], criteria: Criteria = Criteria()) -> str | None:
+    """The outcome of the run of ``row`` (a sweep row, or metrics.json flattened with its
+    ``completed``, ``plant``, ``failure_signal``, ``v_d`` and :data:`EVIDENCE`), one of
+    :data:`OUTCOMES`:
+
+    - ``error``: an error row (status ``error``);
+    - completed: ``transfers``, else the first criterion of :data:`CRITERIA` it misses;
+    - failed: ``interrupted``; ``exception`` (failure signal ``exception (...)`` or
+      ``controller signals``); ``simplified_diverged`` (signal ``simplified state``); else
+      from the evidence: ``heading_loss`` when |θ − θ_ref| passed HEADING_LOSS before (or
+      without) a λ̇ burst, ``startup_runaway`` for a burst at t ≤ STARTUP_S,
+      ``late_divergence`` for a later one, ``diverged`` for neither.
+
+    None where the row cannot say: a failed run of a table written before the evidence
+    columns existed (no ``lambda_dot_burst_s`` column)."""
+    if text(row.get("status")) == "error":
+        return "error"
+    if completed(row):
+        missed = failed_criteria(row, criteria)
+        return _MISSES[missed[0]] if missed else "transfers"
+    sig = text(row.get("failure_signal")) or ""
+    if sig == "interrupted":
+        return "interrupted"
+    if sig.startswith("exception") or sig == "controller signals":
+        return "exception"
+    if sig == "simplified state":
+        return "simplified_diverged"
+    if not all(k in row for k in EVIDENCE):
+        return None
+    burst, heading = _num(row.get("lambda_dot_burst_s")), _num(row.get("heading_loss_s"))
+    if heading is not None and (burst is None or heading < burst):
+        return "heading_loss"
+    if burst is None:
+        return "diverged"
+    return "startup_runaway" if burst <= STARTUP_S + 1e-9 else "late_divergence"
+
+
+# --------------------------------------------------------------------------------------------
 # A whole table: rows by point, transfer gaps, step errors
 # --------------------------------------------------------------------------------------------
 

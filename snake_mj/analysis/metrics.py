@@ -1,7 +1,9 @@
 """Tracking metrics of a run, computed from its :class:`~snake_mj.simulation.record.RunRecord`.
 
 :func:`compute_metrics` returns the ``metrics.json`` contract (README "Outputs"); other tools
-read it, so its keys only grow. Every value is a plain float (NaN becomes ``null`` in JSON).
+read it, so its keys only grow. Every value is a plain float (NaN becomes ``null`` in JSON),
+but for the run's description (scenario, plant, failure, ``outcome``: how the run ended, one of
+:data:`snake_mj.analysis.envelope.OUTCOMES`, and the evidence it is judged on).
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from snake_mj.analysis.envelope import EVIDENCE, HEADING_LOSS, LAMBDA_DOT_BURST, outcome
 from snake_mj.simulation.record import RunRecord
 
 FINAL_KEYS = ("px", "py", "theta", "vt", "vt_ref", "lambda_dot", "phi_o", "cross_track",
@@ -36,6 +39,34 @@ def _stat(fn, x: np.ndarray) -> float | None:
 def last_window(t: np.ndarray) -> np.ndarray:
     """(T,) mask of the samples in the final WINDOW_S of the time axis ``t`` [s]."""
     return t >= (t[-1] if len(t) else 0.0) - WINDOW_S - 1e-9
+
+
+def _first_time(t: np.ndarray, x: np.ndarray, limit: float) -> float | None:
+    """The first sample time [s] where |x| of any robot exceeds ``limit`` (None: never)."""
+    if not len(t):
+        return None
+    with np.errstate(invalid="ignore"):
+        over = np.abs(np.asarray(x, dtype=float).reshape(len(t), -1)) > limit
+    hit = np.flatnonzero(over.any(axis=1))
+    return round(float(t[hit[0]]), 9) if hit.size else None
+
+
+def outcome_evidence(record: RunRecord) -> dict[str, float | None]:
+    """What :func:`snake_mj.analysis.envelope.outcome` reads from the record
+    (:data:`~snake_mj.analysis.envelope.EVIDENCE`): ``lambda_dot_burst_s``, the first time
+    |λ̇| > LAMBDA_DOT_BURST, and ``heading_loss_s``, the first time |θ − θ_ref| > HEADING_LOSS,
+    over all robots [s]; None where it never happens (or the signal is not recorded)."""
+    return {"lambda_dot_burst_s": _first_time(record.t, record.get("lambda_dot"), LAMBDA_DOT_BURST),
+            "heading_loss_s": _first_time(record.t, record.get("heading_err"), HEADING_LOSS)}
+
+
+def run_outcome(metrics: dict[str, Any], v_d: float) -> str | None:
+    """:func:`~snake_mj.analysis.envelope.outcome` of a run from its metrics (the default
+    criteria; ``v_d`` [m/s]: the formation speed the speed criterion compares with)."""
+    row = {**flatten(metrics), "completed": metrics["completed"], "plant": metrics["plant"],
+           "failure_signal": metrics["failure_signal"], "v_d": v_d,
+           **{k: metrics.get(k) for k in EVIDENCE}}
+    return outcome(row)
 
 
 def compute_metrics(record: RunRecord) -> dict[str, Any]:
@@ -70,7 +101,7 @@ def _metrics(record: RunRecord) -> dict[str, Any]:
     sync_final = [abs(r["final"]["sync_err"]) for r in robots if r["final"]["sync_err"] is not None]
     wall = float(record.meta.get("wall_s", float("nan")))
     duration = round(float(t[-1]), 9) if len(t) else 0.0
-    return {
+    out = {
         "scenario": sc.name,
         "plant": record.plant,
         "duration_s": duration,
@@ -82,12 +113,16 @@ def _metrics(record: RunRecord) -> dict[str, Any]:
         "failure_time_s": (round(float(record.meta["failure_time_s"]), 9)
                            if "failure_time_s" in record.meta else None),
         "failure_signal": record.meta.get("failure_signal"),
+        **outcome_evidence(record),
         "controller": record.meta.get("controller"),
         "seed": sc.simulation.seed,
         "faults": record.meta.get("faults", []),
         "robots": robots,
         "formation": {"max_abs_sync_err_final": _f(max(sync_final)) if sync_final else None},
     }
+    head = list(out).index("completed") + 1   # the outcome next to completed and failure
+    items = list(out.items())
+    return dict([*items[:head], ("outcome", run_outcome(out, sc.formation.v_d)), *items[head:]])
 
 
 def flatten(metrics: dict[str, Any]) -> dict[str, float | None]:

@@ -25,7 +25,7 @@ from snake_mj.studies.sweep import spec as sweep_spec
 from snake_mj.studies.sweep.executors import RAY_TIMEOUT_S, LocalExecutor, RayExecutor
 from snake_mj.studies.sweep.report import planned_report_files, write_report
 from snake_mj.studies.sweep.table import ROWS, RowStore, write_tables
-from snake_mj.studies.sweep.task import Task, code_version
+from snake_mj.studies.sweep.task import Task, code_version, with_outcome
 
 log = logging.getLogger(__name__)
 
@@ -138,7 +138,8 @@ def _run(spec, tasks: list[Task], executor, out: Path, resume: bool, convergence
     finally:
         if bar is not None:
             bar.close()
-        rows = [t.as_row_of(done[t.key]) for t in tasks if t.key in done]
+        rows = [with_outcome(t.as_row_of(done[t.key]), spec.criteria) for t in tasks
+                if t.key in done]
         paths = _write(spec, rows, tasks, out_dir, figure_format, convergence, finished)
         result = SweepResult(rows, ran, len(wanted) - len(todo), finished, out, paths)
         if interrupt is not None:

@@ -1,6 +1,7 @@
 """The envelope report of a sweep, from its table and description alone (no simulation).
 
-:func:`write_report` writes ``envelope.md`` (the sweep, counts, where and how it fails, the
+:func:`write_report` writes ``envelope.md`` (the sweep, counts, outcomes per axis value, where
+and how it fails, the
 failure boundary, the transfer gap, step errors, every point) and the envelope figures
 (``figures/envelope_*``, :mod:`snake_mj.presentation.figures.envelope`) into a directory;
 :func:`planned_report_files` names those files from the description only, before anything
@@ -21,9 +22,9 @@ from typing import Any
 import numpy as np
 
 from snake_mj.analysis.envelope import (
-    CRITERIA, SUMMARY, SUMMARY_UNITS, Criteria, Levels, along, boundaries, by_point,
-    completed, failed_criteria, flips_1d, gaps, has_step_errors, levels, summary,
-    summary_step_error, text, verdict)
+    CRITERIA, HEADING_LOSS, LAMBDA_DOT_BURST, OUTCOMES, STARTUP_S, SUMMARY, SUMMARY_UNITS,
+    Criteria, Levels, along, boundaries, by_point, completed, failed_criteria, flips_1d, gaps,
+    has_step_errors, levels, outcome, summary, summary_step_error, text, verdict)
 from snake_mj.core import config as cfg
 from snake_mj.core.output_dir import write_text
 from snake_mj.presentation.figures.envelope import envelope_files, plot_envelope
@@ -209,6 +210,48 @@ def _counts_section(rows, sweep, c: Criteria) -> list[str]:
     return lines + [""]
 
 
+UNKNOWN = "—"
+"""The outcome of a row that cannot say (a failed run of a table without the evidence columns)."""
+
+
+def _outcome(row: dict[str, Any], c: Criteria) -> str:
+    return outcome(row, c) or UNKNOWN
+
+
+def _outcome_section(rows, sweep, axes: list[Levels], c: Criteria) -> list[str]:
+    """How each run ended (:func:`snake_mj.analysis.envelope.outcome`), counted per plant and
+    per value of each axis."""
+    pts = by_point(rows)
+    plants = _plants(sweep)
+    runs = [(plant, by[plant]) for by in pts.values() for plant in plants if plant in by]
+    found = {_outcome(r, c) for _, r in runs}
+    modes = [m for m in [*OUTCOMES, UNKNOWN] if m in found]
+    lines = ["## Outcomes", "",
+             "How each run ended: it transfers, or the first criterion it misses, or how it "
+             f"failed: `heading_loss` (|θ − θ_ref| > {HEADING_LOSS:.3g} rad before any λ̇ burst), "
+             f"`startup_runaway` (|λ̇| > {LAMBDA_DOT_BURST:g} rad/s by {STARTUP_S:g} s), "
+             "`late_divergence` (that burst later), `simplified_diverged` (the simplified "
+             "plant's own state); docs/transfer_envelope.md, *Outcomes*."]
+    if UNKNOWN in found:
+        lines += ["", f"{UNKNOWN}: a failed run whose row has no evidence columns "
+                  "(`lambda_dot_burst_s`, `heading_loss_s`: a table written before they existed)."]
+    lines += [""]
+    body = [[plant, *(str(sum(1 for p, r in runs if p == plant and _outcome(r, c) == m))
+                      for m in modes)] for plant in plants]
+    lines += _table(["plant", *(f"`{m}`" for m in modes)], body, "r") + [""]
+    for lv in axes:
+        lines += [f"**{lv.label}**", ""]
+        body = []
+        for i, label in enumerate(lv.labels):
+            for plant in plants:
+                here = [r for p, r in runs if p == plant and lv.index(r.get(lv.column)) == i]
+                if here:
+                    got = [_outcome(r, c) for r in here]
+                    body.append([label, plant, *(str(got.count(m)) for m in modes)])
+        lines += _table(["value", "plant", *(f"`{m}`" for m in modes)], body, "r") + [""]
+    return lines
+
+
 def _where_section(rows, sweep, axes: list[Levels], c: Criteria) -> list[str]:
     pts = by_point(rows)
     lines = ["## Where it does not transfer", "", "### Runs that failed (by plant and failure signal)", ""]
@@ -326,7 +369,8 @@ def _step_section(rows, sweep) -> list[str]:
 
 
 def _points_section(rows, sweep, axes: list[Levels], c: Criteria) -> list[str]:
-    lines = ["## Points", "", "One row per point and plant; misses: the criteria not met.", ""]
+    lines = ["## Points", "", "One row per point and plant; outcome: how the run ended (see "
+             "*Outcomes*); misses: the criteria not met.", ""]
     body = []
     for p, by in by_point(rows).items():
         for plant in [*_plants(sweep), *sorted(set(by) - set(_plants(sweep)))]:
@@ -337,10 +381,11 @@ def _points_section(rows, sweep, axes: list[Levels], c: Criteria) -> list[str]:
             s = summary(r)
             body.append([str(p), *(_value(r.get(lv.column)) for lv in axes), plant,
                          text(r.get("status")) or "—", "—" if v is None else ("yes" if v else "no"),
-                         ", ".join(failed_criteria(r, c)) if v is False else "",
+                         _outcome(r, c), ", ".join(failed_criteria(r, c)) if v is False else "",
                          *(_g(s[q]) for q in SUMMARY),
                          "" if completed(r) else failure_text(r).replace("|", "/")])
-    head = ["point", *(f"`{lv.key}`" for lv in axes), "plant", "status", "transfers", "misses",
+    head = ["point", *(f"`{lv.key}`" for lv in axes), "plant", "status", "transfers", "outcome",
+            "misses",
             *(f"{q} [{SUMMARY_UNITS[q]}]" for q in SUMMARY), "failure"]
     return lines + _table(head, body) + [""]
 
@@ -355,6 +400,7 @@ def markdown(rows: list[dict[str, Any]], sweep: dict[str, Any], *, figures: Sequ
              "again from the table). Lengths in m, angles in rad; vt_rel = |v_t − v_d| / v_d.", ""]
     lines += _sweep_section(rows, sweep, axes)
     lines += _counts_section(rows, sweep, c)
+    lines += _outcome_section(rows, sweep, axes, c)
     lines += _where_section(rows, sweep, axes, c)
     lines += _gap_section(rows, sweep, axes)
     lines += _step_section(rows, sweep)

@@ -32,7 +32,8 @@ log = logging.getLogger(__name__)
 ROWS = "rows"
 MARK = ".snake_mj-sweep"
 """File in ``rows/`` that marks the directory as a sweep's (never a user's)."""
-_LEAD = ("point", "plant", "status", "completed", "failure_time_s", "failure_signal", "failure",
+_LEAD = ("point", "plant", "status", "completed", "outcome", "failure_time_s", "failure_signal",
+         "failure", "lambda_dot_burst_s", "heading_loss_s",
          "v_d", "duration_s", "wall_s", "cpu_s", "realtime_factor", "half_step_completed",
          "half_step_wall_s", "key", "code_version", "worker", "error")
 
@@ -98,7 +99,8 @@ def _clean(v: Any) -> Any:
     return None if isinstance(v, float) and not math.isfinite(v) else v
 
 
-_TEXT = {"plant", "key", "status", "failure", "failure_signal", "code_version", "worker", "error"}
+_TEXT = {"plant", "key", "status", "outcome", "failure", "failure_signal", "code_version", "worker",
+         "error"}
 _FLAGS = {"completed", "half_step_completed"}
 
 

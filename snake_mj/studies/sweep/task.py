@@ -3,7 +3,8 @@
 :class:`Task` carries what a worker needs (the resolved scenario as TOML text, so it pickles
 small and means the same on any machine); :func:`run_task` simulates it and returns the row:
 the axis values, ``status`` / ``completed`` / ``failure`` / ``failure_time_s`` /
-``failure_signal``, the flattened metrics.json, ``wall_s`` and provenance. The same task
+``failure_signal`` / ``outcome`` (with the default criteria; the table's is the sweep's, see
+:func:`with_outcome`) and its evidence, the flattened metrics.json, ``wall_s`` and provenance. The same task
 gives the same row on any worker, except ``wall_s`` and ``worker`` (a run is deterministic).
 :func:`task_key` names a row: a hash of the code version, the plant, the resolved scenario
 and the convergence setting.
@@ -23,6 +24,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+from snake_mj.analysis.envelope import EVIDENCE
 from snake_mj.analysis.metrics import compute_metrics, flatten
 from snake_mj.core import config as cfg
 
@@ -170,17 +172,25 @@ def metrics_columns(metrics: dict[str, Any]) -> dict[str, Any]:
     completed = bool(metrics["completed"])
     cols = {"status": "completed" if completed else "failed", "completed": completed,
             "failure": metrics["failure"], "failure_time_s": metrics.get("failure_time_s"),
-            "failure_signal": metrics.get("failure_signal"),
+            "failure_signal": metrics.get("failure_signal"), "outcome": metrics.get("outcome"),
+            **{k: metrics.get(k) for k in EVIDENCE},
             "duration_s": metrics["duration_s"], "wall_s": metrics["wall_s"],
             "realtime_factor": metrics["realtime_factor"], "error": None}
     cols.update(flatten(metrics))
     return cols
 
 
+def with_outcome(row: dict[str, Any], criteria) -> dict[str, Any]:
+    """``row`` with its ``outcome`` judged on the sweep's ``criteria``
+    (:func:`snake_mj.analysis.envelope.outcome`; a worker judged it on the default ones)."""
+    from snake_mj.analysis.envelope import outcome
+    return {**row, "outcome": outcome(row, criteria)}
+
+
 def error_columns(message: str, trace: str | None = None) -> dict[str, Any]:
     """The columns of a point the worker could not run (or crashed on)."""
     return {"status": "error", "completed": False, "failure": message, "failure_time_s": None,
-            "failure_signal": "worker", "error": trace or message}
+            "failure_signal": "worker", "outcome": "error", "error": trace or message}
 
 
 def step_errors(full: dict[str, float | None], half: dict[str, float | None]) -> dict[str, float | None]:
