@@ -161,6 +161,9 @@ def cmd_transfer(args) -> int:
             if calibrated is not None:
                 print(f"-- {RUN_TITLES[plant]}")
             print(summary_table(result.metrics[plant]))
+        runs = [*(BOTH if calibrated is None else RUNS3), *(k for k in result.metrics
+                                                            if k not in BOTH + RUNS3)]
+        print("outcome: " + ", ".join(f"{k} {result.metrics[k].get('outcome') or '—'}" for k in runs))
         n_plots = sum(1 for f in result.files if f.parent.name == "figures")
         vid = ", video.mp4" if any(f.name == "video.mp4" for f in result.files) else ""
         print(f"wrote {result.out}/ (transfer.json, transfer.md, timeseries_*.npz, {n_plots} plots "

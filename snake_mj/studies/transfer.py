@@ -172,14 +172,27 @@ def _write_video(stage: Path, records: dict[str, RunRecord], opts: OutputOptions
     return True
 
 
+def outcomes(metrics: dict[str, dict[str, Any]]) -> dict[str, str | None]:
+    """Each run's ``outcome`` (metrics.json; :func:`snake_mj.analysis.envelope.outcome`), by run."""
+    return {key: m.get("outcome") for key, m in metrics.items()}
+
+
+def _outcome_line(md: str, result: dict[str, Any]) -> str:
+    """``md`` (a transfer.md) with a line of each run's outcome under its title."""
+    title, _, rest = md.partition("\n\n")
+    line = "Outcome: " + ", ".join(f"{k} `{v or '—'}`" for k, v in result["outcome"].items())
+    return f"{title}\n\n{line}\n\n{rest}"
+
+
 def _write_two(stage: Path, records: dict[str, RunRecord], metrics: dict[str, dict[str, Any]],
                scenario: cfg.Scenario, figure_format: str) -> dict[str, Any]:
     """transfer.json, transfer.md, the scenario and the overlays of a two-plant transfer."""
     result = compare.compare(metrics["simplified"], metrics["mujoco"])
+    result["outcome"] = outcomes(metrics)
     settings = compare.mujoco_settings(records["mujoco"])
     result["mujoco_settings"] = settings
     write_json(result, stage / "transfer.json")
-    write_text(stage / "transfer.md", compare.markdown(result, settings))
+    write_text(stage / "transfer.md", _outcome_line(compare.markdown(result, settings), result))
     write_text(stage / "scenario.toml", cfg.dumps_toml(scenario))
     plot_overlays(records["simplified"], records["mujoco"], stage / "figures", fmt=figure_format)
     return result
@@ -190,6 +203,7 @@ def _write_three(stage: Path, records: dict[str, RunRecord], metrics: dict[str, 
                  ) -> dict[str, Any]:
     """transfer.json, transfer.md, the two scenarios and the overlays of a calibrated transfer."""
     result = compare.compare3(*(metrics[k] for k in compare.RUNS3))
+    result["outcome"] = outcomes(metrics)
     result["controller_models"] = {
         name: {k: getattr(sc.controller_model(), k) for k in ("c_t", "c_n", "lambda1", "lambda2")}
         for name, sc in (("paper", scenario), ("calibrated", calibrated))}
@@ -200,7 +214,7 @@ def _write_three(stage: Path, records: dict[str, RunRecord], metrics: dict[str, 
     settings = compare.mujoco_settings(records["mujoco"])
     result["mujoco_settings"] = settings
     write_json(result, stage / "transfer.json")
-    write_text(stage / "transfer.md", compare.markdown3(result, settings))
+    write_text(stage / "transfer.md", _outcome_line(compare.markdown3(result, settings), result))
     write_text(stage / "scenario.toml", cfg.dumps_toml(scenario))
     write_text(stage / "calibrated.toml", cfg.dumps_toml(calibrated))
     plot_overlays(records["simplified"], records["mujoco"], stage / "figures", fmt=figure_format,
