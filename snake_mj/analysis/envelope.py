@@ -131,12 +131,13 @@ speed loop passed 60 rad/s and reached 86–299 rad/s at the torque guard
 (docs/transfer_envelope.md, *Outcomes*)."""
 HEADING_LOSS = math.pi / 2
 """[rad] Heading loss: |θ − θ_ref| of any robot above this (the snake points across or
-against its path). Start-up runaways stay below 0.55 rad to the failure; the runs seen losing
-the heading passed π/2 0.2–1.2 s before the failure and reached 2.3–22 rad."""
+against its path). No measured runaway passed it before its λ̇ burst; the runs that lost the
+heading passed it 0.2–1.2 s before the failure and reached 2.3–22 rad."""
 STARTUP_S = 2.0
 """[s] A λ̇ burst at or before this time is the start-up runaway, a later one a late
-divergence. In the committed envelope 283 of the 305 MuJoCo failures that end with every
-|θ| < 1 rad fail by 1.5 s, 5 more by 2 s, the other 17 between 2.0 and 17.8 s."""
+divergence. Measured bursts: 0.10–1.33 s (start-up), 4.38–17.8 s (late). In the committed
+envelope 283 of the 305 MuJoCo failures that end with every |θ| < 1 rad fail by 1.5 s, 5 more
+by 2 s, the other 17 between 2.0 and 17.8 s."""
 EVIDENCE = ("lambda_dot_burst_s", "heading_loss_s")
 """The record's evidence :func:`outcome` reads (metrics.json keys and sweep-table columns):
 the first time [s] |λ̇| > LAMBDA_DOT_BURST and |θ − θ_ref| > HEADING_LOSS (any robot), None
