@@ -166,6 +166,8 @@ def committed_row_differences(row: dict, old: dict, *, skip, period_s: float) ->
         o = old.get(k)
         if k in skip or k in ("status", "failure_signal", "completed", "failure_time_s"):
             continue
+        if k not in old:   # a column added after the table was committed (outcome, ...)
+            continue
         if isinstance(v, float) and isinstance(o, float):
             if numbers and not (math.isclose(v, o, rel_tol=CROSS_MACHINE_RTOL,
                                              abs_tol=CROSS_MACHINE_ATOL)
