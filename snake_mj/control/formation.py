@@ -60,6 +60,28 @@ def formation_reference_at(j, px, px_dot, laplacian, offsets, p):
 
 
 @njit
+def soft_start_at(t, v0, vt_law, vt_law_dot, p):
+    """(v_t,ref, v̇_t,ref) [m/s, m/s²] of the soft start (``[startup]``, beyond the paper) at
+    time ``t`` [s] since reset, from v_0 [m/s] to (51)'s (v_(51), v̇_(51)):
+
+        v_t,ref  = v_0 + s(u) (v_(51) - v_0),   u = t/T,   for 0 <= t < T
+        v̇_t,ref = s(u) v̇_(51) + s'(u) (v_(51) - v_0) / T
+        s(u) = (1 - cos πu)/2, s'(u) = (π/2) sin πu  (``p.ramp_cosine`` = 1), or s = u, s' = 1
+
+    and (51) itself, unchanged, for t >= T (T = ``p.ramp_time`` [s]; T = 0: always)."""
+    T = p.ramp_time
+    if t >= T:
+        return vt_law, vt_law_dot
+    u = t / T
+    if p.ramp_cosine != 0.0:
+        s, ds = 0.5 - 0.5 * math.cos(math.pi * u), 0.5 * math.pi * math.sin(math.pi * u)
+    else:
+        s, ds = u, 1.0
+    gap = vt_law - v0
+    return v0 + s * gap, s * vt_law_dot + ds * gap / T
+
+
+@njit
 def _sync_error(px, laplacian, offsets):
     out = np.empty(px.shape[0])
     for j in range(px.shape[0]):

@@ -10,10 +10,11 @@ advances its internal states exactly under zero-order hold (λ̈ = u_λ held; th
 filters through their matrix exponentials; p_t,ref with v_t,ref held). All of it is one
 compiled call, :func:`paper_step`, which calls the laws' own kernels (``*_at`` in gait,
 guidance, speed, formation, filters) robot by robot; its parameters are packed once
-(:meth:`PaperController.reset`) and its state lives in one preallocated (8, R) array.
+(:meth:`PaperController.reset`) and its state lives in one preallocated (10, R) array.
 
 Internal states, each (R,): λ [rad], λ̇ [rad/s], the φ_o filter (19), the δ2 derivative filter,
-p_t,ref [m] and, with ``guidance.reference_derivatives = "filter"``, the θ_ref filter.
+p_t,ref [m], with ``guidance.reference_derivatives = "filter"`` the θ_ref filter, and the
+soft start's v_0 and clock (``[startup]``, beyond the paper: off by default).
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from snake_mj.control.base import ControlOutput
 from snake_mj.control.filters import (dirty_advance_at, dirty_coefficients, dirty_derivative_at,
                                       reference_accel_at, reference_advance_at,
                                       reference_coefficients, reference_jerk_at)
-from snake_mj.control.formation import FormationLaw, formation_reference_at
+from snake_mj.control.formation import FormationLaw, formation_reference_at, soft_start_at
 from snake_mj.control.gait import (gait_reference, gait_reference_at, gait_vectors,
                                    gait_vectors_at, scenario_phases)
 from snake_mj.control.guidance import los_angle_at, los_heading_at, static_compensator_at
@@ -43,8 +44,9 @@ SIGNALS = ("theta_ref", "theta_ref_dot", "theta_los", "vt_ref", "vt_ref_dot", "p
 FLAGS = ("vt_guard", "delta1_guard")
 """The boolean signals, rows of its (2, R) output: the guards of (17) and (29) were active."""
 STATES = ("lambda", "lambda_dot", "pt_ref", "phi_o", "phi_o_dot", "delta2_lag", "theta_ref",
-          "theta_ref_dot")
-"""Rows of the controller's (8, R) internal state."""
+          "theta_ref_dot", "vt_start", "periods")
+"""Rows of the controller's (10, R) internal state (``vt_start``: v_0 of the soft start, set at
+reset; ``periods``: control periods since reset)."""
 SIG, FLAG = indices("SignalRows", SIGNALS), indices("FlagRows", FLAGS)
 X = indices("StateRows", STATES)
 """The rows of ``sig``, ``flags``, ``x`` by name (``x[X.theta_ref, r]``; ``X.lambda_``)."""
@@ -53,6 +55,7 @@ PaperParams = params("PaperParams", (
     *(f.name for f in fields(GainsConfig)),     # [gains], every one: a new gain is here by itself
     "dt", "eps", "look_ahead", "alpha", "lambda1", "lambda2", "n_links", "vt_min", "m", "c_t",
     "c_p", "delta1_min", "v_d", "a",
+    "ramp_time", "ramp_cosine",                 # [startup]'s soft start of v_t,ref (beyond the paper)
     # the reference filters (19) of φ_o (po_) and θ_ref (th_): (ω_n, ψ), ZOH coefficients
     "po_omega", "po_damping", "po_a00", "po_a01", "po_a10", "po_a11", "po_b0", "po_b1",
     "th_omega", "th_damping", "th_a00", "th_a01", "th_a10", "th_a11", "th_b0", "th_b1",
@@ -70,7 +73,8 @@ def paper_params(scenario: Scenario, model: SimplifiedModel, law: FormationLaw) 
     values.update(
         dt=dt, eps=mdl.eps, look_ahead=sc.guidance.look_ahead, alpha=sc.gait.amplitude,
         lambda1=mdl.lambda1, lambda2=mdl.lambda2, n_links=mdl.n, vt_min=sc.guidance.vt_min,
-        m=mdl.m, c_t=mdl.c_t, c_p=mdl.c_p, delta1_min=flt.delta1_min, v_d=law.v_d, a=law.a)
+        m=mdl.m, c_t=mdl.c_t, c_p=mdl.c_p, delta1_min=flt.delta1_min, v_d=law.v_d, a=law.a,
+        ramp_time=sc.startup.ramp_time, ramp_cosine=sc.startup.ramp_shape == "cosine")
     th_omega = sc.guidance.derivative_filter_omega
     for prefix, omega, damping in (("po", flt.omega_n, flt.damping), ("th", th_omega, 1.0)):
         coef = reference_coefficients(omega, damping, dt)
@@ -92,7 +96,7 @@ def paper_step(first, filter_mode, p_vec, A_Dbar, laplacian, offsets, y_path, ph
 
     Evaluates the laws on the reduced state (phi ... pt), writes the signals ``sig`` (15, R)
     and ``flags`` (2, R) (:data:`SIGNALS`, :data:`FLAGS`) and the command ``cmd`` (4, R, N-1)
-    = (φ_ref, φ̇_ref, φ̈_ref, φ⃛_ref), then advances the state ``x`` (8, R) (:data:`STATES`)
+    = (φ_ref, φ̇_ref, φ̈_ref, φ⃛_ref), then advances the state ``x`` (10, R) (:data:`STATES`)
     in place by one period. ``p_vec``: :data:`PaperParams`, packed. ``first``: the δ2 and
     θ_ref filters start at their first input. ``filter_mode``: θ̇_ref, θ̈_ref from the θ_ref
     filter; otherwise from (14) through ``vt_dot`` = v̇_t and ``vbar_n_dot`` = d v̄_n/dt of the
@@ -136,6 +140,8 @@ def paper_step(first, filter_mode, p_vec, A_Dbar, laplacian, offsets, y_path, ph
         phi_o_ddot = reference_accel_at(phi_o, phi_o_dot, phi_o_cmd, p.po_omega, p.po_damping)
         # formation (51), speed (24)-(30), compensator (35) with the dirty derivative of δ2
         vt_ref, vt_ref_dot, _ = formation_reference_at(r, px, px_dot, laplacian, offsets, p)
+        vt_ref, vt_ref_dot = soft_start_at(x[X.periods, r] * dt, x[X.vt_start, r], vt_ref,
+                                           vt_ref_dot, p)
         for i in range(k):
             phi_ref[i] = S[i] + phi_o
         pt_ref = x[X.pt_ref, r]
@@ -162,6 +168,7 @@ def paper_step(first, filter_mode, p_vec, A_Dbar, laplacian, offsets, y_path, ph
         x[X.lambda_, r] = lam + lam_dot * dt + 0.5 * u_lam * dt * dt
         x[X.lambda_dot, r] = lam_dot + u_lam * dt
         x[X.pt_ref, r] = pt_ref + vt_ref * dt
+        x[X.periods, r] += 1.0
         x[X.phi_o, r], x[X.phi_o_dot, r] = reference_advance_at(
             phi_o, phi_o_dot, phi_o_cmd, p.po_a00, p.po_a01, p.po_a10, p.po_a11, p.po_b0,
             p.po_b1)
@@ -210,6 +217,8 @@ class PaperController:
         self._pack()
         self._x = np.zeros((len(STATES), state.n_robots))
         self._x[X.pt_ref] = state.pt
+        if self.scenario.startup.ramp_from == "initial":
+            self._x[X.vt_start] = state.vt
         self._first = True  # δ2 and θ_ref filters start at their first input
         # compile (or load from the cache) for this plant's array layouts, timed once per process
         layout = "".join("C" if getattr(state, f).flags.c_contiguous else "A" for f in _FIELDS)

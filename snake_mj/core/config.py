@@ -30,7 +30,7 @@ from snake_mj.core.params import ConfigError, FieldSpec, Range, param, to_dict
 
 __all__ = [
     "ConfigError", "FieldSpec", "Range", "param", "to_dict", "RobotConfig", "GaitConfig",
-    "GainsConfig", "GuidanceConfig", "FilterConfig", "RobotInit", "FormationConfig",
+    "GainsConfig", "GuidanceConfig", "FilterConfig", "RobotInit", "FormationConfig", "StartupConfig",
     "SimulationConfig", "MujocoConfig", "ModelConfig", "FaultConfig", "Scenario", "field_specs", "from_dict", "validate", "load",
     "read_toml", "dumps_toml",
 ]
@@ -187,6 +187,22 @@ class FormationConfig:
 
 
 @dataclass(frozen=True)
+class StartupConfig:
+    """Start-up options of the paper's controller, beyond the paper (docs/transfer_envelope.md,
+    "Soft start"); the defaults are off, the paper's controller bit for bit."""
+
+    ramp_time: float = param(0.0, unit="s", ge=0, le=1e6)
+    """T, soft start of v_t,ref: over 0 <= t < T it goes from ``ramp_from`` to (51)'s value,
+    v_t,ref = v_0 + s(t/T) (v_(51) - v_0), the ramp's derivative included in v̇_t,ref; (51)
+    itself from T on. 0: off."""
+    ramp_shape: Literal["cosine", "linear"] = "cosine"
+    """s(u) of the soft start: ``"cosine"`` (1 - cos πu)/2 (no step in v̇_t,ref at 0 and T) or
+    ``"linear"`` u."""
+    ramp_from: Literal["initial", "zero"] = "initial"
+    """v_0 of the soft start: each robot's v_t at reset (``"initial"``) or 0 (``"zero"``)."""
+
+
+@dataclass(frozen=True)
 class SimulationConfig:
     """Time axis of a run."""
 
@@ -267,6 +283,8 @@ class Scenario:
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
     filter: FilterConfig = field(default_factory=FilterConfig)
     formation: FormationConfig = field(default_factory=FormationConfig)
+    startup: StartupConfig = field(default_factory=StartupConfig)
+    """Start-up options beyond the paper (``[startup]``; off by default)."""
     simulation: SimulationConfig = field(default_factory=SimulationConfig)
     mujoco: MujocoConfig = field(default_factory=MujocoConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
