@@ -78,6 +78,7 @@ BAD_VALUES = [
     ("[guidance]\nlook_ahead = -2.8\n", "guidance.look_ahead", "-2.8", "(0, inf)"),
     ("[gains]\nk_p = 0.0\n", "gains.k_p", "0.0", "(0, inf)"),
     ("[formation]\nv_d = -0.2\n", "formation.v_d", "-0.2", "(0, inf)"),
+    ("[startup]\nramp_time = -10.0\n", "startup.ramp_time", "-10.0", "[0, 1e+06]"),
     ("[robot]\nlink_length = nan\n", "robot.link_length", "nan", "(0, inf)"),
     ("[robot]\nlink_mass = inf\n", "robot.link_mass", "inf", "(0, inf)"),
     ("[gains]\nk_theta = nan\n", "gains.k_theta", "nan", "(0, inf)"),

@@ -21,7 +21,7 @@ from snake_mj.core import config
 from snake_mj.control.filters import (dirty_advance_at, dirty_coefficients, dirty_derivative_at,
                                       reference_accel_at, reference_advance_at,
                                       reference_coefficients, reference_jerk_at)
-from snake_mj.control.formation import FormationLaw
+from snake_mj.control.formation import FormationLaw, soft_start_at
 from snake_mj.control.gait import gait_phases, gait_reference, gait_vectors
 from snake_mj.control.laws import per_robot
 from snake_mj.core.interface import joint_control
@@ -282,6 +282,8 @@ class _Assembled:
         self.th, self.th_dot = np.zeros(n), np.zeros(n)
         self.d2_lag = np.zeros(n)
         self.lam, self.lam_dot, self.pt_ref = np.zeros(n), np.zeros(n), np.array(state.pt)
+        self.v0 = np.array(state.vt) if sc.startup.ramp_from == "initial" else np.zeros(n)
+        self.periods = 0
         self.first = True
 
     def step(self, st):
@@ -309,6 +311,8 @@ class _Assembled:
         po, pod = self.po, self.po_dot
         podd = per_robot(reference_accel_at, po, pod, cmd, shared=(flt.omega_n, flt.damping))
         vt_ref, vt_ref_dot, _ = self.law.reference(st.px, st.vt * c - st.vn * s)
+        vt_ref, vt_ref_dot = per_robot(soft_start_at, self.periods * dt, self.v0, vt_ref,
+                                       vt_ref_dot, p=p)
         t = _SpeedTerms(*per_robot(speed_terms_at, st.pt, self.pt_ref, st.vt, st.vn, vt_ref,
                                    vt_ref_dot, S + po[:, None], C, pod, shared=(mdl.A_Dbar,),
                                    p=p))
@@ -329,18 +333,20 @@ class _Assembled:
         self.po, self.po_dot = per_robot(reference_advance_at, po, pod, cmd, shared=self.po_coef)
         self.d2_lag = per_robot(dirty_advance_at, t.delta2, self.d2_lag, shared=(self.d2_decay,))
         self.th, self.th_dot = per_robot(reference_advance_at, th, thd, los, shared=self.th_coef)
-        self.first = False
+        self.first, self.periods = False, self.periods + 1
         return refs, sig
 
 
-@pytest.mark.parametrize("mode", ["filter", "model"])
-def test_compiled_period_is_the_laws_assembled(paper_formation, mode):
+@pytest.mark.parametrize("mode, ramp", [("filter", 0.0), ("model", 0.0), ("filter", 0.2)])
+def test_compiled_period_is_the_laws_assembled(paper_formation, mode, ramp):
     """PaperController's one compiled call per period gives what the law functions give when
     assembled in Python, over 40 periods of the triangle on the plant's own state arrays (a
-    rounding-level difference: sums in another order), with the same signals, dtypes and order."""
+    rounding-level difference: sums in another order), with the same signals, dtypes and order;
+    also with a soft start ([startup], 0.2 s: it ends within the 40 periods)."""
     from snake_mj.plants import make_plant
 
-    sc = paper_formation.replace(**{"guidance.reference_derivatives": mode})
+    sc = paper_formation.replace(**{"guidance.reference_derivatives": mode,
+                                    "startup.ramp_time": ramp})
     plant = make_plant(sc, "simplified")
     state = plant.reset()
     ctl, ref = PaperController(sc), _Assembled(sc, state)

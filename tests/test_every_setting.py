@@ -42,6 +42,9 @@ PERTURB: dict[str, tuple[object, dict]] = {
     # the seed of the run's generator: it acts through a random fault (tests/test_faults_effects.py)
     "simulation.seed": (1, {"faults": [{"kind": "noise", "field": "theta", "sigma": 0.01}]}),
     "formation.gamma": (0.5, {}),
+    # the soft start's shape and origin act while it ramps (startup.ramp_time: 0 -> 0.1 s by the rule)
+    "startup.ramp_shape": ("linear", {"startup.ramp_time": 1.0}),
+    "startup.ramp_from": ("zero", {"startup.ramp_time": 1.0}),
     "mujoco.friction": ("coulomb", {}),
     "mujoco.actuation": ("servo", {}),
     "mujoco.timestep": (0.0005, {}),
