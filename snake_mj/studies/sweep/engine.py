@@ -1,7 +1,7 @@
 """Running a sweep: plan the tasks, skip the finished ones, run the rest, write the table.
 
 :func:`run_sweep` is what ``snake-mj sweep`` does. Every point is resolved and validated
-first (a bad point is a ConfigError before anything runs); each (point, plant) becomes a
+first (a bad point is a ConfigError before anything runs); each (point, variant, plant) becomes a
 :class:`~.task.Task` keyed by its hash. Rows go to ``<out>/rows/`` the moment they finish
 (studies.sweep.table), so a killed sweep keeps them and ``resume=True`` runs only the
 missing ones (and those whose worker crashed); a row file is used only when the row in it
@@ -35,7 +35,7 @@ TABLES = ("sweep.parquet", "sweep.csv", "sweep.json")
 @dataclass
 class SweepResult:
     """What :func:`run_sweep` did: the plan's ``rows`` found or made (plan order, one per
-    point and plant), how many runs ran now (``ran``) and were already there (``skipped``;
+    point, variant and plant), how many runs ran now (``ran``) and were already there (``skipped``;
     points that share a run count once), whether it ``finished`` (every task has a row;
     False after an interruption), the output directory and files written."""
 
@@ -61,9 +61,16 @@ class SweepResult:
 
 
 def plan(spec: sweep_spec.SweepSpec, *, convergence: bool = False) -> list[Task]:
-    """Every task of the sweep, in order (point by point, each plant in ``spec.plants``)."""
-    return [Task.make(p.index, plant, p.scenario, p.values, convergence)
-            for p in sweep_spec.points(spec) for plant in spec.plants]
+    """Every task of the sweep, in order (point by point; at each point every variant in
+    ``spec.variants`` order, each on every plant in ``spec.plants``). Every variant's points
+    are resolved and validated first (a bad one is a ConfigError naming the variant)."""
+    if not spec.variants:
+        return [Task.make(p.index, plant, p.scenario, p.values, convergence)
+                for p in sweep_spec.points(spec) for plant in spec.plants]
+    per_variant = [(v, sweep_spec.points(spec, v)) for v in spec.variants]
+    return [Task.make(p.index, plant, p.scenario, p.values, convergence, v.name)
+            for i in range(len(per_variant[0][1])) for v, pts in per_variant
+            for p in [pts[i]] for plant in spec.plants]
 
 
 def run_sweep(spec: sweep_spec.SweepSpec, *, out: str | Path, workers: int | None = None,
@@ -128,7 +135,9 @@ def _run(spec, tasks: list[Task], executor, out: Path, resume: bool, convergence
             ran += 1
             if bar is not None:
                 bar.update(1)
-                bar.set_postfix_str(f"{row['plant']} point {row['point']}: {row['status']}",
+                bar.set_postfix_str(f"{row['plant']} point {row['point']}"
+                                    + (f" ({row['variant']})" if row.get("variant") else "")
+                                    + f": {row['status']}",
                                     refresh=False)
         executor.run(todo, on_row)
         finished = True
@@ -176,7 +185,9 @@ def _write(spec, rows, tasks, out_dir: OutputDir, fmt: str, convergence: bool,
         info = sweep_spec.to_dict(spec)
         info.update({"code_version": code_version(), "convergence": convergence,
                      "finished": finished, "tasks": len(tasks), "rows": len(rows),
-                     "plan": [{"point": t.point, "plant": t.plant, "key": t.key} for t in tasks]})
+                     "plan": [{"point": t.point, "plant": t.plant, "key": t.key,
+                               **({"variant": t.variant} if t.variant is not None else {})}
+                              for t in tasks]})
         try:
             report = write_report(rows, info, stage, fmt=fmt)
         except Exception as exc:  # noqa: BLE001 - the table is the result; the report can be redrawn

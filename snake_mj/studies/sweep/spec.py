@@ -84,10 +84,32 @@ class Axis:
         return f"{self.key} / {self.scale_of}" if self.scale_of else self.key
 
 
+DEFAULT_VARIANT = "paper"
+"""The implicit baseline variant of a sweep that declares variants and marks none
+``baseline = true``: the sweep's base scenario as written (no keys of its own)."""
+_VARIANT_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*$")
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A named set of scenario keys run on every point of the sweep (``[[variant]]``):
+    ``settings`` (dotted key, value) pairs applied to the base scenario after ``[set]`` and
+    before the axes; ``baseline``: the variant the report compares the others with."""
+
+    name: str
+    settings: tuple[tuple[str, Any], ...] = ()
+    baseline: bool = False
+
+    def describe(self) -> str:
+        return ", ".join(f"{k}={_fmt(v)}" for k, v in self.settings) or "the sweep's scenario as written"
+
+
 @dataclass(frozen=True)
 class SweepSpec:
     """A checked sweep file. ``base`` is the scenario every point starts from (duration and
-    ``[set]`` applied); ``source`` the file it came from (None when built in Python)."""
+    ``[set]`` applied); ``source`` the file it came from (None when built in Python);
+    ``variants``: empty for a sweep without ``[[variant]]`` (its rows have no ``variant``
+    column), else every variant in order, exactly one of them the baseline."""
 
     name: str
     base: cfg.Scenario
@@ -96,6 +118,12 @@ class SweepSpec:
     design: Design = Design()
     criteria: Criteria = Criteria()
     source: Path | None = None
+    variants: tuple[Variant, ...] = ()
+
+    @property
+    def baseline(self) -> Variant | None:
+        """The baseline variant (None without variants)."""
+        return next((v for v in self.variants if v.baseline), None)
 
 
 @dataclass(frozen=True)
@@ -119,9 +147,11 @@ def _fmt(v: Any) -> str:
 # Reading a sweep file
 # --------------------------------------------------------------------------------------------
 
-_TOP_KEYS = {"name", "scenario", "plants", "duration", "set", "design", "axis", "criteria", "quick"}
+_TOP_KEYS = {"name", "scenario", "plants", "duration", "set", "design", "axis", "criteria", "quick",
+             "variant"}
 _QUICK_KEYS = {"duration", "plants", "design", "axis"}
 _AXIS_KEYS = {"key", "values", "range", "low", "high", "log", "scale_of", "group"}
+_VARIANT_KEYS = {"name", "set", "baseline"}
 
 
 def load_sweep(path: str | Path, *, quick: bool = False) -> SweepSpec:
@@ -212,11 +242,71 @@ def from_dict(data: dict[str, Any], *, root: Path = Path("."), name: str = "swee
     if design.kind != "grid" and design.size < 1:
         raise ConfigError(f"sweep.design.size = {design.size}: a {design.kind} design needs "
                           f"size >= 1 (allowed range is [1, {MAX_POINTS}])")
-    spec = SweepSpec(scenario_name, base, tuple(plants), axes, design, criteria, source)
+    variants = _variants(data.get("variant"), base, axes)
+    spec = SweepSpec(scenario_name, base, tuple(plants), axes, design, criteria, source, variants)
     n = count(spec)
     if n > MAX_POINTS:
         raise ConfigError(f"sweep.axis: the design has {n} points; allowed range is [1, {MAX_POINTS}]")
     return spec
+
+
+def _variants(raw: Any, base: cfg.Scenario, axes: tuple[Axis, ...]) -> tuple[Variant, ...]:
+    """The ``[[variant]]`` tables, checked: each name distinct, each key a scenario key that
+    is not an axis, the base scenario with the variant's keys valid. Without a variant
+    marked ``baseline = true`` the implicit :data:`DEFAULT_VARIANT` comes first."""
+    if raw is None:
+        return ()
+    if not isinstance(raw, list) or not raw:
+        raise ConfigError("sweep.variant: expected [[variant]] tables (name = ..., set = {...})")
+    swept = {a.key for a in axes}
+    out: list[Variant] = []
+    for i, v in enumerate(raw):
+        where = f"sweep.variant[{i}]"
+        if not isinstance(v, dict) or "name" not in v:
+            raise ConfigError(f"{where}: expected a table with a name")
+        name = v["name"]
+        if not isinstance(name, str) or not _VARIANT_NAME.match(name):
+            raise ConfigError(f"{where}.name = {name!r}: expected a name of letters, digits and "
+                              "_ . + - (starting with a letter or digit)")
+        where = f"sweep.variant[{i}] ({name})"
+        unknown = sorted(set(v) - _VARIANT_KEYS)
+        if unknown:
+            raise ConfigError(f"{where}.{unknown[0]}: unknown key (allowed keys: "
+                              f"{', '.join(sorted(_VARIANT_KEYS))})")
+        baseline = v.get("baseline", False)
+        if not isinstance(baseline, bool):
+            raise ConfigError(f"{where}.baseline = {baseline!r}: expected true or false")
+        fixed = v.get("set", {})
+        if not isinstance(fixed, dict):
+            raise ConfigError(f"{where}.set = {fixed!r}: expected a table of dotted keys")
+        settings = tuple(_flatten_table(fixed))
+        data = cfg.to_dict(base)
+        for key, value in settings:
+            _check_key(key, f"{where}.set")
+            if key in swept:
+                raise ConfigError(f"{where}.set: {key} is an axis of the sweep; a variant "
+                                  "cannot fix it")
+            _assign(data, key, value, base.n_robots, f"{where}.set ({key})")
+        try:
+            cfg.from_dict(data)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {exc}") from None
+        taken = next((j for j, o in enumerate(out) if o.name == name), None)
+        if taken is not None:
+            raise ConfigError(f"{where}: the name is taken by sweep.variant[{taken}]")
+        out.append(Variant(name, settings, baseline))
+    marked = [v.name for v in out if v.baseline]
+    if len(marked) > 1:
+        raise ConfigError(f"sweep.variant: {len(marked)} variants are marked baseline "
+                          f"({', '.join(marked)}); at most one")
+    if not marked:
+        for i, v in enumerate(out):
+            if v.name == DEFAULT_VARIANT:
+                raise ConfigError(f"sweep.variant[{i}] ({v.name}): the name is the implicit "
+                                  f"baseline's (the sweep's scenario as written); rename it, or "
+                                  "mark it baseline = true")
+        out.insert(0, Variant(DEFAULT_VARIANT, (), True))
+    return tuple(out)
 
 
 def _base_scenario(value: Any, root: Path) -> cfg.Scenario:
@@ -484,10 +574,14 @@ def _draw(axis: Axis, u: float) -> Any:
     return float(axis.low + u * (axis.high - axis.low))
 
 
-def points(spec: SweepSpec) -> list[Point]:
-    """Every point of the design, resolved and validated (ConfigError naming the point)."""
+def points(spec: SweepSpec, variant: Variant | None = None) -> list[Point]:
+    """Every point of the design, resolved and validated (ConfigError naming the point, and
+    the variant when one is given: its keys applied to the base before the axes)."""
     base = cfg.to_dict(spec.base)
     n_robots = spec.base.n_robots
+    for key, value in variant.settings if variant is not None else ():
+        _assign(base, key, value, n_robots, f"sweep.variant ({variant.name}) ({key})")
+    what = f"sweep variant {variant.name} point" if variant is not None else "sweep point"
     types = {a.key: _check_key(a.key, a.key).type for a in spec.axes}
     out = []
     for i, values in enumerate(design_values(spec)):
@@ -505,19 +599,19 @@ def points(spec: SweepSpec) -> list[Point]:
             if a.scale_of is not None:
                 _assign_scaled(data, a, v, types[a.key] is int, n_robots)
             else:
-                _assign(data, a.key, v, n_robots, f"sweep point {i}")
+                _assign(data, a.key, v, n_robots, f"{what} {i}")
         shown = {a.key: shown[a.key] for a in spec.axes}
         try:
             sc = cfg.from_dict(data)
         except ConfigError as exc:
             desc = ", ".join(f"{k}={_fmt(v)}" for k, v in shown.items())
-            raise ConfigError(f"sweep point {i} ({desc}): {exc}") from None
+            raise ConfigError(f"{what} {i} ({desc}): {exc}") from None
         for plant in spec.plants if sc.faults else ():
             try:
                 check_plant(sc, plant)
             except ConfigError as exc:
                 desc = ", ".join(f"{k}={_fmt(v)}" for k, v in shown.items())
-                raise ConfigError(f"sweep point {i} ({desc}): {exc}") from None
+                raise ConfigError(f"{what} {i} ({desc}): {exc}") from None
         out.append(Point(i, shown, sc))
     return out
 
@@ -542,11 +636,15 @@ def _assign_scaled(data: dict, axis: Axis, factor: float, is_int: bool, n_robots
 
 def to_dict(spec: SweepSpec) -> dict[str, Any]:
     """The sweep as plain data (``sweep.json``): name, plants, design, criteria, axes, the
-    base scenario's TOML text."""
-    return {"name": spec.name, "plants": list(spec.plants),
+    base scenario's TOML text; and ``variants`` (name, set, baseline) when it has any."""
+    out = {"name": spec.name, "plants": list(spec.plants),
             "design": dataclasses.asdict(spec.design), "criteria": dataclasses.asdict(spec.criteria),
             "axes": [{k: (list(v) if isinstance(v, tuple) else v)
                       for k, v in dataclasses.asdict(a).items() if v is not None and v is not False}
                      for a in spec.axes],
             "base_scenario": cfg.dumps_toml(spec.base),
             "source": str(spec.source) if spec.source else None}
+    if spec.variants:
+        out["variants"] = [{"name": v.name, "set": dict(v.settings), "baseline": v.baseline}
+                           for v in spec.variants]
+    return out

@@ -7,7 +7,7 @@ finished point, and ``--resume`` knows what is done by the file names (and uses 
 once it has checked it against its task, studies.sweep.engine). :func:`write_tables`
 gathers the rows of a plan, in plan order, into ``sweep.parquet`` and ``sweep.csv``
 (spreadsheets); :func:`read_table` reads either back as a list of row dictionaries. Column
-order: point, plant, axis columns, status and failure, timings, metrics, step errors.
+order: point, variant (a sweep with variants), plant, axis columns, status and failure, timings, metrics, step errors.
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ log = logging.getLogger(__name__)
 ROWS = "rows"
 MARK = ".snake_mj-sweep"
 """File in ``rows/`` that marks the directory as a sweep's (never a user's)."""
+_FIRST = ("point", "variant", "plant")
 _LEAD = ("point", "plant", "status", "completed", "outcome", "failure_time_s", "failure_signal",
          "failure", "lambda_dot_burst_s", "heading_loss_s",
          "v_d", "duration_s", "wall_s", "cpu_s", "realtime_factor", "half_step_completed",
@@ -83,8 +84,8 @@ def ordered_columns(rows: list[dict[str, Any]]) -> list[str]:
     cols = list(seen)
 
     def rank(c: str) -> tuple:
-        if c in _LEAD[:2]:
-            return (0, _LEAD.index(c), "")
+        if c in _FIRST:
+            return (0, _FIRST.index(c), "")
         if c.startswith("axis."):
             return (1, 0, "")  # in the order the axes were declared (stable sort keeps it)
         if c in _LEAD:
@@ -99,7 +100,7 @@ def _clean(v: Any) -> Any:
     return None if isinstance(v, float) and not math.isfinite(v) else v
 
 
-_TEXT = {"plant", "key", "status", "outcome", "failure", "failure_signal", "code_version", "worker",
+_TEXT = {"plant", "variant", "key", "status", "outcome", "failure", "failure_signal", "code_version", "worker",
          "error"}
 _FLAGS = {"completed", "half_step_completed"}
 

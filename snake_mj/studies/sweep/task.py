@@ -54,7 +54,10 @@ class Task:
 
     ``scenario_toml``: the resolved scenario; ``values``: the axis values (by key);
     ``convergence``: also run at half the physics step and estimate each metric's step error
-    (MuJoCo only); ``key``: :func:`task_key` of the rest.
+    (MuJoCo only); ``key``: :func:`task_key` of the rest; ``variant``: the sweep variant's
+    name (None in a sweep without variants: its rows have no ``variant`` column). The
+    variant is not part of the key: variants whose resolved scenarios are the same share
+    one run.
     """
 
     point: int
@@ -63,14 +66,15 @@ class Task:
     values: tuple[tuple[str, Any], ...]
     convergence: bool = False
     key: str = ""
+    variant: str | None = None
 
     @classmethod
     def make(cls, point: int, plant: str, scenario: cfg.Scenario, values: dict[str, Any],
-             convergence: bool = False) -> "Task":
+             convergence: bool = False, variant: str | None = None) -> "Task":
         text = cfg.dumps_toml(scenario)
         conv = convergence and plant == "mujoco"
         return cls(point, plant, text, tuple(values.items()), conv,
-                   task_key(plant, cfg.dumps_toml(run_identity(scenario, plant)), conv))
+                   task_key(plant, cfg.dumps_toml(run_identity(scenario, plant)), conv), variant)
 
     def mismatch(self, row: dict[str, Any]) -> str | None:
         """Why ``row`` (read from this task's row file) is not the result of this task's run
@@ -88,9 +92,11 @@ class Task:
 
     def as_row_of(self, row: dict[str, Any]) -> dict[str, Any]:
         """``row`` (the result of a task with this one's key) with this task's point and axis
-        values: points whose runs are the same share one run."""
-        out = {k: v for k, v in row.items() if not k.startswith("axis.")}
+        values (and variant): points and variants whose runs are the same share one run."""
+        out = {k: v for k, v in row.items() if not k.startswith("axis.") and k != "variant"}
         out["point"] = self.point
+        if self.variant is not None:
+            out["variant"] = self.variant
         out.update({f"axis.{k}": v for k, v in self.values})
         return out
 
@@ -160,8 +166,11 @@ def run_task(task: Task) -> dict[str, Any]:
 
 
 def base_row(task: Task) -> dict[str, Any]:
-    """The columns every row has before it runs: point, key, plant, axis values, provenance."""
+    """The columns every row has before it runs: point, key, plant, (variant,) axis values,
+    provenance."""
     row: dict[str, Any] = {"point": task.point, "key": task.key, "plant": task.plant}
+    if task.variant is not None:
+        row["variant"] = task.variant
     row.update({f"axis.{k}": v for k, v in task.values})
     row.update({"code_version": code_version(), "worker": f"{socket.gethostname()}:{os.getpid()}"})
     return row
