@@ -7,7 +7,9 @@ failure boundary, the transfer gap, step errors, every point) and the envelope f
 :func:`planned_report_files` names those files from the description only, before anything
 runs (to protect a user's files). ``sweep`` is ``spec.to_dict`` (``sweep.json``), optionally
 with ``"convergence": true`` for a sweep run with --convergence (it adds the step-error
-figure).
+figure). A sweep with ``variants`` gets a *Variants* section (counts per variant and ground,
+outcomes, the failure boundary per variant, the points a variant changes against the
+baseline); its other sections and the figures describe the baseline variant's rows.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -55,6 +58,21 @@ def _plants(sweep: dict[str, Any]) -> list[str]:
 
 def _convergence(sweep: dict[str, Any]) -> bool:
     return bool(sweep.get("convergence", False))
+
+
+def variants_of(sweep: dict[str, Any]) -> list[dict[str, Any]]:
+    """The sweep's variants (``name``, ``set``, ``baseline``), in order; [] without any."""
+    return list(sweep.get("variants") or [])
+
+
+def baseline_of(sweep: dict[str, Any]) -> str | None:
+    """The name of the sweep's baseline variant (None without variants)."""
+    return next((v["name"] for v in variants_of(sweep) if v.get("baseline")), None)
+
+
+def variant_rows(rows: list[dict[str, Any]], name: str | None) -> list[dict[str, Any]]:
+    """The rows of variant ``name`` (every row for None: a sweep without variants)."""
+    return rows if name is None else [r for r in rows if text(r.get("variant")) == name]
 
 
 def criteria_of(sweep: dict[str, Any]) -> Criteria:
@@ -108,7 +126,7 @@ def write_report(rows: list[dict[str, Any]], sweep: dict[str, Any], out: Path, *
     out = Path(out)
     files = planned_report_files(sweep, fmt)
     axes = axis_levels(rows, sweep)
-    plot_envelope(rows, axes, out / "figures", plants=_plants(sweep), criteria=criteria_of(sweep),
+    plot_envelope(variant_rows(rows, baseline_of(sweep)), axes, out / "figures", plants=_plants(sweep), criteria=criteria_of(sweep),
                   convergence=_convergence(sweep), fmt=fmt)
     write_text(out / REPORT, markdown(rows, sweep, figures=files[1:], axes=axes))
     return files
@@ -164,6 +182,8 @@ def _sweep_section(rows, sweep, axes: list[Levels]) -> list[str]:
              f"- plants: {', '.join(_plants(sweep))}",
              f"- design: {how}; {n_points} points in the table ({len(rows)} rows)",
              f"- convergence (step h against h/2 on MuJoCo): {'yes' if has_step_errors(rows) else 'no'}",
+             *([f"- variants: {', '.join(v['name'] for v in variants_of(sweep))} (baseline "
+                f"{baseline_of(sweep)}; *Variants*)"] if variants_of(sweep) else []),
              "", "Axes:", ""]
     body = []
     for i, (a, lv) in enumerate(zip(sweep["axes"], axes), 1):
@@ -292,21 +312,157 @@ def _where_section(rows, sweep, axes: list[Levels], c: Criteria) -> list[str]:
         body = [[lv.labels[i]] + [f"{col[i][1]} / {col[i][0]}" for col in cols] for i in range(len(lv))]
         lines += _table(head, body) + [""]
         for plant, counts in zip(_plants(sweep), cols):
-            fl = boundaries(rows, axes, k, plant=plant, criteria=c)
-            pooled = flips_1d(counts)
-            pooled_text = ", ".join(f"{lv.labels[a]} and {lv.labels[b]}" for a, b in pooled)
-            if fl:
-                lines += [f"- {plant}: " + "; ".join(f.describe() for f in fl[:MAX_FLIPS])
-                          + (f"; … ({len(fl) - MAX_FLIPS} more)" if len(fl) > MAX_FLIPS else "")]
-            elif not pooled:
-                lines += [f"- {plant}: no flip along this axis"]
-            else:
-                lines += [f"- {plant}: no line of fixed other values flips"]
-            if pooled and len(axes) > 1:
-                lines += [f"- {plant}, pooled over the other axes: the majority flips between "
-                          f"{pooled_text}"]
+            lines += _flip_lines(rows, axes, k, plant, counts, c, plant)
         lines += [""]
     return lines
+
+
+def _flip_lines(rows, axes: list[Levels], k: int, plant: str, counts, c: Criteria,
+                who: str) -> list[str]:
+    """The failure boundary along ``axes[k]`` on ``plant`` as bullets headed ``who``: the
+    flips with the other axes held (at most MAX_FLIPS named), and pooled over them."""
+    lv = axes[k]
+    lines = []
+    fl = boundaries(rows, axes, k, plant=plant, criteria=c)
+    pooled = flips_1d(counts)
+    pooled_text = ", ".join(f"{lv.labels[a]} and {lv.labels[b]}" for a, b in pooled)
+    if fl:
+        lines += [f"- {who}: " + "; ".join(f.describe() for f in fl[:MAX_FLIPS])
+                  + (f"; … ({len(fl) - MAX_FLIPS} more)" if len(fl) > MAX_FLIPS else "")]
+    elif not pooled:
+        lines += [f"- {who}: no flip along this axis"]
+    else:
+        lines += [f"- {who}: no line of fixed other values flips"]
+    if pooled and len(axes) > 1:
+        lines += [f"- {who}, pooled over the other axes: the majority flips between "
+                  f"{pooled_text}"]
+    return lines
+
+
+def _ground_of(sweep: dict[str, Any]):
+    """A row's ground (``mujoco.friction``): its axis value, else its variant's setting, else
+    the base scenario's."""
+    try:
+        base = tomllib.loads(sweep.get("base_scenario") or "").get("mujoco", {}).get("friction")
+    except tomllib.TOMLDecodeError:
+        base = None
+    base = base or cfg.MujocoConfig().friction
+    sets = {v["name"]: dict(v.get("set") or {}) for v in variants_of(sweep)}
+
+    def ground(row: dict[str, Any]) -> str:
+        v = row.get("axis.mujoco.friction")
+        if text(v) is not None:
+            return str(v)
+        return str(sets.get(text(row.get("variant")), {}).get("mujoco.friction", base))
+    return ground
+
+
+def _variants_section(rows, sweep, axes: list[Levels], c: Criteria) -> list[str]:
+    """The variants side by side: what each sets and shares with the baseline, counts per
+    variant and ground, outcomes, the failure boundary per variant, and the points whose
+    verdict or outcome a variant changes against the baseline."""
+    variants, base = variants_of(sweep), baseline_of(sweep)
+    names = [v["name"] for v in variants]
+    plants = _plants(sweep)
+    by_v = {n: by_point(variant_rows(rows, n)) for n in names}
+    ground = _ground_of(sweep)
+    lines = ["## Variants", "",
+             f"Each variant runs on every point; `{base}` is the baseline the others are compared "
+             "with. A variant's run on a plant is the run of its resolved scenario: variants "
+             "that resolve to the same scenario there share one run (a variant that changes only "
+             "`[mujoco]` settings shares the baseline's simplified run). The sections after this "
+             f"one describe the baseline `{base}` alone, except *Points*.", ""]
+    body = []
+    for v in variants:
+        n = v["name"]
+        keys = ", ".join(f"`{k}` = {_value(x)}" for k, x in (v.get("set") or {}).items())
+        mine = [(p, plant, r) for p, by in by_v[n].items() for plant, r in by.items()]
+        shared = sum(1 for p, plant, r in mine
+                     if n != base and by_v[base].get(p, {}).get(plant, {}).get("key") == r.get("key"))
+        body.append([f"`{n}`" + (" (baseline)" if n == base else ""),
+                     keys or "— (the sweep's scenario as written)", str(len(mine)),
+                     "—" if n == base else str(shared)])
+    lines += _table(["variant", "sets", "runs", "runs shared with the baseline"], body) + [""]
+
+    lines += ["### Counts per variant and ground", "",
+              "Ground: `mujoco.friction` of the point (an axis, the variant's setting or the "
+              "base scenario's).", ""]
+    body = []
+    grounds: list[str] = []
+    for n in names:
+        for by in by_v[n].values():
+            for r in by.values():
+                if ground(r) not in grounds:
+                    grounds.append(ground(r))
+    for n in names:
+        for g in grounds:
+            for plant in plants:
+                rs = [by[plant] for by in by_v[n].values() if plant in by and ground(by[plant]) == g]
+                if not rs:
+                    continue
+                st = [text(r.get("status")) for r in rs]
+                vs = [verdict(r, c) for r in rs]
+                body.append([n, g, plant, str(len(rs)), str(st.count("completed")),
+                             str(st.count("failed")), str(st.count("error")), str(vs.count(True)),
+                             str(vs.count(False))])
+    lines += _table(["variant", "ground", "plant", "points", "completed", "failed", "error",
+                     "transfer", "do not transfer"], body, "r") + [""]
+
+    runs = [(n, plant, r) for n in names for by in by_v[n].values() for plant, r in by.items()]
+    found = {_outcome(r, c) for _, _, r in runs}
+    modes = [m for m in [*OUTCOMES, UNKNOWN] if m in found]
+    lines += ["### Outcomes per variant", ""]
+    body = [[n, plant, *(str(sum(1 for m2, p2, r in runs if m2 == n and p2 == plant
+                                 and _outcome(r, c) == m)) for m in modes)]
+            for n in names for plant in plants]
+    lines += _table(["variant", "plant", *(f"`{m}`" for m in modes)], body, "r") + [""]
+
+    lines += ["### Failure boundary per variant", "",
+              "As in *Failure boundary*, for each variant's own rows.", ""]
+    for k, lv in enumerate(axes):
+        lines += [f"**{lv.label}**", ""]
+        head, cols = ["value"], []
+        for n in names:
+            for plant in plants:
+                cols.append((n, plant, along(variant_rows(rows, n), lv, plant=plant, criteria=c)))
+                head.append(f"{n}, {plant}")
+        body = [[lv.labels[i]] + [f"{col[i][1]} / {col[i][0]}" for _, _, col in cols]
+                for i in range(len(lv))]
+        lines += _table(head, body) + [""]
+        for n, plant, counts in cols:
+            lines += _flip_lines(variant_rows(rows, n), axes, k, plant, counts, c, f"{n}, {plant}")
+        lines += [""]
+
+    lines += [f"### Changes against the baseline `{base}`", "",
+              "Per point and plant: *fixes* (the baseline does not transfer, the variant does), "
+              "*breaks* (the baseline transfers, the variant does not), and every other change "
+              "of the outcome (from → to).", ""]
+    body = []
+    for n in names:
+        if n == base:
+            continue
+        for plant in plants:
+            changes: dict[str, list[int]] = {}
+            for p, by in by_v[n].items():
+                r, b = by.get(plant), by_v[base].get(p, {}).get(plant)
+                if r is None or b is None:
+                    continue
+                vb, vr = verdict(b, c), verdict(r, c)
+                ob, orow = _outcome(b, c), _outcome(r, c)
+                if vb is False and vr is True:
+                    what = "fixes"
+                elif vb is True and vr is False:
+                    what = "breaks"
+                elif ob != orow:
+                    what = f"`{ob}` → `{orow}`"
+                else:
+                    continue
+                changes.setdefault(what, []).append(p)
+            order = sorted(changes, key=lambda w: ({"fixes": 0, "breaks": 1}.get(w, 2), w))
+            body += [[n, plant, w, str(len(changes[w])), _points(changes[w])] for w in order]
+    lines += _table(["variant", "plant", "change", "points", "which"], body) if body \
+        else ["No variant changes the verdict or the outcome of any point."]
+    return lines + [""]
 
 
 def _gap_section(rows, sweep, axes: list[Levels]) -> list[str]:
@@ -372,22 +528,34 @@ def _points_section(rows, sweep, axes: list[Levels], c: Criteria) -> list[str]:
     lines = ["## Points", "", "One row per point and plant; outcome: how the run ended (see "
              "*Outcomes*); misses: the criteria not met.", ""]
     body = []
-    for p, by in by_point(rows).items():
-        for plant in [*_plants(sweep), *sorted(set(by) - set(_plants(sweep)))]:
-            r = by.get(plant)
-            if r is None:
-                continue
-            v = verdict(r, c)
-            s = summary(r)
-            body.append([str(p), *(_value(r.get(lv.column)) for lv in axes), plant,
-                         text(r.get("status")) or "—", "—" if v is None else ("yes" if v else "no"),
-                         _outcome(r, c), ", ".join(failed_criteria(r, c)) if v is False else "",
-                         *(_g(s[q]) for q in SUMMARY),
-                         "" if completed(r) else failure_text(r).replace("|", "/")])
-    head = ["point", *(f"`{lv.key}`" for lv in axes), "plant", "status", "transfers", "outcome",
-            "misses",
+    names = [v["name"] for v in variants_of(sweep)] or [None]
+    per = {n: by_point(variant_rows(rows, n)) for n in names}
+    for p in sorted({p for by in per.values() for p in by}):
+        for n in names:
+            by = per[n].get(p, {})
+            body += _point_rows(p, n, by, sweep, axes, c)
+    head = ["point", *(["variant"] if names != [None] else []), *(f"`{lv.key}`" for lv in axes),
+            "plant", "status", "transfers", "outcome", "misses",
             *(f"{q} [{SUMMARY_UNITS[q]}]" for q in SUMMARY), "failure"]
     return lines + _table(head, body) + [""]
+
+
+def _point_rows(p: int, variant: str | None, by: dict[str, dict[str, Any]], sweep,
+                axes: list[Levels], c: Criteria) -> list[list[str]]:
+    body = []
+    for plant in [*_plants(sweep), *sorted(set(by) - set(_plants(sweep)))]:
+        r = by.get(plant)
+        if r is None:
+            continue
+        v = verdict(r, c)
+        s = summary(r)
+        body.append([str(p), *([variant] if variant is not None else []),
+                     *(_value(r.get(lv.column)) for lv in axes), plant,
+                     text(r.get("status")) or "—", "—" if v is None else ("yes" if v else "no"),
+                     _outcome(r, c), ", ".join(failed_criteria(r, c)) if v is False else "",
+                     *(_g(s[q]) for q in SUMMARY),
+                     "" if completed(r) else failure_text(r).replace("|", "/")])
+    return body
 
 
 def markdown(rows: list[dict[str, Any]], sweep: dict[str, Any], *, figures: Sequence[str] = (),
@@ -399,11 +567,14 @@ def markdown(rows: list[dict[str, Any]], sweep: dict[str, Any], *, figures: Sequ
              "Drawn from the sweep table alone (nothing here was simulated; it can be drawn "
              "again from the table). Lengths in m, angles in rad; vt_rel = |v_t − v_d| / v_d.", ""]
     lines += _sweep_section(rows, sweep, axes)
-    lines += _counts_section(rows, sweep, c)
-    lines += _outcome_section(rows, sweep, axes, c)
-    lines += _where_section(rows, sweep, axes, c)
-    lines += _gap_section(rows, sweep, axes)
-    lines += _step_section(rows, sweep)
+    base = variant_rows(rows, baseline_of(sweep))
+    if variants_of(sweep):
+        lines += _variants_section(rows, sweep, axes, c)
+    lines += _counts_section(base, sweep, c)
+    lines += _outcome_section(base, sweep, axes, c)
+    lines += _where_section(base, sweep, axes, c)
+    lines += _gap_section(base, sweep, axes)
+    lines += _step_section(base, sweep)
     if figures:
         lines += ["## Figures", ""]
         for f in figures:
