@@ -60,7 +60,20 @@ def load(tmp_path):
 
 
 def test_the_doc_has_its_examples():
-    assert set(examples()) == {"friction_grid", "start_offset", "servo_grid", "envelope_lhs", "start_pose"}
+    assert set(examples()) == {"friction_grid", "start_offset", "servo_grid", "envelope_lhs", "start_pose",
+                               "gain_variants"}
+
+
+def test_gain_variants(load):
+    from snake_mj.studies.sweep.engine import plan
+    sp = load("gain_variants")
+    assert [v.name for v in sp.variants] == ["paper", "k_theta_high", "look_far", "fine_step"]
+    assert sp.baseline.name == "paper"
+    tasks = plan(sp)
+    assert len(tasks) == 24 and len({t.key for t in tasks}) == 21
+    assert "3 points × 4 variants × 2 plants = 24 tasks and 21 runs" in DOC
+    far = [p.scenario for p in S.points(sp, sp.variants[2])]
+    assert all(sc.guidance.look_ahead == 4.0 for sc in far)
 
 
 def test_friction_grid(load):
@@ -123,6 +136,7 @@ def _table(heading: str) -> dict[str, list[str]]:
 def test_key_tables_list_exactly_the_keys_the_reader_takes():
     assert set(_table("## The file")) == S._TOP_KEYS
     assert set(_table("### `[[axis]]`")) == S._AXIS_KEYS
+    assert set(_table("### `[[variant]]`")) == S._VARIANT_KEYS
     assert set(_table("### `[design]`")) == {f.name for f in dataclasses.fields(S.Design)}
     criteria = _table("### `[criteria]`")
     assert set(criteria) == {f.name for f in dataclasses.fields(Criteria)}
@@ -134,7 +148,9 @@ def test_key_tables_list_exactly_the_keys_the_reader_takes():
 
 def test_the_quoted_errors_are_the_codes():
     quoted = [line for block in blocks("") for line in block.splitlines()]
+    from snake_mj.studies.sweep.engine import plan
     formation = str(ROOT / "experiments" / "paper_formation.toml")
+    n_links = [{"key": "robot.n_links", "values": [6]}]
     cases = [
         [{"key": "robot.nlinks", "values": [4]}],
         {"design": {"kind": "lhs", "size": 8}, "axis": [{"key": "gains.k_p", "low": 0.0, "high": 50.0, "log": True}]},
@@ -145,12 +161,18 @@ def test_the_quoted_errors_are_the_codes():
         [{"key": "robot.n_links", "values": [10, 1]}],
         [{"key": "robot.c_t", "values": [1.0, 2.0]}, {"key": "robot.c_n", "values": [3.0, 0.8], "scale_of": "robot.c_t"}],
         [{"key": "mujoco.timestep", "values": [0.001, 0.003]}],
+        {"axis": n_links, "variant": [{"name": "soft", "set": {"gains.kk": 1.0}}]},
+        {"axis": n_links, "variant": [{"name": "soft", "set": {"gains.k_theta": -1.0}}]},
+        {"axis": n_links, "variant": [{"name": "soft", "set": {"gains.k_theta": 0.5}},
+                                      {"name": "soft", "set": {"model.c_n": 4.0}}]},
+        {"axis": [{"key": "robot.c_t", "values": [1.0, 2.0]}],
+         "variant": [{"name": "cn15", "set": {"robot.c_n": 1.5}}]},
     ]
     got = []
     for case in cases:
         data = {"scenario": formation, **(case if isinstance(case, dict) else {"axis": case})}
         with pytest.raises(ConfigError) as info:
-            S.points(S.from_dict(data))
+            plan(S.from_dict(data))
         got.append(str(info.value))
     assert quoted == got
 
