@@ -217,3 +217,12 @@ def test_a_bad_variant_point_is_exit_2_before_anything_runs(tmp_path, capsys):
     assert main(["sweep", str(write(tmp_path, bad)), "--out", str(out)]) == 2
     assert "sweep.variant[1] (c_n15).set: 'robot.cn' is not a scenario key" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_the_contact_sheet_of_a_variant_sweep_reads_the_baseline(tmp_path):
+    from snake_mj.studies.sweep.sheet import write_contact_sheet
+    spec = S.load_sweep(write(tmp_path, PLAIN + VARIANTS))
+    with pytest.raises(ConfigError, match=r"^--contact-sheet 99: no such point; the sweep's points are 0 .. 1$"):
+        write_contact_sheet(spec, [row(0, "k_theta8", True, "simplified")], tmp_path / "out", points=[99])
+    with pytest.raises(ConfigError, match="no points to draw"):   # no baseline rows
+        write_contact_sheet(spec, [row(0, "k_theta8", True, "simplified")], tmp_path / "out")

@@ -79,13 +79,17 @@ def write_contact_sheet(spec: sweep_spec.SweepSpec, rows: list[dict[str, Any]], 
 
     ``points``: indices to draw (default :func:`boundary_points`); ``plant``: whose runs
     (default MuJoCo when the sweep has it). Raises ConfigError for an unknown point or plant
-    or more than :data:`MAX_SHEET_POINTS` points."""
+    or more than :data:`MAX_SHEET_POINTS` points. A sweep with variants: the baseline
+    variant's runs."""
     from snake_mj.presentation.video.sheet import contact_sheet, still, write_png
 
     plant = plant or ("mujoco" if "mujoco" in spec.plants else spec.plants[0])
     if plant not in spec.plants:
         raise cfg.ConfigError(f"plant = {plant!r}: the sweep runs {', '.join(spec.plants)}")
-    by_index = {p.index: p for p in sweep_spec.points(spec)}
+    base = spec.baseline   # a sweep with variants: the baseline variant's points and rows
+    if base is not None:
+        rows = [r for r in rows if r.get("variant") == base.name]
+    by_index = {p.index: p for p in sweep_spec.points(spec, base)}
     axes = [a.key for a in spec.axes]
     chosen = list(points) if points is not None else boundary_points(rows, axes, plant=plant)
     if not chosen:
