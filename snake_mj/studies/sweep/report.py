@@ -382,7 +382,7 @@ def _variants_section(rows, sweep, axes: list[Levels], c: Criteria) -> list[str]
         body.append([f"`{n}`" + (" (baseline)" if n == base else ""),
                      keys or "— (the sweep's scenario as written)", str(len(mine)),
                      "—" if n == base else str(shared)])
-    lines += _table(["variant", "sets", "runs", "runs shared with the baseline"], body) + [""]
+    lines += _table(["variant", "sets", "rows", "rows sharing the baseline's run"], body) + [""]
 
     lines += ["### Counts per variant and ground", "",
               "Ground: `mujoco.friction` of the point (an axis, the variant's setting or the "
