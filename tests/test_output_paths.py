@@ -47,13 +47,13 @@ COMMANDS = {
                                 "--out", str(out)], ["rows", "figures"]),
     "transfer": (lambda out, tmp: ["transfer", str(SINGLE), "--duration", "0.5", "--quiet",
                                    "--out", str(out)], ["figures"]),
-    "calibrate": (lambda out, tmp: ["calibrate", str(SINGLE), "--duration", "1.5", "--quiet",
+    "calibrate": (lambda out, tmp: ["calibrate", str(SINGLE), "--duration", "2", "--quiet",
                                     "--out", str(out)], ["figures"]),
     "gait": (lambda out, tmp: [*GAIT, "--out", str(out)], ["gait.json"]),
     "figures": (lambda out, tmp: ["figures", "--duration", "0.5", "--out", str(out)], ["data"]),
     "models": (lambda out, tmp: ["models", "--write", str(out)], ["snake"]),
 }
-SLOW = {"calibrate"}   # its six MuJoCo experiments take ~30 s even at 1.5 s each
+SLOW = {"calibrate"}   # its six MuJoCo experiments take ~30 s even at 2 s each (the shortest: 1.72 s)
 CASES = [pytest.param(c, sub, marks=[pytest.mark.slow] if c in SLOW else [], id=f"{c}-{sub}")
          for c, (_, subs) in COMMANDS.items() for sub in subs]
 FORGED = [pytest.param(c, marks=[pytest.mark.slow] if c in SLOW else [], id=c) for c in COMMANDS]

@@ -134,7 +134,7 @@ def test_without_calibrated_the_layout_is_two_plants(tmp_path):
     assert cli.main(["transfer", str(PAPER), "--duration", "1", "--out", str(out), "--quiet"]) == 0
     data = json.loads((out / "transfer.json").read_text())
     assert set(data) == {"scenario", "duration_s", "completed", "failure", "wall_s", "metrics",
-                         "mujoco_settings"}
+                         "mujoco_settings", "outcome"}
     assert data["completed"] == {"simplified": True, "mujoco": True}
     assert all(set(row) == {"simplified", "mujoco", "difference"}
                for row in data["metrics"].values())

@@ -28,13 +28,14 @@ from snake_mj.core import config as cfg
 from snake_mj.core import params
 from snake_mj.core.fault_config import check_plant
 from snake_mj.core.params import ConfigError, param
+from snake_mj.studies.sweep.keys import FAULT_KEY as _FAULT_KEY, ROBOT_KEY as _ROBOT_KEY
+from snake_mj.studies.sweep.keys import assign as _assign, check_key as _check_key, get as _get
+from snake_mj.studies.sweep.keys import robot_indices as _robot_indices, round_int as _round
 
 PLANTS = ("simplified", "mujoco")
 MAX_POINTS = 100_000
 """Upper bound of a design's points (a typo in a range should not queue a year of runs)."""
 
-_ROBOT_KEY = re.compile(r"formation\.robots\[(\d+|\*)\]\.(\w+)$")
-_FAULT_KEY = re.compile(r"faults\[(\d+)\]\.(\w+)$")
 """``faults[0].sigma``: a field of one ``[[faults]]`` entry, by its 0-based place in the list."""
 
 
@@ -460,65 +461,6 @@ def _range(r: Any, where: str) -> list[float]:
     return [start + k * step for k in range(n)] if ints else [_tidy(start + k * step) for k in range(n)]
 
 
-def _check_key(key: str, where: str) -> params.FieldSpec:
-    """The declared field that dotted ``key`` names, or a ConfigError."""
-    if key == "name":
-        return params.FieldSpec("name", str, "scenario", None, None, None)
-    if "[]" in key:
-        raise ConfigError(f"{where}: {key!r} is not a scenario key (one robot's field is "
-                          "formation.robots[2].x0 with its 1-based id, every robot's "
-                          "formation.robots[*].x0)")
-    generic = _FAULT_KEY.sub(r"faults[].\2", _ROBOT_KEY.sub(r"formation.robots[].\2", key))
-    for spec in cfg.field_specs():
-        if spec.path == generic:
-            return spec
-    raise ConfigError(f"{where}: {key!r} is not a scenario key (e.g. robot.n_links, "
-                      "formation.v_d, formation.robots[1].theta0_deg, faults[0].sigma)")
-
-
-def _robot_indices(selector: str, n: int, where: str) -> list[int]:
-    if selector == "*":
-        return list(range(n))
-    rid = int(selector)
-    if not 1 <= rid <= n:
-        raise ConfigError(f"{where}: robot id {rid}; allowed range is [1, {n}] (1-based ids)")
-    return [rid - 1]
-
-
-def _get(data: dict, key: str) -> Any:
-    m = _ROBOT_KEY.match(key)
-    if m:
-        return data["formation"]["robots"][0 if m[1] == "*" else int(m[1]) - 1][m[2]]
-    f = _FAULT_KEY.match(key)
-    if f:
-        return data["faults"][int(f[1])][f[2]]
-    node = data
-    for part in key.split("."):
-        node = node[part]
-    return node
-
-
-def _assign(data: dict, key: str, value: Any, n_robots: int, where: str) -> None:
-    m = _ROBOT_KEY.match(key)
-    if m:
-        for i in _robot_indices(m[1], n_robots, where):
-            data["formation"]["robots"][i][m[2]] = value
-        return
-    f = _FAULT_KEY.match(key)
-    if f:
-        faults = data.get("faults") or []
-        if int(f[1]) >= len(faults):
-            raise ConfigError(f"{where}: {key}: the scenario has {len(faults)} [[faults]] "
-                              f"(0-based places 0..{len(faults) - 1})")
-        faults[int(f[1])][f[2]] = value
-        return
-    node = data
-    parts = key.split(".")
-    for part in parts[:-1]:
-        node = node[part]
-    node[parts[-1]] = value
-
-
 # --------------------------------------------------------------------------------------------
 # The design: axis values per point, then each point resolved and validated
 # --------------------------------------------------------------------------------------------
@@ -614,11 +556,6 @@ def points(spec: SweepSpec, variant: Variant | None = None) -> list[Point]:
                 raise ConfigError(f"{what} {i} ({desc}): {exc}") from None
         out.append(Point(i, shown, sc))
     return out
-
-
-def _round(v: Any) -> Any:
-    """An integer field's value: a finite float rounded (anything else left to the check)."""
-    return int(round(v)) if isinstance(v, float) and math.isfinite(v) else v
 
 
 def _assign_scaled(data: dict, axis: Axis, factor: float, is_int: bool, n_robots: int) -> None:
