@@ -162,32 +162,29 @@ class OutputDir:
         for name in [*names, ERROR_LOG]:
             parts = name.split("/")
             for i in range(1, len(parts)):
-                self._check_dir("/".join(parts[:i]))
-                if _kind(self.path / "/".join(parts[:i])) != "dir":
+                if self._clash("/".join(parts[:i]), "directory") != "dir":
                     break   # nothing below it yet (or a link that force replaces)
             else:
-                kind = _kind(self.path / name)
-                if kind == "dir":
-                    raise cfg.ConfigError(f"{self.label}: {name} is a directory, where this "
-                                          "run writes a file; move it or choose another --out")
-                if kind == "link" and not self.force:
-                    raise cfg.ConfigError(f"{self.label}: {name} is a link, where this run "
-                                          "writes a file; move it, choose another --out, or pass "
-                                          "--force to replace the link (never what it points at)")
-                if kind == "file" and name not in ours and not self.force:
+                if self._clash(name, "file") == "file" and name not in ours and not self.force:
                     raise cfg.ConfigError(f"{self.label}: {name} exists and is not a file of "
                                           "an earlier snake_mj run (not in its manifest); move it, "
                                           "choose another --out, or pass --force to replace it")
 
-    def _check_dir(self, rel: str) -> None:
+    def _clash(self, rel: str, writes: str) -> str | None:
+        """What stands at ``rel`` (:func:`_kind`), once what a run that writes a ``writes``
+        ("file" or "directory") there cannot replace is refused (ConfigError): the other kind
+        (no --force for it: a rename cannot fix it), and a link unless ``force`` (which
+        replaces the link, never what it points at)."""
         kind = _kind(self.path / rel)
-        if kind == "file":   # no --force for these: a rename cannot fix them
-            raise cfg.ConfigError(f"{self.label}: {rel} is a file, where this run writes a "
-                                  "directory; move it or choose another --out")
+        other = "file" if writes == "directory" else "directory"
+        if kind == ("file" if other == "file" else "dir"):
+            raise cfg.ConfigError(f"{self.label}: {rel} is a {other}, where this run writes a "
+                                  f"{writes}; move it or choose another --out")
         if kind == "link" and not self.force:
             raise cfg.ConfigError(f"{self.label}: {rel} is a link, where this run writes a "
-                                  "directory; move it, choose another --out, or pass --force to "
+                                  f"{writes}; move it, choose another --out, or pass --force to "
                                   "replace the link (never what it points at)")
+        return kind
 
     def subdir(self, name: str) -> Path:
         """``path/name``, a folder the command writes into directly (not through staging, as
@@ -196,7 +193,7 @@ class OutputDir:
         link (never what it points at)."""
         parts = name.split("/")
         for i in range(1, len(parts) + 1):
-            self._check_dir("/".join(parts[:i]))
+            self._clash("/".join(parts[:i]), "directory")
         if self.path.is_dir():
             fd = _open_root(self.path)
             try:
