@@ -74,9 +74,18 @@ def _gait_reference(S, C, lam_dot, lam_ddot, phi_o, phi_o_dot, phi_o_ddot, phi_o
     return out[0], out[1], out[2], out[3]
 
 
+def _row(n: int, x) -> np.ndarray:
+    """``x`` as a contiguous float (n,) array (broadcast; a wrong length raises); one that is
+    already such an array is passed as it is (the per-period path: no copy)."""
+    if (type(x) is np.ndarray and x.dtype == np.float64 and x.shape == (n,)
+            and x.flags.c_contiguous):
+        return x
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), (n,)))
+
+
 def _rows(n: int, *xs) -> list[np.ndarray]:
-    """Each of ``xs`` as a contiguous float (n,) array (broadcast; a wrong length raises)."""
-    return [np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), (n,))) for x in xs]
+    """Each of ``xs`` as :func:`_row` makes it."""
+    return [_row(n, x) for x in xs]
 
 
 def gait_vectors(lam, alpha: float, phases):
@@ -88,7 +97,9 @@ def gait_vectors(lam, alpha: float, phases):
 def gait_reference(S, C, lam_dot, lam_ddot, phi_o, phi_o_dot, phi_o_ddot, phi_o_dddot):
     """φ_ref (10) and its first three time derivatives (:func:`gait_reference_at`), each
     (R, N-1); S, C (R, N-1), the others (R,)."""
-    S, C = (np.ascontiguousarray(a) for a in np.broadcast_arrays(np.asarray(S, dtype=float),
-                                                                 np.asarray(C, dtype=float)))
+    if not (type(S) is np.ndarray and type(C) is np.ndarray and S.shape == C.shape
+            and S.dtype == C.dtype == np.float64 and S.flags.c_contiguous and C.flags.c_contiguous):
+        S, C = (np.ascontiguousarray(a) for a in np.broadcast_arrays(np.asarray(S, dtype=float),
+                                                                     np.asarray(C, dtype=float)))
     return _gait_reference(S, C, *_rows(S.shape[0], lam_dot, lam_ddot, phi_o, phi_o_dot,
                                         phi_o_ddot, phi_o_dddot))
