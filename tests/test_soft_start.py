@@ -22,13 +22,20 @@ import pytest
 from snake_mj.analysis.envelope import judge, transfers
 from snake_mj.analysis.metrics import flatten
 from snake_mj.control.formation import FormationLaw, soft_start_at
-from snake_mj.control.paper import PaperController
+from snake_mj.control.paper import PaperController, PaperParams
 from snake_mj.core import config
-from snake_mj.core.compiled import params
 from snake_mj.plants import make_plant
 
-Ramp = params("Ramp", ("ramp_time", "ramp_cosine"))
-COSINE, LINEAR = Ramp(ramp_time=10.0, ramp_cosine=1.0), Ramp(ramp_time=10.0, ramp_cosine=0.0)
+# The kernel's own parameter type: a compiled kernel cached with a type of this test module
+# in its signature would make every later process that loads the cache fail to import it.
+_ZERO = PaperParams(**dict.fromkeys(PaperParams._fields, 0.0))
+COSINE = _ZERO._replace(ramp_time=10.0, ramp_cosine=1.0)
+LINEAR = _ZERO._replace(ramp_time=10.0, ramp_cosine=0.0)
+
+
+def Ramp(*, ramp_time: float, ramp_cosine: float) -> PaperParams:
+    """The kernel's parameters with this soft start (the rest zero: soft_start_at reads none)."""
+    return _ZERO._replace(ramp_time=ramp_time, ramp_cosine=ramp_cosine)
 V0, LAW, LAW_DOT = 0.1, 0.25, -0.02     # v_0, v_(51) [m/s], v̇_(51) [m/s²]
 
 

@@ -136,7 +136,8 @@ def _table(heading: str) -> dict[str, list[str]]:
 def test_key_tables_list_exactly_the_keys_the_reader_takes():
     assert set(_table("## The file")) == S._TOP_KEYS
     assert set(_table("### `[[axis]]`")) == S._AXIS_KEYS
-    assert set(_table("### `[[variant]]`")) == S._VARIANT_KEYS
+    from snake_mj.studies.sweep.variants import _VARIANT_KEYS
+    assert set(_table("### `[[variant]]`")) == _VARIANT_KEYS
     assert set(_table("### `[design]`")) == {f.name for f in dataclasses.fields(S.Design)}
     criteria = _table("### `[criteria]`")
     assert set(criteria) == {f.name for f in dataclasses.fields(Criteria)}

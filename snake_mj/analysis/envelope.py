@@ -151,6 +151,7 @@ OUTCOMES = {
     "startup_runaway": "failed; λ̇ burst (|λ̇| > LAMBDA_DOT_BURST) by STARTUP_S, heading kept until then",
     "late_divergence": "failed; λ̇ burst after STARTUP_S, heading kept until then",
     "simplified_diverged": "failed on the simplified plant: its own state diverged",
+    "calibration_failed": "not run: the point's calibration (a calibrated sweep variant) failed",
     "diverged": "failed (a divergence guard) with neither a λ̇ burst nor a heading loss",
     "exception": "failed: the controller or the plant raised",
     "interrupted": "stopped by the user",
@@ -168,7 +169,8 @@ def outcome(row: dict[str, Any], criteria: Criteria = Criteria()) -> str | None:
     - ``error``: an error row (status ``error``);
     - completed: ``transfers``, else the first criterion of :data:`CRITERIA` it misses;
     - failed: ``interrupted``; ``exception`` (failure signal ``exception (...)`` or
-      ``controller signals``); ``simplified_diverged`` (signal ``simplified state``); else
+      ``controller signals``); ``simplified_diverged`` (signal ``simplified state``);
+      ``calibration_failed`` (signal ``calibration``: a calibrated variant's point not run); else
       from the evidence: ``heading_loss`` when |θ − θ_ref| passed HEADING_LOSS before (or
       without) a λ̇ burst, ``startup_runaway`` for a burst at t ≤ STARTUP_S,
       ``late_divergence`` for a later one, ``diverged`` for neither.
@@ -187,6 +189,8 @@ def outcome(row: dict[str, Any], criteria: Criteria = Criteria()) -> str | None:
         return "exception"
     if sig == "simplified state":
         return "simplified_diverged"
+    if sig == "calibration":
+        return "calibration_failed"
     if not all(k in row for k in EVIDENCE):
         return None
     burst, heading = _num(row.get("lambda_dot_burst_s")), _num(row.get("heading_loss_s"))

@@ -287,6 +287,42 @@ def _pct(x) -> str:
     return "n/a" if x is None else f"{x:+.1f} %"
 
 
+@dataclass(frozen=True)
+class Identification:
+    """The fit of one calibration, without its held-out runs and files (:func:`identify`)."""
+
+    design: Design
+    result: cal.CalibrationResult
+    rounds: list[dict]
+    burn_in: float
+    """What the fit skipped of each run [s]."""
+    measure_s: float
+    """Wall time of the probe and the fit set's MuJoCo runs [s]."""
+    fit_s: float
+    """Wall time of the fit [s]."""
+
+    def model(self) -> dict[str, float]:
+        """The calibrated ``[model]``: every parameter of :data:`~snake_mj.analysis.calibration.PARAMETERS`."""
+        return {n: float(self.result.estimate[n]) for n in cal.PARAMETERS}
+
+
+def identify(scenario: cfg.Scenario, *, duration: float = DURATION_S,
+             burn_in: float | None = None) -> Identification:
+    """The design around ``scenario``'s operating point, its fit set run on MuJoCo and the
+    model fitted to it (what :func:`run_calibration` writes, less the held-out runs): the
+    calibrated ``[model]`` a sweep's calibrated variant gives its controller
+    (snake_mj.studies.sweep.calibrated). Raises as :func:`run_calibration` does."""
+    wall0 = time.perf_counter()
+    design = calibration_design(scenario, duration=duration, burn_in=burn_in)
+    if burn_in is None:
+        burn_in = default_burn_in(duration)
+    fit_records = [cal.run_experiment(e, plant=PLANT) for e in design.fit]
+    measure_s = time.perf_counter() - wall0
+    res, rounds = fit_with_fixing(design, fit_records, burn_in=burn_in)
+    return Identification(design, res, rounds, burn_in, measure_s,
+                          time.perf_counter() - wall0 - measure_s)
+
+
 def run_calibration(scenario: cfg.Scenario, *, out: str | Path, force: bool = False,
                     duration: float = DURATION_S, burn_in: float | None = None
                     ) -> CalibrationStudy:
@@ -305,14 +341,11 @@ def run_calibration(scenario: cfg.Scenario, *, out: str | Path, force: bool = Fa
         raise cfg.ConfigError(f"burn_in = {burn_in!r}: allowed range is [0, duration)")
     out_dir = OutputDir(Path(out), planned=FILES, force=force)
     wall0 = time.perf_counter()
-    design = calibration_design(scenario, duration=duration, burn_in=burn_in)
-    if burn_in is None:
-        burn_in = default_burn_in(duration)
-    fit_records = [cal.run_experiment(e, plant=PLANT) for e in design.fit]
+    ident = identify(scenario, duration=duration, burn_in=burn_in)
+    design, res, rounds, burn_in = ident.design, ident.result, ident.rounds, ident.burn_in
+    t0 = time.perf_counter()
     held_records = [cal.run_experiment(e, plant=PLANT) for e in design.held_out]
-    measure_s = time.perf_counter() - wall0
-    res, rounds = fit_with_fixing(design, fit_records, burn_in=burn_in)
-    fit_s = time.perf_counter() - wall0 - measure_s
+    measure_s, fit_s = ident.measure_s + time.perf_counter() - t0, ident.fit_s
     paper = design.fit[0].scenario.robot
     models = {"paper": paper, "calibrated": res.robot(paper)}
     held = held_out_errors(design, held_records, models)

@@ -21,7 +21,8 @@ from typing import Any
 
 from snake_mj.core import config as cfg
 from snake_mj.core.output_dir import OutputDir, write_json
-from snake_mj.studies.sweep import spec as sweep_spec
+from snake_mj.studies.sweep import calibrated, spec as sweep_spec
+from snake_mj.studies.sweep.keys import assign
 from snake_mj.studies.sweep.executors import RAY_TIMEOUT_S, LocalExecutor, RayExecutor
 from snake_mj.studies.sweep.report import planned_report_files, write_report
 from snake_mj.studies.sweep.table import ROWS, RowStore, write_tables
@@ -68,9 +69,20 @@ def plan(spec: sweep_spec.SweepSpec, *, convergence: bool = False) -> list[Task]
         return [Task.make(p.index, plant, p.scenario, p.values, convergence)
                 for p in sweep_spec.points(spec) for plant in spec.plants]
     per_variant = [(v, sweep_spec.points(spec, v)) for v in spec.variants]
-    return [Task.make(p.index, plant, p.scenario, p.values, convergence, v.name)
+    jobs: dict[str, calibrated.CalibrationJob] = {}
+
+    def job_of(v, sc: cfg.Scenario):
+        if v.calibrate is None:
+            return None
+        csc = calibrated.calibration_scenario(sc, v.calibrate, assign)
+        key = calibrated.calibration_key(csc, v.calibrate)
+        return jobs.setdefault(key, calibrated.CalibrationJob(key, cfg.dumps_toml(csc),
+                                                               v.calibrate.duration))
+
+    return [Task.make(p.index, plant, p.scenario, p.values, convergence, v.name, job)
             for i in range(len(per_variant[0][1])) for v, pts in per_variant
-            for p in [pts[i]] for plant in spec.plants]
+            for p in [pts[i]] for job in [job_of(v, p.scenario)]
+            for plant in (v.plants or spec.plants)]
 
 
 def run_sweep(spec: sweep_spec.SweepSpec, *, out: str | Path, workers: int | None = None,
@@ -121,13 +133,18 @@ def _run(spec, tasks: list[Task], executor, out: Path, resume: bool, convergence
             queued.add(t.key)
             todo.append(t)
     store = RowStore(out_dir.subdir(ROWS), name=spec.name)
-    log.info("sweep %s: %d tasks (%d runs), %d runs done, %d to run on %s", spec.name,
-             len(tasks), len(wanted), len(done), len(todo), executor.description)
+    jobs = {t.calibration.key: t.calibration for t in todo if t.calibration is not None}
+    log.info("sweep %s: %d tasks (%d runs), %d runs done, %d to run (%d calibrations) on %s",
+             spec.name, len(tasks), len(wanted), len(done), len(todo), len(jobs),
+             executor.description)
     finished = False
-    ran = 0
-    bar = _bar(len(todo), progress)
+    ran = settled = 0
+    bar = _bar(len(todo) + len(jobs), progress)
     interrupt = None
     try:
+        if jobs:   # calibrations first; a point whose calibration failed has its row now
+            n_todo, todo = len(todo), _calibrate(jobs, todo, store, executor, bar, done)
+            ran, settled = n_todo - len(todo), n_todo - len(todo)
         def on_row(row: dict[str, Any]) -> None:
             nonlocal ran
             store.write(row)
@@ -150,10 +167,47 @@ def _run(spec, tasks: list[Task], executor, out: Path, resume: bool, convergence
         rows = [with_outcome(t.as_row_of(done[t.key]), spec.criteria) for t in tasks
                 if t.key in done]
         paths = _write(spec, rows, tasks, out_dir, figure_format, convergence, finished)
-        result = SweepResult(rows, ran, len(wanted) - len(todo), finished, out, paths)
+        result = SweepResult(rows, ran, len(wanted) - len(todo) - settled, finished, out, paths)
         if interrupt is not None:
             interrupt.sweep = result   # what was written, for the caller's message
     return result
+
+
+def _calibrate(jobs: dict[str, calibrated.CalibrationJob], todo: list[Task], store: RowStore,
+               executor, bar, done: dict[str, dict[str, Any]]) -> list[Task]:
+    """Run the calibrations ``todo`` needs (those in ``rows/`` from an earlier run of this
+    code are used as they are), then return ``todo`` with each calibrated task's model set;
+    a task whose calibration did not complete gets its ``failed`` row now (into ``done``)."""
+    results = {k: r for k, r in store.read(jobs).items() if calibrated.usable(r)}
+    missing = [j for k, j in jobs.items() if k not in results]
+    log.info("%d calibrations: %d done, %d to run", len(jobs), len(results), len(missing))
+
+    def on_result(result: dict[str, Any]) -> None:
+        if result.get("status") != "error":
+            store.write(result)
+        results[result["key"]] = result
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix_str(f"calibration: {result['status']}", refresh=False)
+
+    executor.run(missing, on_result)
+    out = []
+    for t in todo:
+        if t.calibration is None:
+            out.append(t)
+            continue
+        result = results[t.calibration.key]
+        if result.get("status") == "error":   # a crashed calibration: its tasks are errors
+            row = t.crash_result(f"calibration failed: {result.get('failure')}")
+            done[t.key] = row   # not written: --resume runs it again
+            continue
+        applied = calibrated.apply(t, result)
+        if isinstance(applied, Task):
+            out.append(applied)
+        else:
+            store.write(applied)
+            done[t.key] = applied
+    return out
 
 
 def _owned(rows: dict[str, dict[str, Any]], tasks: list[Task], where: Path) -> dict[str, dict[str, Any]]:

@@ -1,7 +1,8 @@
 """Where sweep tasks run: local worker processes, or a Ray cluster. The same task either way.
 
-Both executors take an iterable of :class:`~.task.Task` and call ``on_row(row)`` in the
-calling thread as each finishes, in completion order. A worker that dies mid-task (a
+Both executors take an iterable of jobs (a :class:`~.task.Task`, or a calibration:
+studies.sweep.calibrated.CalibrationJob; a worker calls ``job.run()``) and call
+``on_row(row)`` in the calling thread as each finishes, in completion order. A worker that dies mid-task (a
 segfault, the OOM killer) or a task that raises gives an ``error`` row naming what happened;
 the sweep goes on. Ctrl-C / SIGTERM in the caller stop every worker at once (the tasks in
 flight are lost and run again by ``--resume``); on Linux a caller killed outright (SIGKILL)
@@ -9,7 +10,7 @@ takes its local workers with it (studies.sweep.forkserver).
 
 :class:`LocalExecutor` keeps ``workers`` processes, each running one task at a time (a
 process loads the compiled kernels once, then serves many tasks).
-:class:`RayExecutor` submits :func:`~.task.run_task` as a Ray task (one CPU, no retries),
+:class:`RayExecutor` submits :func:`~.task.execute` as a Ray task (one CPU, no retries),
 at most twice the cluster's CPUs in flight; :meth:`RayExecutor.connect` joins the cluster
 first, waiting at most ``timeout`` seconds. Ray is optional (``pip install -e ".[ray]"``).
 """
@@ -28,18 +29,11 @@ from multiprocessing.connection import wait
 from typing import Any
 
 from snake_mj.core import config as cfg
-from snake_mj.studies.sweep.task import Task, base_row, code_version, error_columns, run_task
+from snake_mj.studies.sweep.task import Task, code_version, execute
 
 log = logging.getLogger(__name__)
 
 OnRow = Callable[[dict[str, Any]], None]
-
-
-def _crash_row(task: Task, message: str) -> dict[str, Any]:
-    row = base_row(task)
-    row["worker"] = None
-    row.update(error_columns(message))
-    return row
 
 
 def _serve(conn) -> None:
@@ -55,7 +49,7 @@ def _serve(conn) -> None:
             return
         if task is None:
             return
-        conn.send(run_task(task))
+        conn.send(execute(task))
 
 
 _PRELOAD = ["snake_mj.studies.sweep.forkserver", "snake_mj.studies.sweep.task", "snake_mj.simulation.runner", "snake_mj.plants.mujoco",
@@ -129,7 +123,7 @@ class LocalExecutor:
                         row = None
                     if row is None:   # it died without an answer
                         proc.join(1.0)
-                        on_row(_crash_row(task, f"worker process died (exit code {proc.exitcode}) "
+                        on_row(task.crash_result(f"worker process died (exit code {proc.exitcode}) "
                                                 "while running this point"))
                         conn.close()
                         feed(start())
@@ -219,7 +213,7 @@ class RayExecutor:
         if opened:
             self.connect()
         try:
-            remote = ray.remote(num_cpus=1, max_retries=0)(run_task)
+            remote = ray.remote(num_cpus=1, max_retries=0)(execute)
             limit = 2 * max(1, int(ray.cluster_resources().get("CPU", 1)))
             queue, pending = iter(tasks), {}
             version = code_version()
@@ -239,10 +233,10 @@ class RayExecutor:
                     try:
                         row = ray.get(ref)
                     except Exception as exc:  # noqa: BLE001 - a crashed worker, a lost node
-                        row = _crash_row(task, f"Ray task failed: {type(exc).__name__}: "
+                        row = task.crash_result(f"Ray task failed: {type(exc).__name__}: "
                                                f"{str(exc).splitlines()[0] if str(exc) else ''}")
                     if row.get("code_version") not in (None, version):
-                        row = _crash_row(task, f"the Ray worker runs snake_mj {row['code_version']}, "
+                        row = task.crash_result(f"the Ray worker runs snake_mj {row['code_version']}, "
                                                f"this sweep {version}: install the same code on "
                                                "every node")
                     on_row(row)

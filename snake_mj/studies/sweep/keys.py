@@ -81,3 +81,13 @@ def assign(data: dict, key: str, value: Any, n_robots: int, where: str) -> None:
 def round_int(v: Any) -> Any:
     """An integer field's value: a finite float rounded (anything else left to the check)."""
     return int(round(v)) if isinstance(v, float) and math.isfinite(v) else v
+
+
+def flatten_table(table: dict[str, Any], prefix: str = ""):
+    """``{"robot": {"n_links": 8}}`` and ``{"robot.n_links": 8}`` alike -> dotted pairs."""
+    for k, v in table.items():
+        key = f"{prefix}.{k}" if prefix else k
+        if isinstance(v, dict):
+            yield from flatten_table(v, key)
+        else:
+            yield key, v

@@ -357,6 +357,16 @@ def _ground_of(sweep: dict[str, Any]):
     return ground
 
 
+def _calibrate_text(v: dict[str, Any]) -> list[str]:
+    """How a variant calibrates its controller's model, for the variants table."""
+    how = v.get("calibrate")
+    if how is None:
+        return []
+    at = ", ".join(f"`{k}` = {_value(x)}" for k, x in (how.get("at") or {}).items())
+    dur = f", {how['duration']:g} s experiments" if how.get("duration") is not None else ""
+    return [f"`[model]` calibrated on MuJoCo at each point{f' with {at}' if at else ''}{dur}"]
+
+
 def _variants_section(rows, sweep, axes: list[Levels], c: Criteria) -> list[str]:
     """The variants side by side: what each sets and shares with the baseline, counts per
     variant and ground, outcomes, the failure boundary per variant, and the points whose
@@ -367,15 +377,18 @@ def _variants_section(rows, sweep, axes: list[Levels], c: Criteria) -> list[str]
     by_v = {n: by_point(variant_rows(rows, n)) for n in names}
     ground = _ground_of(sweep)
     lines = ["## Variants", "",
-             f"Each variant runs on every point; `{base}` is the baseline the others are compared "
+             f"Each variant runs on every point (on its plants); `{base}` is the baseline the others are compared "
              "with. A variant's run on a plant is the run of its resolved scenario: variants "
              "that resolve to the same scenario there share one run (a variant that changes only "
              "`[mujoco]` settings shares the baseline's simplified run). The sections after this "
              f"one describe the baseline `{base}` alone, except *Points*.", ""]
     body = []
+    plants_of = {v["name"]: [p for p in plants if p in (v.get("plants") or plants)] for v in variants}
     for v in variants:
         n = v["name"]
-        keys = ", ".join(f"`{k}` = {_value(x)}" for k, x in (v.get("set") or {}).items())
+        keys = ", ".join([*(f"`{k}` = {_value(x)}" for k, x in (v.get("set") or {}).items()),
+                          *_calibrate_text(v), *([f"on {', '.join(v['plants'])} only"]
+                                                 if v.get("plants") else [])])
         mine = [(p, plant, r) for p, by in by_v[n].items() for plant, r in by.items()]
         shared = sum(1 for p, plant, r in mine
                      if n != base and by_v[base].get(p, {}).get(plant, {}).get("key") == r.get("key"))
@@ -414,7 +427,7 @@ def _variants_section(rows, sweep, axes: list[Levels], c: Criteria) -> list[str]
     lines += ["### Outcomes per variant", ""]
     body = [[n, plant, *(str(sum(1 for m2, p2, r in runs if m2 == n and p2 == plant
                                  and _outcome(r, c) == m)) for m in modes)]
-            for n in names for plant in plants]
+            for n in names for plant in plants_of[n]]
     lines += _table(["variant", "plant", *(f"`{m}`" for m in modes)], body, "r") + [""]
 
     lines += ["### Failure boundary per variant", "",
@@ -423,7 +436,7 @@ def _variants_section(rows, sweep, axes: list[Levels], c: Criteria) -> list[str]
         lines += [f"**{lv.label}**", ""]
         head, cols = ["value"], []
         for n in names:
-            for plant in plants:
+            for plant in plants_of[n]:
                 cols.append((n, plant, along(variant_rows(rows, n), lv, plant=plant, criteria=c)))
                 head.append(f"{n}, {plant}")
         body = [[lv.labels[i]] + [f"{col[i][1]} / {col[i][0]}" for _, _, col in cols]
@@ -441,7 +454,7 @@ def _variants_section(rows, sweep, axes: list[Levels], c: Criteria) -> list[str]
     for n in names:
         if n == base:
             continue
-        for plant in plants:
+        for plant in plants_of[n]:
             changes: dict[str, list[int]] = {}
             for p, by in by_v[n].items():
                 r, b = by.get(plant), by_v[base].get(p, {}).get(plant)

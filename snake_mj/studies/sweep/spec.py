@@ -30,7 +30,9 @@ from snake_mj.core.fault_config import check_plant
 from snake_mj.core.params import ConfigError, param
 from snake_mj.studies.sweep.keys import FAULT_KEY as _FAULT_KEY, ROBOT_KEY as _ROBOT_KEY
 from snake_mj.studies.sweep.keys import assign as _assign, check_key as _check_key, get as _get
+from snake_mj.studies.sweep.keys import flatten_table as _flatten_table
 from snake_mj.studies.sweep.keys import robot_indices as _robot_indices, round_int as _round
+from snake_mj.studies.sweep.variants import DEFAULT_VARIANT, Variant, parse_variants as _variants  # noqa: F401
 
 PLANTS = ("simplified", "mujoco")
 MAX_POINTS = 100_000
@@ -85,26 +87,6 @@ class Axis:
         return f"{self.key} / {self.scale_of}" if self.scale_of else self.key
 
 
-DEFAULT_VARIANT = "paper"
-"""The implicit baseline variant of a sweep that declares variants and marks none
-``baseline = true``: the sweep's base scenario as written (no keys of its own)."""
-_VARIANT_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*$")
-
-
-@dataclass(frozen=True)
-class Variant:
-    """A named set of scenario keys run on every point of the sweep (``[[variant]]``):
-    ``settings`` (dotted key, value) pairs applied to the base scenario after ``[set]`` and
-    before the axes; ``baseline``: the variant the report compares the others with."""
-
-    name: str
-    settings: tuple[tuple[str, Any], ...] = ()
-    baseline: bool = False
-
-    def describe(self) -> str:
-        return ", ".join(f"{k}={_fmt(v)}" for k, v in self.settings) or "the sweep's scenario as written"
-
-
 @dataclass(frozen=True)
 class SweepSpec:
     """A checked sweep file. ``base`` is the scenario every point starts from (duration and
@@ -152,7 +134,6 @@ _TOP_KEYS = {"name", "scenario", "plants", "duration", "set", "design", "axis", 
              "variant"}
 _QUICK_KEYS = {"duration", "plants", "design", "axis"}
 _AXIS_KEYS = {"key", "values", "range", "low", "high", "log", "scale_of", "group"}
-_VARIANT_KEYS = {"name", "set", "baseline"}
 
 
 def load_sweep(path: str | Path, *, quick: bool = False) -> SweepSpec:
@@ -243,71 +224,12 @@ def from_dict(data: dict[str, Any], *, root: Path = Path("."), name: str = "swee
     if design.kind != "grid" and design.size < 1:
         raise ConfigError(f"sweep.design.size = {design.size}: a {design.kind} design needs "
                           f"size >= 1 (allowed range is [1, {MAX_POINTS}])")
-    variants = _variants(data.get("variant"), base, axes)
+    variants = _variants(data.get("variant"), base, axes, tuple(plants))
     spec = SweepSpec(scenario_name, base, tuple(plants), axes, design, criteria, source, variants)
     n = count(spec)
     if n > MAX_POINTS:
         raise ConfigError(f"sweep.axis: the design has {n} points; allowed range is [1, {MAX_POINTS}]")
     return spec
-
-
-def _variants(raw: Any, base: cfg.Scenario, axes: tuple[Axis, ...]) -> tuple[Variant, ...]:
-    """The ``[[variant]]`` tables, checked: each name distinct, each key a scenario key that
-    is not an axis, the base scenario with the variant's keys valid. Without a variant
-    marked ``baseline = true`` the implicit :data:`DEFAULT_VARIANT` comes first."""
-    if raw is None:
-        return ()
-    if not isinstance(raw, list) or not raw:
-        raise ConfigError("sweep.variant: expected [[variant]] tables (name = ..., set = {...})")
-    swept = {a.key for a in axes}
-    out: list[Variant] = []
-    for i, v in enumerate(raw):
-        where = f"sweep.variant[{i}]"
-        if not isinstance(v, dict) or "name" not in v:
-            raise ConfigError(f"{where}: expected a table with a name")
-        name = v["name"]
-        if not isinstance(name, str) or not _VARIANT_NAME.match(name):
-            raise ConfigError(f"{where}.name = {name!r}: expected a name of letters, digits and "
-                              "_ . + - (starting with a letter or digit)")
-        where = f"sweep.variant[{i}] ({name})"
-        unknown = sorted(set(v) - _VARIANT_KEYS)
-        if unknown:
-            raise ConfigError(f"{where}.{unknown[0]}: unknown key (allowed keys: "
-                              f"{', '.join(sorted(_VARIANT_KEYS))})")
-        baseline = v.get("baseline", False)
-        if not isinstance(baseline, bool):
-            raise ConfigError(f"{where}.baseline = {baseline!r}: expected true or false")
-        fixed = v.get("set", {})
-        if not isinstance(fixed, dict):
-            raise ConfigError(f"{where}.set = {fixed!r}: expected a table of dotted keys")
-        settings = tuple(_flatten_table(fixed))
-        data = cfg.to_dict(base)
-        for key, value in settings:
-            _check_key(key, f"{where}.set")
-            if key in swept:
-                raise ConfigError(f"{where}.set: {key} is an axis of the sweep; a variant "
-                                  "cannot fix it")
-            _assign(data, key, value, base.n_robots, f"{where}.set ({key})")
-        try:
-            cfg.from_dict(data)
-        except ConfigError as exc:
-            raise ConfigError(f"{where}: {exc}") from None
-        taken = next((j for j, o in enumerate(out) if o.name == name), None)
-        if taken is not None:
-            raise ConfigError(f"{where}: the name is taken by sweep.variant[{taken}]")
-        out.append(Variant(name, settings, baseline))
-    marked = [v.name for v in out if v.baseline]
-    if len(marked) > 1:
-        raise ConfigError(f"sweep.variant: {len(marked)} variants are marked baseline "
-                          f"({', '.join(marked)}); at most one")
-    if not marked:
-        for i, v in enumerate(out):
-            if v.name == DEFAULT_VARIANT:
-                raise ConfigError(f"sweep.variant[{i}] ({v.name}): the name is the implicit "
-                                  f"baseline's (the sweep's scenario as written); rename it, or "
-                                  "mark it baseline = true")
-        out.insert(0, Variant(DEFAULT_VARIANT, (), True))
-    return tuple(out)
 
 
 def _base_scenario(value: Any, root: Path) -> cfg.Scenario:
@@ -330,16 +252,6 @@ def _base_scenario(value: Any, root: Path) -> cfg.Scenario:
         except ConfigError as exc:
             raise ConfigError(f"sweep.scenario: {exc}") from None
     raise ConfigError(f"sweep.scenario = {value!r}: a scenario file's path or a table")
-
-
-def _flatten_table(table: dict[str, Any], prefix: str = ""):
-    """``{"robot": {"n_links": 8}}`` and ``{"robot.n_links": 8}`` alike -> dotted pairs."""
-    for k, v in table.items():
-        key = f"{prefix}.{k}" if prefix else k
-        if isinstance(v, dict):
-            yield from _flatten_table(v, key)
-        else:
-            yield key, v
 
 
 def _axis(raw: Any, i: int, design: Design) -> Axis:
@@ -582,6 +494,8 @@ def to_dict(spec: SweepSpec) -> dict[str, Any]:
             "base_scenario": cfg.dumps_toml(spec.base),
             "source": str(spec.source) if spec.source else None}
     if spec.variants:
-        out["variants"] = [{"name": v.name, "set": dict(v.settings), "baseline": v.baseline}
+        out["variants"] = [{"name": v.name, "set": dict(v.settings), "baseline": v.baseline,
+                            **({"calibrate": v.calibrate.as_dict()} if v.calibrate else {}),
+                            **({"plants": list(v.plants)} if v.plants else {})}
                            for v in spec.variants]
     return out

@@ -67,14 +67,33 @@ class Task:
     convergence: bool = False
     key: str = ""
     variant: str | None = None
+    calibration: Any = None
+    """The calibration (a studies.sweep.calibrated.CalibrationJob) whose model the
+    controller gets before the run (None: the scenario's model); its key is part of the
+    task's key."""
 
     @classmethod
     def make(cls, point: int, plant: str, scenario: cfg.Scenario, values: dict[str, Any],
-             convergence: bool = False, variant: str | None = None) -> "Task":
+             convergence: bool = False, variant: str | None = None,
+             calibration: Any = None) -> "Task":
         text = cfg.dumps_toml(scenario)
         conv = convergence and plant == "mujoco"
+        identity = cfg.dumps_toml(run_identity(scenario, plant))
+        if calibration is not None:
+            identity += f"\0{calibration.key}"
         return cls(point, plant, text, tuple(values.items()), conv,
-                   task_key(plant, cfg.dumps_toml(run_identity(scenario, plant)), conv), variant)
+                   task_key(plant, identity, conv), variant, calibration)
+
+    def run(self) -> dict[str, Any]:
+        """:func:`run_task` of this task (what a worker calls)."""
+        return run_task(self)
+
+    def crash_result(self, message: str) -> dict[str, Any]:
+        """The ``error`` row of this task when its worker died (``message`` says how)."""
+        row = base_row(self)
+        row["worker"] = None
+        row.update(error_columns(message))
+        return row
 
     def mismatch(self, row: dict[str, Any]) -> str | None:
         """Why ``row`` (read from this task's row file) is not the result of this task's run
@@ -99,6 +118,12 @@ class Task:
             out["variant"] = self.variant
         out.update({f"axis.{k}": v for k, v in self.values})
         return out
+
+
+def execute(job) -> dict[str, Any]:
+    """What every worker runs: ``job.run()`` (a :class:`Task`, or a calibration:
+    studies.sweep.calibrated.CalibrationJob)."""
+    return job.run()
 
 
 def run_identity(scenario: cfg.Scenario, plant: str) -> cfg.Scenario:
@@ -147,6 +172,9 @@ def run_task(task: Task) -> dict[str, Any]:
         metrics, record = _simulate(sc, task.plant)
         row.update(metrics_columns(metrics))
         row["v_d"] = sc.formation.v_d
+        if task.calibration is not None:
+            from snake_mj.studies.sweep.calibrated import model_columns
+            row.update(model_columns(sc))
         if task.convergence:
             half = sc.replace(**{"mujoco.timestep": sc.mujoco.timestep / 2})
             t0 = time.perf_counter()
