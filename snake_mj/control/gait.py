@@ -58,7 +58,7 @@ def _gait_vectors(lam, alpha, phases):
     S, C = np.empty((n, k)), np.empty((n, k))
     for r in range(n):
         for i in range(k):
-            S[r, i], C[r, i] = gait_vectors_at(lam[r], alpha, phases[i])
+            S[r, i], C[r, i] = gait_vectors_at(lam[r], alpha[r], phases[i])
     return S, C
 
 
@@ -88,10 +88,11 @@ def _rows(n: int, *xs) -> list[np.ndarray]:
     return [_row(n, x) for x in xs]
 
 
-def gait_vectors(lam, alpha: float, phases):
-    """S and C of (15), (21) (:func:`gait_vectors_at`), each (R, N-1) [m]; ``lam`` (R,)."""
+def gait_vectors(lam, alpha, phases):
+    """S and C of (15), (21) (:func:`gait_vectors_at`), each (R, N-1) [m]; ``lam`` (R,),
+    ``alpha`` [m] a number (every robot) or (R,) (one per robot)."""
     lam, phases = np.asarray(lam, dtype=float), np.asarray(phases, dtype=float)
-    return _gait_vectors(*_rows(lam.size, lam), float(alpha), *_rows(phases.size, phases))
+    return _gait_vectors(*_rows(lam.size, lam, alpha), *_rows(phases.size, phases))
 
 
 def gait_reference(S, C, lam_dot, lam_ddot, phi_o, phi_o_dot, phi_o_ddot, phi_o_dddot):

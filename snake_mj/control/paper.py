@@ -272,26 +272,42 @@ class OpenLoopGait:
     """The gait (10) at a fixed frequency ω with joint control (12): no heading or speed control.
 
     λ = ω t and a constant joint offset φ_o [m] (0 by default; a constant φ_o turns the snake,
-    which measures a plant's turning gain). Used by ``snake-mj gait`` to measure what a gait
-    does on a plant.
+    which measures a plant's turning gain), at the amplitude α [m] (default the scenario's
+    ``gait.amplitude``). Each of ``omega``, ``phi_o`` and ``amplitude`` is a number (every
+    robot alike) or one value per robot, (R,): the robots are not coupled, so one run can hold
+    R independent open-loop experiments (the calibration fit runs its candidates so). Used by
+    ``snake-mj gait`` to measure what a gait does on a plant.
     """
 
-    def __init__(self, scenario: Scenario, *, omega: float, phi_o: float = 0.0):
+    def __init__(self, scenario: Scenario, *, omega, phi_o=0.0, amplitude=None):
         self.scenario = scenario
-        self.omega = float(omega)
+        n = scenario.n_robots
+        alpha = scenario.gait.amplitude if amplitude is None else amplitude
+        self.omega = _per_robot("omega", omega, n)
+        """(R,) ω [rad/s] per robot."""
+        self._alpha = _per_robot("amplitude", alpha, n)
+        self._phi_o = _per_robot("phi_o", phi_o, n)
         self._phases = scenario_phases(scenario)
-        self._zero = np.zeros(scenario.n_robots)
-        self._phi_o = np.full(scenario.n_robots, float(phi_o))
+        self._zero = np.zeros(n)
 
     def reset(self, state: ReducedState) -> None:
         pass
 
     def step(self, t: float, state: ReducedState) -> ControlOutput:
         sc = self.scenario
-        lam = np.full(state.n_robots, self.omega * t)
-        lam_dot = np.full(state.n_robots, self.omega)
-        S, C = gait_vectors(lam, float(sc.gait.amplitude), self._phases)
+        lam = self.omega * t
+        lam_dot = self.omega
+        S, C = gait_vectors(lam, self._alpha, self._phases)
         zero, phi_o = self._zero, self._phi_o
         refs = gait_reference(S, C, lam_dot, zero, phi_o, zero, zero, zero)
         return ControlOutput(JointCommand(*refs, sc.gains.k_p, sc.gains.k_d),
                              {"lambda": lam, "lambda_dot": lam_dot, "phi_o": phi_o})
+
+
+def _per_robot(name: str, value, n: int) -> np.ndarray:
+    """``value`` (a number or (n,)) as a new contiguous float (n,) array; ValueError otherwise."""
+    a = np.asarray(value, dtype=float)
+    if a.shape not in ((), (n,)):
+        raise ValueError(f"OpenLoopGait {name}: a number or one per robot, ({n},); got shape "
+                         f"{a.shape}")
+    return np.array(np.broadcast_to(a, (n,)), dtype=float)

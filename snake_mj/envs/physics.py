@@ -82,7 +82,7 @@ class SnakePhysics(control.Physics):
         self.dt = float(scenario.simulation.dt)
         n = scenario.n_robots
         self._phases = scenario_phases(scenario)
-        self._alpha = float(scenario.gait.amplitude)
+        self._alpha = np.full(n, float(scenario.gait.amplitude))   # (R,): no copy per period
         self._k_p, self._k_d = float(scenario.gains.k_p), float(scenario.gains.k_d)
         self._zero = np.zeros(n)
         self.lam, self.phi_o, self.lam_dot = np.zeros(n), np.zeros(n), np.zeros(n)
