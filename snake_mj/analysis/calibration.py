@@ -3,12 +3,15 @@
 An :class:`Experiment` is a scenario run open loop by
 :class:`~snake_mj.control.paper.OpenLoopGait`: gait amplitude α [m] (``scenario.gait.amplitude``),
 frequency ω [rad/s] and constant joint offset φ_o [m]. :func:`run_experiment` measures one on
-a plant (a :class:`~snake_mj.simulation.record.RunRecord`); :func:`default_design` builds a
+a plant (a :class:`~snake_mj.simulation.record.RunRecord`); :func:`simulate_experiments` runs
+several on the simplified plant at once; :func:`default_design` builds a
 small design around a scenario's operating point.
 
 :func:`fit` fits θ = (c_t, c_n, λ1, λ2) by ``scipy.optimize.least_squares`` on *trajectories*:
 each candidate θ is simulated on the simplified plant (the one implementation,
-``simulate(..., plant="simplified")``) under the experiments' inputs, and v_t(t), v_θ(t) are
+``simulate(..., plant="simplified")``) under the experiments' inputs, all experiments that can
+share a run as the robots of one simulation (:func:`simulate_experiments`: the model's robots
+are independent, so each robot's record is its own run's, bit for bit), and v_t(t), v_θ(t) are
 compared as block means over one gait period (a rigid snake's velocities sway with the gait,
 the model's far less; block means over a period remove the sway, and for white measurement
 noise they are independent samples, which the interval formula assumes). Residuals are
@@ -110,6 +113,82 @@ def run_experiment(experiment: Experiment, *, plant="simplified",
             raise exc.interrupt from None
         name = plant if isinstance(plant, str) else getattr(plant, "name", "the plant")
         raise CalibrationFailed(f"the {name} run {experiment.label} failed: {exc}") from None
+
+
+def _batch_key(experiment: Experiment) -> Scenario | None:
+    """What experiments that share a simulation must have alike: the scenario at the
+    experiment's duration but for its name, gait amplitude and robots (per robot in the shared
+    run: α, the start) and its formation linkage (no coupling in open loop). None: the
+    experiment runs alone (faults name robots of its own scenario)."""
+    sc = experiment.with_robot(experiment.scenario.robot)
+    if sc.faults:
+        return None
+    return dataclasses.replace(sc, name="", gait=dataclasses.replace(sc.gait, amplitude=0.0),
+                               formation=dataclasses.replace(sc.formation, robots=(), gamma=1.0))
+
+
+def batches(experiments: Sequence[Experiment]) -> list[list[int]]:
+    """The experiments (indices, in order) that :func:`simulate_experiments` runs together:
+    those with equal :func:`_batch_key` (the scenario, duration and control period included,
+    but for name, α and the robots' starts); an experiment with faults runs alone."""
+    groups: list[tuple[object, list[int]]] = []
+    for i, e in enumerate(experiments):
+        key = _batch_key(e)
+        for k, members in groups:
+            if key is not None and k == key:
+                members.append(i)
+                break
+        else:
+            groups.append((key, [i]))
+    return [members for _, members in groups]
+
+
+def _batch_scenario(group: Sequence[Experiment], robot: RobotConfig) -> Scenario:
+    """One scenario whose robots are the experiments' robots, in order (renumbered; each
+    keeps its start), with ``robot`` and the duration (not re-validated, as
+    :meth:`Experiment.with_robot`)."""
+    sc = group[0].with_robot(robot)
+    if len(group) == 1:
+        return sc
+    robots = [rb for e in group for rb in e.scenario.formation.robots]
+    robots = tuple(dataclasses.replace(rb, id=i + 1) for i, rb in enumerate(robots))
+    return dataclasses.replace(sc, formation=dataclasses.replace(sc.formation, robots=robots,
+                                                                 gamma=1.0))
+
+
+def simulate_experiments(experiments: Sequence[Experiment], robot: RobotConfig,
+                         signals: Sequence[str] = SIGNALS) -> list[RunRecord]:
+    """Each experiment's record on the simplified plant built with ``robot``, holding only
+    ``signals``: bit for bit those :func:`run_experiment` records, from one run per group of
+    :func:`batches`. A group's experiments are the robots of one simulation (independent on
+    the simplified plant; :class:`OpenLoopGait` with each robot's ω, φ_o, α), each record its
+    own robots' columns (its scenario :meth:`Experiment.with_robot`, the shared run's meta).
+    Raises :class:`CalibrationFailed` naming the first experiment (in order) whose own run
+    fails, as running them one by one would; an interrupt propagates as itself."""
+    out: list[RunRecord] = [None] * len(experiments)  # type: ignore[list-item]
+    for members in batches(experiments):
+        group = [experiments[i] for i in members]
+        sc = _batch_scenario(group, robot)
+        per = [e.scenario.n_robots for e in group]
+        gait = OpenLoopGait(sc, omega=np.repeat([e.omega for e in group], per),
+                            phi_o=np.repeat([e.phi_o for e in group], per),
+                            amplitude=np.repeat([e.amplitude for e in group], per))
+        try:
+            rec = simulate(sc, plant="simplified", link_poses=False, controller=gait)
+        except RunFailed as exc:
+            if exc.interrupt is not None:
+                raise exc.interrupt from None
+            for e in experiments:            # which one fails, as one by one (its message)
+                run_experiment(e, plant="simplified", robot=robot)
+            labels = "; ".join(e.label for e in group)
+            raise CalibrationFailed(f"the simplified run of {labels} together failed: "
+                                    f"{exc}") from None
+        start = 0
+        for i, e, n in zip(members, group, per):
+            cols = {name: np.ascontiguousarray(rec[name][:, start:start + n]) for name in signals}
+            out[i] = RunRecord(e.with_robot(robot), rec.plant, rec.t, cols, dict(rec.meta))
+            start += n
+    return out
 
 
 def default_design(scenario: Scenario, *, omega: float = 10.0, phi_o: float | None = None,
@@ -280,15 +359,14 @@ class _Problem:
         return dataclasses.replace(self.base, **values)
 
     def predict(self, log_theta: np.ndarray) -> list[dict[str, np.ndarray]]:
-        robot, out = self.robot(log_theta), []
-        for e in self.experiments:
-            try:
-                rec = run_experiment(e, plant="simplified", robot=robot)
-            except CalibrationFailed as exc:
-                raise CalibrationFailed(f"the model failed at c_t = {robot.c_t:.6g}, c_n = "
-                                        f"{robot.c_n:.6g}, λ1 = {robot.lambda1:.6g}, λ2 = "
-                                        f"{robot.lambda2:.6g}: {exc}") from None
-            out.append(block_means(rec, e, self.burn_in)[1])
+        robot = self.robot(log_theta)
+        try:
+            runs = simulate_experiments(self.experiments, robot)
+        except CalibrationFailed as exc:
+            raise CalibrationFailed(f"the model failed at c_t = {robot.c_t:.6g}, c_n = "
+                                    f"{robot.c_n:.6g}, λ1 = {robot.lambda1:.6g}, λ2 = "
+                                    f"{robot.lambda2:.6g}: {exc}") from None
+        out = [block_means(rec, e, self.burn_in)[1] for e, rec in zip(self.experiments, runs)]
         self.nfev += 1
         return out
 
