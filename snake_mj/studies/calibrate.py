@@ -226,9 +226,13 @@ def _error(pred: float, meas: float) -> float | None:
 
 def held_out_errors(design: Design, records, models: dict) -> list[dict[str, Any]]:
     """Per held-out experiment: measured steady v_t, v_θ and each model's prediction and
-    error [%] (the v_θ error only for turning runs); block means for the figure too."""
+    error [%] (the v_θ error only for turning runs); block means for the figure too. Each
+    model predicts the held-out runs in one simplified run
+    (:func:`~snake_mj.analysis.calibration.simulate_experiments`)."""
     rows = []
-    for e, rec in zip(design.held_out, records):
+    predictions = {name: cal.simulate_experiments(design.held_out, robot, (*cal.SIGNALS, "phi"))
+                   for name, robot in models.items()}
+    for j, (e, rec) in enumerate(zip(design.held_out, records)):
         meas = {s: steady(rec, e, s) for s in cal.SIGNALS}
         row: dict[str, Any] = {"label": e.label, "amplitude": e.amplitude, "omega": e.omega,
                                "phi_o": e.phi_o, "goal": design.goal(e), "turning": e.phi_o != 0,
@@ -237,8 +241,8 @@ def held_out_errors(design: Design, records, models: dict) -> list[dict[str, Any
         row["blocks"] = {"t": t, "measured": blocks}
         n = min(len(rec.t), 2 * cal.window(e))   # the last two gait periods [samples]
         row["phi"] = {"t": np.asarray(rec.t[-n:]), "measured": rec.get("phi")[-n:, 0, 0]}
-        for name, robot in models.items():
-            prec = cal.run_experiment(e, robot=robot)
+        for name in models:
+            prec = predictions[name][j]
             row["phi"][name] = prec.get("phi")[-n:, 0, 0]
             pred = {s: steady(prec, e, s) for s in cal.SIGNALS}
             row["models"][name] = {
