@@ -159,7 +159,8 @@ def _batch_scenario(group: Sequence[Experiment], robot: RobotConfig) -> Scenario
 def simulate_experiments(experiments: Sequence[Experiment], robot: RobotConfig,
                          signals: Sequence[str] = SIGNALS) -> list[RunRecord]:
     """Each experiment's record on the simplified plant built with ``robot``, holding only
-    ``signals``: bit for bit those :func:`run_experiment` records, from one run per group of
+    ``signals``: bit for bit those :func:`run_experiment` records (the state's and the gait's;
+    not a signal between robots, such as ``sync_err``), from one run per group of
     :func:`batches`. A group's experiments are the robots of one simulation (independent on
     the simplified plant; :class:`OpenLoopGait` with each robot's ω, φ_o, α), each record its
     own robots' columns (its scenario :meth:`Experiment.with_robot`, the shared run's meta).
