@@ -79,7 +79,8 @@ def plan(spec: sweep_spec.SweepSpec, *, convergence: bool = False) -> list[Task]
         return jobs.setdefault(key, calibrated.CalibrationJob(key, cfg.dumps_toml(csc),
                                                                v.calibrate.duration))
 
-    return [Task.make(p.index, plant, p.scenario, p.values, convergence, v.name, job)
+    return [Task.make(p.index, plant, p.scenario, p.values, convergence and v.convergence,
+                      v.name, job)
             for i in range(len(per_variant[0][1])) for v, pts in per_variant
             for p in [pts[i]] for job in [job_of(v, p.scenario)]
             for plant in (v.plants or spec.plants)]

@@ -388,7 +388,8 @@ def _variants_section(rows, sweep, axes: list[Levels], c: Criteria) -> list[str]
         n = v["name"]
         keys = ", ".join([*(f"`{k}` = {_value(x)}" for k, x in (v.get("set") or {}).items()),
                           *_calibrate_text(v), *([f"on {', '.join(v['plants'])} only"]
-                                                 if v.get("plants") else [])])
+                                                 if v.get("plants") else []),
+                          *(["no half-step runs"] if v.get("convergence") is False else [])])
         mine = [(p, plant, r) for p, by in by_v[n].items() for plant, r in by.items()]
         shared = sum(1 for p, plant, r in mine
                      if n != base and by_v[base].get(p, {}).get(plant, {}).get("key") == r.get("key"))

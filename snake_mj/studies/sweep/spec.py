@@ -496,6 +496,7 @@ def to_dict(spec: SweepSpec) -> dict[str, Any]:
     if spec.variants:
         out["variants"] = [{"name": v.name, "set": dict(v.settings), "baseline": v.baseline,
                             **({"calibrate": v.calibrate.as_dict()} if v.calibrate else {}),
-                            **({"plants": list(v.plants)} if v.plants else {})}
+                            **({"plants": list(v.plants)} if v.plants else {}),
+                            **({"convergence": False} if not v.convergence else {})}
                            for v in spec.variants]
     return out

@@ -19,7 +19,7 @@ from snake_mj.studies.sweep.calibrated import Calibrate, parse as parse_calibrat
 from snake_mj.studies.sweep.keys import assign as _assign, check_key as _check_key
 from snake_mj.studies.sweep.keys import flatten_table as _flatten_table
 
-_VARIANT_KEYS = {"name", "set", "baseline", "calibrate", "plants"}
+_VARIANT_KEYS = {"name", "set", "baseline", "calibrate", "plants", "convergence"}
 
 
 def _fmt(v: Any) -> str:
@@ -45,6 +45,8 @@ class Variant:
     """The controller's ``[model]`` calibrated on MuJoCo at each point (studies.sweep.calibrated)."""
     plants: tuple[str, ...] | None = None
     """The plants this variant runs on (None: the sweep's)."""
+    convergence: bool = True
+    """False: this variant's MuJoCo runs skip ``--convergence``'s half-step run."""
 
     def describe(self) -> str:
         parts = [f"{k}={_fmt(v)}" for k, v in self.settings]
@@ -52,6 +54,8 @@ class Variant:
             parts.append(self.calibrate.describe())
         if self.plants is not None:
             parts.append(f"on {', '.join(self.plants)} only")
+        if not self.convergence:
+            parts.append("no half-step runs")
         return ", ".join(parts) or "the sweep's scenario as written"
 
 
@@ -111,10 +115,14 @@ def parse_variants(raw: Any, base: cfg.Scenario, axes: tuple,
                 raise ConfigError(f"{where}.plants = {only!r}: a list of distinct plants out of "
                                   f"the sweep's ({', '.join(map(repr, plants))})")
             only = tuple(p for p in plants if p in only)
-        if baseline and (how is not None or only is not None):
+        conv = v.get("convergence", True)
+        if not isinstance(conv, bool):
+            raise ConfigError(f"{where}.convergence = {conv!r}: expected true or false")
+        if baseline and (how is not None or only is not None or not conv):
             raise ConfigError(f"{where}: the baseline runs the sweep's plants with the scenario's "
-                              "model; calibrate and plants belong to the other variants")
-        out.append(Variant(name, settings, baseline, how, only))
+                              "model and its step errors; calibrate, plants and convergence "
+                              "belong to the other variants")
+        out.append(Variant(name, settings, baseline, how, only, conv))
     marked = [v.name for v in out if v.baseline]
     if len(marked) > 1:
         raise ConfigError(f"sweep.variant: {len(marked)} variants are marked baseline "
