@@ -1,6 +1,7 @@
-"""The committed transfer envelope (docs/envelope/, from experiments/sweeps/transfer_envelope.toml)
-holds for this tree: its --quick points, run again here, give the committed rows; README quotes
-its tables as experiments/envelope_readme.py prints them; its report's figures exist."""
+"""The committed transfer envelope (docs/envelope/, from experiments/sweeps/transfer_envelope.toml,
+every point under each controller variant) holds for this tree: its --quick points, run again
+here, give the committed rows; README quotes its tables as experiments/envelope_readme.py prints
+them; its report puts the variants side by side and its figures exist."""
 
 from __future__ import annotations
 
@@ -27,26 +28,45 @@ def committed():
 
 
 def where(row):
-    return (row["plant"], tuple(sorted((k, v) for k, v in row.items() if k.startswith("axis."))))
+    return (row["variant"], row["plant"],
+            tuple(sorted((k, v) for k, v in row.items() if k.startswith("axis."))))
+
+
+def rows_per_point(spec) -> int:
+    return sum(len(v.plants or spec.plants) for v in spec.variants)
 
 
 def test_committed_table_is_the_whole_sweep():
     rows = committed()
-    n = sweep_spec.count(sweep_spec.load_sweep(SWEEP))
-    assert len(rows) == 2 * n and {r["status"] for r in rows} <= {"completed", "failed"}
-    assert all(any(k.startswith("step_error.") for k in r) for r in rows if r["plant"] == "mujoco")
+    spec = sweep_spec.load_sweep(SWEEP)
+    n = sweep_spec.count(spec)
+    assert [v.name for v in spec.variants] == ["paper", "soft10", "soft20", "calibrated",
+                                               "calibrated_soft20"]
+    assert len(rows) == rows_per_point(spec) * n
+    assert {r["status"] for r in rows} <= {"completed", "failed"}
+    assert len({where(r) for r in rows}) == len(rows)
+    # the baseline's MuJoCo rows carry the step errors (--convergence); the others skip them
+    for r in rows:
+        if r["plant"] == "mujoco" and r["variant"] == "paper":
+            assert r["half_step_completed"] is not None, where(r)
+        elif r["plant"] == "mujoco":
+            assert r["half_step_completed"] is None, where(r)
+            assert all(r[k] is None for k in r if k.startswith("step_error.")), where(r)
+    cal = [r for r in rows if r["variant"].startswith("calibrated")]
+    assert all(r["plant"] == "mujoco" for r in cal)
+    assert all(r["calibrated.c_n"] is not None for r in cal if r["outcome"] != "calibration_failed")
 
 
 @pytest.mark.slow
 def test_quick_points_give_the_committed_rows(tmp_path):
-    """Re-running 8 of the committed points (both plants, with --convergence) on this tree
-    gives the committed rows: status and failure exactly, a failure time within one control
-    period, a completed run's metrics within the spread measured between machines
-    (helpers.committed_row_differences)."""
-    quick = run_sweep(sweep_spec.load_sweep(SWEEP, quick=True), out=tmp_path / "q", workers=2,
-                      convergence=True)
+    """Re-running 8 of the committed points (every variant, both plants, with --convergence)
+    on this tree gives the committed rows: status and failure exactly, a failure time within
+    one control period, a completed run's metrics (and a calibrated variant's fitted model)
+    within the spread measured between machines (helpers.committed_row_differences)."""
+    spec = sweep_spec.load_sweep(SWEEP, quick=True)
+    quick = run_sweep(spec, out=tmp_path / "q", workers=2, convergence=True)
     ref = {where(r): r for r in committed()}
-    assert len(quick.rows) == 16
+    assert len(quick.rows) == rows_per_point(spec) * 8
     period = sweep_spec.load_sweep(SWEEP).base.simulation.dt
     for row in quick.rows:
         diff = committed_row_differences(row, ref[where(row)], skip=PROVENANCE, period_s=period)
@@ -67,3 +87,4 @@ def test_the_report_and_its_figures_exist():
     figures = re.findall(r"\((figures/envelope_[^)]+)\)", text)
     assert figures and all((ENVELOPE / f).stat().st_size > 10_000 for f in figures)
     assert "envelope_step_error" in " ".join(figures)
+    assert "## Variants" in text and "### Changes against the baseline `paper`" in text

@@ -155,5 +155,5 @@ def test_the_baseline_cannot_calibrate(tmp_path, capsys):
         values = [6]
     """)
     assert main(["sweep", str(path), "--out", str(tmp_path / "o")]) == 2
-    assert "calibrate and plants belong to the other variants" in capsys.readouterr().err
+    assert "calibrate, plants and convergence belong to the other variants" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()

@@ -109,11 +109,12 @@ def test_a_sweep_without_variants_is_unchanged(runs):
         (res.out / "envelope.md").read_text().split("\n## Counts\n", 1)[1].split("## Figures")[0]
 
 
-def test_the_committed_envelope_report_has_no_variants():
-    info = json.loads((ROOT / "docs" / "envelope" / "sweep.json").read_text())
-    rows = read_table(ROOT / "docs" / "envelope" / "sweep.parquet")
-    assert "variants" not in info and all("variant" not in r for r in rows[:3])
-    md = R.markdown(rows[:40], info)
+def test_a_report_without_variants_has_no_variants_section(runs):
+    plain, _, _ = runs
+    info = json.loads((plain.out / "sweep.json").read_text())
+    rows = read_table(plain.out / "sweep.parquet")
+    assert "variants" not in info and all("variant" not in r for r in rows)
+    md = R.markdown(rows, info)
     assert "## Variants" not in md and "| point | `" in md
 
 
