@@ -33,7 +33,7 @@ NOTES = b"my notes\n"
 COMMANDS = {
     # argv (before --out); CPU seconds of work after which the command is surely past start-up
     # (imports take about 2.5 s of CPU) and not yet done
-    "calibrate": (["calibrate", str(TRIANGLE), "--duration", "4", "--quiet"], 8.0),
+    "calibrate": (["calibrate", str(TRIANGLE), "--duration", "16", "--quiet"], 8.0),
     "gait": (["gait", str(SINGLE), "--amplitude", "0.05", "--phase", "40", "--omega", "10",
               "--duration", "300", "--quiet"], 4.0),
     "transfer": (["transfer", str(TRIANGLE), "--duration", "60", "--quiet"], 4.5),
