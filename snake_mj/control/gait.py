@@ -15,11 +15,7 @@ import math
 import numpy as np
 
 from snake_mj.core.compiled import njit
-
-
-def gait_phases(n_joints: int, delta: float) -> np.ndarray:
-    """(N-1,) phases (i-1)·δ of (10) [rad]."""
-    return np.arange(n_joints) * delta
+from snake_mj.core.simplified_model import gait_phases
 
 
 def scenario_phases(scenario) -> np.ndarray:

@@ -60,6 +60,15 @@ class RobotConfig:
     """λ1, rotational damping of the simplified heading dynamics (7)."""
     lambda2: float = param(20.0, unit="1/(m s)", gt=0)
     """λ2, gain from joint offset to turning in (7)."""
+    sway_sin: float = param(0.0, unit="rad/m", ge=-1000, le=1000)
+    """Heading sway beyond the paper (docs/calibration.md), with ``sway_cos``: the simplified
+    plant reports its heading as θ + sway_sin f_sin(φ) + sway_cos f_cos(φ), where (f_sin,
+    f_cos) are the joint wave's sine and cosine amplitudes
+    (:func:`snake_mj.core.simplified_model.wave_features`; α sin λ and α cos λ for the gait
+    (10)), and v_θ with its rate. 0 (both): the paper's model. The MuJoCo plant
+    ignores it: its snake sways by its own physics, which ``snake-mj calibrate`` measures."""
+    sway_cos: float = param(0.0, unit="rad/m", ge=-1000, le=1000)
+    """See ``sway_sin``."""
 
 
 MODEL_FIELDS = ("c_t", "c_n", "lambda1", "lambda2")

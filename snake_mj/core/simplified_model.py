@@ -46,6 +46,32 @@ def difference_matrix(n_links: int) -> np.ndarray:
     return d
 
 
+def gait_phases(n_joints: int, delta: float) -> np.ndarray:
+    """(N-1,) phases (i-1)·δ of the gait (10) [rad]."""
+    return np.arange(n_joints) * delta
+
+
+def wave_features(phases: np.ndarray) -> np.ndarray:
+    """F, (2, N-1): F @ φ = (f_sin, f_cos) [m], the sine and cosine amplitudes of the joint wave
+    φ with phases ``phases`` (the gait's (i-1)δ): w = (2/(N-1)) Σ_i φ_i (e^{-iϕ_i} - mean_j
+    e^{-iϕ_j}), f_sin = Re w, f_cos = -Im w. For the gait (10) over a whole number of half
+    waves ((N-1)δ a multiple of π), f = (α sin λ, α cos λ) and φ_o drops out; otherwise they
+    are the same linear readout of φ. The heading sway of the simplified plant
+    (``robot.sway_sin``, ``robot.sway_cos``) and its fit (snake_mj.analysis.calibration) both
+    read φ through F."""
+    phases = np.asarray(phases, dtype=float)
+    e = np.exp(-1j * phases)
+    e = (e - e.mean()) * (2.0 / len(phases))
+    return np.stack([e.real, -e.imag])
+
+
+def sway_weights(phases: np.ndarray, sway_sin: float, sway_cos: float) -> np.ndarray:
+    """k, (N-1,) [rad/m]: the heading sway k·φ of ``robot.sway_sin``, ``robot.sway_cos``
+    (:func:`wave_features`)."""
+    f = wave_features(phases)
+    return np.ascontiguousarray(sway_sin * f[0] + sway_cos * f[1])
+
+
 @dataclass(frozen=True)
 class SimplifiedModel:
     """Coefficients of the simplified model for one robot type.

@@ -25,6 +25,12 @@ the code that tests/test_model.py checks against the paper's equations.
 ``simulation.integrator = "euler"`` integrates the whole packed state of
 :func:`snake_mj.core.simplified_model.pack` with one explicit Euler step of :meth:`SimplifiedModel.derivatives`
 on ``command.accel(0, φ, v_φ)`` (for comparison; it is first-order accurate).
+
+Beyond the paper, ``robot.sway_sin`` / ``robot.sway_cos`` (0 by default: the paper's model, and
+the plant's output bit for bit) make :meth:`SimplifiedPlant.state` report the heading with the
+gait-locked sway k·φ the rigid snake's mean link angle shows (docs/calibration.md): θ + k·φ
+and v_θ + k·v_φ (v_t, v_n stay along the model's heading: the frame's effect on them is of
+second order in k·φ); the model's own state is unchanged.
 """
 
 from __future__ import annotations
@@ -40,7 +46,7 @@ from snake_mj.core.compiled import njit, warm
 from snake_mj.core.config import ConfigError, Scenario
 from snake_mj.core.ground import patch_index
 from snake_mj.core.simplified_model import (SimplifiedModel, body_rates, coupling_row,
-                                             derivatives, pack)
+                                             derivatives, gait_phases, pack, sway_weights)
 from snake_mj.core.interface import InitialState, JointCommand, ReducedState, evaluated_literally
 from snake_mj.plants import fault_checks as checks
 from snake_mj.plants.base import PlantDiverged, merged_friction, per_robot
@@ -234,6 +240,10 @@ class SimplifiedPlant:
         self._fault_coef = np.zeros((self.x.shape[0], 6))    # each robot's, on its ground
         self._gtab0 = np.zeros(self._faults.shape + (2 * self._substeps, 4))   # no gain faults
         self._refresh_coefficients()
+        r = scenario.robot
+        self._sway = None if r.sway_sin == 0 and r.sway_cos == 0 else sway_weights(
+            gait_phases(self._k, scenario.gait.phase_shift), r.sway_sin, r.sway_cos)
+        """(N-1,) k of the heading sway k·φ the plant reports (robot.sway_*); None: none."""
         z = np.zeros((self.x.shape[0], self._k))   # compile (or load) the kernel in use now
         warm(f"simplified plant ({scenario.simulation.integrator})",
              lambda: self._kernel(z, z, z, z, 1.0, 1.0, 0.01) if self._rk4
@@ -256,7 +266,10 @@ class SimplifiedPlant:
             self.x = self._initial()
         else:
             s = initial.resolved(self.x.shape[0], self._k)
-            self.x = pack(s.phi, s.v_phi, s.theta, s.v_theta, s.px, s.py, s.vt, s.vn,
+            theta, v_theta = s.theta, s.v_theta
+            if self._sway is not None:       # the reported heading's, the model's state
+                theta, v_theta = theta - s.phi @ self._sway, v_theta - s.v_phi @ self._sway
+            self.x = pack(s.phi, s.v_phi, theta, v_theta, s.px, s.py, s.vt, s.vn,
                           np.zeros(self.x.shape[0]))
         self._faults.clear()
         return self.state()
@@ -308,7 +321,10 @@ class SimplifiedPlant:
         x, k = self.x, self._k
         # the body columns x[:, 2k + i] as the rows of x.T (views, unpacked in one go)
         theta, v_theta, px, py, vt, vn, pt = x.T[2 * k:]
-        return ReducedState(x[:, :k], x[:, k:2 * k], theta, v_theta, px, py, vt, vn, pt)
+        phi, v_phi = x[:, :k], x[:, k:2 * k]
+        if self._sway is not None:   # the heading sway (robot.sway_*): θ + k·φ, v_θ + k·v_φ
+            theta, v_theta = theta + phi @ self._sway, v_theta + v_phi @ self._sway
+        return ReducedState(phi, v_phi, theta, v_theta, px, py, vt, vn, pt)
 
     def _kernel(self, phi_ref, phi_dot_ref, phi_ddot_ref, phi_dddot_ref, k_p: float, k_d: float,
                 dt: float):
