@@ -14,17 +14,20 @@ from snake_mj import cli
 from snake_mj.analysis import calibration as cal
 from snake_mj.core import config as cfg
 from snake_mj.studies import calibrate
+from snake_mj.studies.calibrate_closed_loop import MODELS
 
 from conftest import EXPERIMENTS
 
 SCENARIO = EXPERIMENTS / "paper_formation.toml"
 SHORT = "4"
-"""Seconds per experiment in these tests (the full study uses 20)."""
+"""Seconds per experiment in these tests (the full study uses 24)."""
+CLOSED_LOOP = "20"
+"""Seconds of the closed-loop check in these tests (the full study: the scenario's 60)."""
 
 
 def _run(out, *extra) -> int:
-    return cli.main(["calibrate", str(SCENARIO), "--duration", SHORT, "--out", str(out),
-                     "--quiet", *extra])
+    return cli.main(["calibrate", str(SCENARIO), "--duration", SHORT, "--closed-loop",
+                     CLOSED_LOOP, "--out", str(out), "--quiet", *extra])
 
 
 @pytest.fixture(scope="module")
@@ -76,6 +79,24 @@ def test_calibrate_writes_a_calibrated_scenario_and_the_report(first):
     assert abs(straight["calibrated"]["vt_error_pct"]) < abs(straight["paper"]["vt_error_pct"])
     md = (first / "calibration.md").read_text()
     assert "What the data cannot separate" in md and "Held-out" in md
+    # the heading sway, fitted to the same runs
+    sway = data["sway"]
+    assert sway["identifiable"] and sway["explained"] > 0.99
+    assert data["simplified_robot"] == {**data["estimate"], **sway["estimate"]}
+    assert len(sway["held_out"]) == len(held)
+    # the closed-loop check: every run of the scenario, three models, per robot, in the report
+    cl = data["closed_loop"]
+    assert cl["duration_s"] == float(CLOSED_LOOP) and set(cl["errors"]) == set(MODELS)
+    runs = cl["runs"]
+    assert all("means" in r for r in runs.values())
+    for name in MODELS:
+        ref = runs["mujoco_paper" if name == "paper" else "mujoco_calibrated"]["means"]
+        e = cl["errors"][name]
+        assert e["lambda_dot_pct"] == pytest.approx(
+            [100 * (a / b - 1) for a, b in zip(runs[name]["means"]["lambda_dot"], ref["lambda_dot"])])
+        assert len(e["vt_pct"]) == len(e["cross_track_m"]) == 3
+        assert " / ".join(f"{x:+.1f} %" for x in e["lambda_dot_pct"]) in md
+    assert "## Heading sway" in md and "## Closed loop" in md
     for n in data["fixed"]:
         assert f"**{n}** held at" in md
     assert set(data["fixed"]) >= set(calibrate.PRIOR_FIXED)
@@ -103,11 +124,17 @@ def test_calibrate_refuses_a_users_file_and_bad_input(tmp_path, capsys):
                      str(tmp_path / "d")]) == 2
     assert cli.main(["calibrate", str(tmp_path / "missing.toml")]) == 2
     assert not (tmp_path / "d").exists()
+    capsys.readouterr()
+    assert cli.main(["calibrate", str(SCENARIO), "--closed-loop", "5", "--out",
+                     str(tmp_path / "e")]) == 2
+    err = capsys.readouterr().err
+    assert "--closed-loop = 5" in err and "allowed range is 0" in err and err.count("\n") == 1
+    assert not (tmp_path / "e").exists()
 
 
 @pytest.mark.slow
 def test_the_full_calibration_predicts_held_out_runs_at_the_operating_amplitude(tmp_path):
-    """The issue's goal (about 40 s): calibrated steady v_t within 3 %, turning within 5 % on
+    """The issue's goal (about a minute): calibrated steady v_t within 3 %, turning within 5 % on
     the held-out runs at the operating amplitude, where the paper's values miss by far more."""
     study = calibrate.run_calibration(cfg.load(SCENARIO), out=tmp_path / "full")
     goal = [h for h in study.data["held_out"] if h["goal"]]
@@ -119,6 +146,13 @@ def test_the_full_calibration_predicts_held_out_runs_at_the_operating_amplitude(
             assert abs(cal["v_theta_error_pct"]) < 5 and abs(paper["v_theta_error_pct"]) > 40
     assert study.data["fixed"] == {"c_t": 1.0, "lambda1": 0.5}
     assert all(x["identifiable"] for x in study.data["directions"])
+    # the closed loop (issue: within 5 % of MuJoCo's mean λ̇ and v_t under the calibrated
+    # controller): c_n, λ2 alone need about 12 % more gait frequency; with the sway, not
+    err = study.data["closed_loop"]["errors"]
+    assert all(x > 8 for x in err["calibrated"]["lambda_dot_pct"])
+    for name in ("calibrated", "calibrated_sway"):
+        assert all(abs(x) < 1 for x in err[name]["vt_pct"])
+    assert all(abs(x) < 5 for x in err["calibrated_sway"]["lambda_dot_pct"])
 
 
 def test_a_duration_too_short_for_the_design_names_duration_and_its_range(tmp_path, capsys):

@@ -179,7 +179,8 @@ def cmd_calibrate(args) -> int:
     out = args.out if args.out is not None else Path("out") / f"{safe_name(sc.name)}-calibration"
     try:
         study = run_calibration(sc, out=out, force=args.force,
-                                duration=args.duration if args.duration is not None else DURATION_S)
+                                duration=args.duration if args.duration is not None else DURATION_S,
+                                closed_loop_s=args.closed_loop)
     except CalibrationFailed as exc:
         print(f"snake-mj: calibration failed: {exc}; {out} was left as it was", file=sys.stderr)
         return EXIT_FAILED

@@ -130,7 +130,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "open-loop MuJoCo runs; write a scenario whose controller believes it")
     ca.add_argument("config", type=Path, help="scenario TOML file")
     ca.add_argument("--duration", type=_declared("--duration", "simulation.duration"),
-                    help="simulated time of each experiment [s] (default 20)")
+                    help="simulated time of each experiment [s] (default 24)")
+    ca.add_argument("--closed-loop", type=_finite("--closed-loop"), metavar="S",
+                    help="the closed-loop check's runs [s]: the scenario on MuJoCo and on the "
+                    "calibrated model (default the scenario's duration, at least 20; 0: no check)")
     ca.add_argument("--out", type=Path,
                     help="output directory (default out/<scenario>-calibration)")
     ca.add_argument("--quiet", action="store_true")

@@ -33,10 +33,12 @@ from typing import Any
 import numpy as np
 
 from snake_mj.analysis import calibration as cal
+from snake_mj.analysis import sway as sw
 from snake_mj.core import config as cfg
 from snake_mj.core.output_dir import OutputDir, write_json, write_text
 from snake_mj.presentation.figures.calibration import plot_heldout
-from snake_mj.studies.calibrate_report import markdown
+from snake_mj.studies.calibrate_closed_loop import MIN_DURATION_S, closed_loop_check
+from snake_mj.studies.calibrate_report import LABELS, markdown
 
 log = logging.getLogger(__name__)
 
@@ -283,12 +285,34 @@ class CalibrationStudy:
                 errs.append(f"{who}: {e}")
             tag = "" if h["goal"] else " (other amplitude)"
             lines.append(f"held out {h['label']}{tag}: " + "; ".join(errs))
+        sway = data["sway"]
+        lines.append("heading sway " + ", ".join(
+            f"{n} {sway['estimate'][n]:+.4g}" for n in sw.PARAMETERS)
+            + f" rad/m (explains {100 * sway['explained']:.2f} % of the heading's sway)")
+        lines += closed_loop_lines(data["closed_loop"])
         lines.append(f"wrote {self.out}/ ({', '.join(FILES)})")
         return lines
 
 
 def _pct(x) -> str:
     return "n/a" if x is None else f"{x:+.1f} %"
+
+
+def closed_loop_lines(check) -> list[str]:
+    """One line per model of the closed-loop check: its errors in mean λ̇ and v_t (worst robot)."""
+    if not check:
+        return []
+    lines = []
+    for name, label in LABELS.items():
+        e = check["errors"][name]
+        if e is None:
+            lines.append(f"closed loop, {label}: a run failed (calibration.md)")
+            continue
+        worst = {k: max(e[k], key=abs) for k in ("lambda_dot_pct", "vt_pct")}
+        lines.append(f"closed loop, {label}: mean λ̇ {_pct(worst['lambda_dot_pct'])}, v_t "
+                     f"{worst['vt_pct']:+.2f} % against MuJoCo (worst robot, last "
+                     f"{check['last_s']:g} s)")
+    return lines
 
 
 @dataclass(frozen=True)
@@ -304,10 +328,17 @@ class Identification:
     """Wall time of the probe and the fit set's MuJoCo runs [s]."""
     fit_s: float
     """Wall time of the fit [s]."""
+    sway: sw.SwayFit | None = None
+    """The heading sway fitted to the same runs (snake_mj.analysis.sway): the simplified
+    plant's, not the controller's (the paper's controller has no such term)."""
 
     def model(self) -> dict[str, float]:
         """The calibrated ``[model]``: every parameter of :data:`~snake_mj.analysis.calibration.PARAMETERS`."""
         return {n: float(self.result.estimate[n]) for n in cal.PARAMETERS}
+
+    def plant_robot(self) -> dict[str, float]:
+        """The calibrated simplified plant's ``[robot]`` values: :meth:`model` and the sway."""
+        return {**self.model(), **(self.sway.estimate if self.sway else {})}
 
 
 def identify(scenario: cfg.Scenario, *, duration: float = DURATION_S,
@@ -323,16 +354,19 @@ def identify(scenario: cfg.Scenario, *, duration: float = DURATION_S,
     fit_records = [cal.run_experiment(e, plant=PLANT) for e in design.fit]
     measure_s = time.perf_counter() - wall0
     res, rounds = fit_with_fixing(design, fit_records, burn_in=burn_in)
+    sway = sw.fit_sway(design.fit, fit_records, burn_in=burn_in)
     return Identification(design, res, rounds, burn_in, measure_s,
-                          time.perf_counter() - wall0 - measure_s)
+                          time.perf_counter() - wall0 - measure_s, sway)
 
 
 def run_calibration(scenario: cfg.Scenario, *, out: str | Path, force: bool = False,
-                    duration: float = DURATION_S, burn_in: float | None = None
-                    ) -> CalibrationStudy:
+                    duration: float = DURATION_S, burn_in: float | None = None,
+                    closed_loop_s: float | None = None) -> CalibrationStudy:
     """Run the calibration of ``scenario`` (module docstring) and write its files into
     ``out``. ``duration`` [s] is each experiment's simulated time; ``burn_in`` [s] (default
-    :func:`default_burn_in`) what the fit skips. Raises ConfigError for bad input (a user's
+    :func:`default_burn_in`) what the fit skips; ``closed_loop_s`` [s] the closed-loop check's
+    runs (:func:`~snake_mj.studies.calibrate_closed_loop.closed_loop_check`; default the
+    scenario's ``simulation.duration``, 0: no check). Raises ConfigError for bad input (a user's
     file in ``out`` included) before anything runs (a ``duration`` too short for the design
     once the probe has run),
     :class:`~snake_mj.analysis.calibration.CalibrationFailed` when a run fails (nothing is
@@ -343,6 +377,11 @@ def run_calibration(scenario: cfg.Scenario, *, out: str | Path, force: bool = Fa
         raise cfg.ConfigError(f"--duration = {duration!r}: allowed range is {rng}")
     if burn_in is not None and not (math.isfinite(burn_in) and 0 <= burn_in < duration):
         raise cfg.ConfigError(f"burn_in = {burn_in!r}: allowed range is [0, duration)")
+    if closed_loop_s is None:
+        closed_loop_s = max(scenario.simulation.duration, MIN_DURATION_S)
+    if closed_loop_s != 0 and not (closed_loop_s in rng and closed_loop_s >= MIN_DURATION_S):
+        raise cfg.ConfigError(f"--closed-loop = {closed_loop_s!r}: allowed range is 0 (no "
+                              f"closed-loop check) or [{MIN_DURATION_S:g}, {rng.high:g}] s")
     out_dir = OutputDir(Path(out), planned=FILES, force=force)
     wall0 = time.perf_counter()
     ident = identify(scenario, duration=duration, burn_in=burn_in)
@@ -355,12 +394,21 @@ def run_calibration(scenario: cfg.Scenario, *, out: str | Path, force: bool = Fa
     held = held_out_errors(design, held_records, models)
     calibrated = scenario.replace(model={n: res.estimate[n] for n in cal.PARAMETERS})
     data = _json(scenario, design, res, rounds, held, burn_in)
+    data["sway"] = _finite(_sway_json(ident.sway, design, held_records, burn_in))
+    data["simplified_robot"] = ident.plant_robot()
+    if closed_loop_s:
+        t0 = time.perf_counter()
+        data["closed_loop"] = _finite(closed_loop_check(scenario, ident.model(), ident.sway.estimate,
+                                                        duration=closed_loop_s))
+        closed_s = time.perf_counter() - t0
+    else:
+        data["closed_loop"], closed_s = None, 0.0
     with out_dir as stage:
         write_text(stage / "calibrated.toml", _toml_header(scenario) + cfg.dumps_toml(calibrated))
         (stage / "figures").mkdir()
         plot_heldout(held, stage / FIGURE, title=f"{scenario.name}: held-out MuJoCo runs, "
                      "measured vs the simplified model (paper, calibrated)")
-        data["timings"] = {"measure_s": measure_s, "fit_s": fit_s,
+        data["timings"] = {"measure_s": measure_s, "fit_s": fit_s, "closed_loop_s": closed_s,
                            "total_s": time.perf_counter() - wall0}
         write_json(data, stage / "calibration.json")
         write_text(stage / "calibration.md", markdown(data))
@@ -423,6 +471,15 @@ def _json(scenario, design: Design, res: cal.CalibrationResult, rounds, held, bu
         "held_out": [{k: v for k, v in row.items() if k not in ("blocks", "phi")} for row in held],
         "held_out_blocks": [_blocks(row) for row in held],
     })
+
+
+def _sway_json(fit: sw.SwayFit, design: Design, held_records, burn_in: float) -> dict:
+    return {"unit": sw.UNIT, "estimate": fit.estimate, "std_error": fit.std_error,
+            "interval95": {n: list(v) for n, v in fit.interval95.items()},
+            "explained": fit.explained, "rms_residual_rad": fit.rms_residual,
+            "amplitude": fit.amplitude, "spread": fit.spread(), "conditioning": fit.conditioning,
+            "identifiable": fit.identifiable, "per_experiment": fit.per_experiment,
+            "held_out": sw.held_out(fit, design.held_out, held_records, burn_in=burn_in)}
 
 
 def _blocks(row) -> dict:

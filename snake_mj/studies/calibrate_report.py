@@ -1,6 +1,7 @@
 """``calibration.md``: the calibration's ``calibration.json`` as a readable report (estimates
 with intervals, which parameters the data cannot separate and what was done about it, the
-correlation matrix, identifiable directions, residuals per experiment, held-out errors)."""
+correlation matrix, identifiable directions, residuals per experiment, held-out errors, the
+heading sway and the closed-loop check)."""
 
 from __future__ import annotations
 
@@ -92,4 +93,66 @@ def markdown(data: dict[str, Any]) -> str:
                    f"{_pct(p['v_theta_error_pct'])} | {_pct(c['v_theta_error_pct'])} |")
     out += ["", "![held-out runs](figures/calibration_heldout.png)", "",
             f"Fit: {data['nfev']} model evaluations, {data['message']}", ""]
+    out += _sway(data["sway"]) + _closed_loop(data.get("closed_loop"))
     return "\n".join(out)
+
+
+def _sway(sw: dict[str, Any]) -> list[str]:
+    out = ["## Heading sway", "",
+           "The rigid snake's heading (its mean link angle) sways with the gait; the paper's "
+           "model's does not. Fitted by linear least squares to the same runs (every sample "
+           "after the burn-in; each run's own intercept and slope): the simplified plant's "
+           "`robot.sway_sin`, `robot.sway_cos` (docs/calibration.md). The controller's "
+           "`[model]` has no such term.", "",
+           "| parameter | estimate | 95 % interval |", "|---|---|---|"]
+    for n, v in sw["estimate"].items():
+        lo, hi = sw["interval95"][n]
+        out.append(f"| {n} [{sw['unit']}] | {v:+.4g} | [{_num(lo, '+.4g')}, {_num(hi, '+.4g')}] |")
+    out += ["", f"It explains {100 * sw['explained']:.2f} % of the heading's variance about "
+            f"each run's trend (rms residual {sw['rms_residual_rad']:.2g} rad); each fit run's "
+            f"own amplitude is within {100 * sw['spread']:.1f} % of the joint fit's "
+            f"{sw['amplitude']:.4g} rad/m; the two features' conditioning is "
+            f"{sw['conditioning']:.3g} ({'identifiable' if sw['identifiable'] else 'not identifiable'}). "
+            "The intervals take the samples as independent (they are not): optimistic.", "",
+            "| held-out experiment | own amplitude [rad/m] | fit's error | variance explained |",
+            "|---|---|---|---|"]
+    for h in sw["held_out"]:
+        out.append(f"| {h['label']} | {h['amplitude']:.4g} | {_pct(h['amplitude_error_pct'])} | "
+                   f"{100 * h['explained']:.2f} % |")
+    return out + [""]
+
+
+LABELS = {"paper": "paper model", "calibrated": "calibrated c_n, λ2",
+          "calibrated_sway": "calibrated, with the sway"}
+
+
+def _closed_loop(cl: dict[str, Any] | None) -> list[str]:
+    out = ["## Closed loop", ""]
+    if not cl:
+        return out + ["Not checked (`--closed-loop 0`).", ""]
+    out += [f"The scenario itself ({cl['duration_s']:g} s, every robot) in closed loop on MuJoCo "
+            "under the paper's and the calibrated controller model, and on the simplified plant "
+            "as each model describes the snake (the calibrated controller on the calibrated "
+            "robot, with and without the sway). Errors are the model's minus MuJoCo's, of the "
+            f"means over the last {cl['last_s']:g} s, per robot.", "",
+            "| model | mean λ̇ error | mean v_t error | cross-track bias error [m] |",
+            "|---|---|---|---|"]
+    for name, label in LABELS.items():
+        e = cl["errors"][name]
+        if e is None:
+            out.append(f"| {label} | failed | failed | failed |")
+            continue
+        out.append(f"| {label} | {' / '.join(_pct(x) for x in e['lambda_dot_pct'])} | "
+                   f"{' / '.join(f'{x:+.2f} %' for x in e['vt_pct'])} | "
+                   f"{' / '.join(f'{x:+.4f}' for x in e['cross_track_m'])} |")
+    out += ["", "| run | mean λ̇ [rad/s] | mean v_t [m/s] | mean cross-track [m] |",
+            "|---|---|---|---|"]
+    for name, run in cl["runs"].items():
+        if "means" not in run:
+            out.append(f"| {name} | failed at {run['t_end']:.3g} s: {run['failed']} | | |")
+            continue
+        m = run["means"]
+        out.append(f"| {name} | {' / '.join(f'{x:.3f}' for x in m['lambda_dot'])} | "
+                   f"{' / '.join(f'{x:.4f}' for x in m['vt'])} | "
+                   f"{' / '.join(f'{x:+.4f}' for x in m['cross_track'])} |")
+    return out + [""]
