@@ -32,7 +32,8 @@ from snake_mj.studies.sweep.keys import FAULT_KEY as _FAULT_KEY, ROBOT_KEY as _R
 from snake_mj.studies.sweep.keys import assign as _assign, check_key as _check_key, get as _get
 from snake_mj.studies.sweep.keys import flatten_table as _flatten_table
 from snake_mj.studies.sweep.keys import robot_indices as _robot_indices, round_int as _round
-from snake_mj.studies.sweep.variants import DEFAULT_VARIANT, Variant, parse_variants as _variants  # noqa: F401
+from snake_mj.studies.sweep.variants import DEFAULT_VARIANT, Variant, distinct_plants  # noqa: F401
+from snake_mj.studies.sweep.variants import parse_variants as _variants
 
 PLANTS = ("simplified", "mujoco")
 MAX_POINTS = 100_000
@@ -184,13 +185,7 @@ def from_dict(data: dict[str, Any], *, root: Path = Path("."), name: str = "swee
     if unknown:
         raise ConfigError(f"sweep.{unknown[0]}: unknown key (allowed keys: {', '.join(sorted(_TOP_KEYS))})")
     base = _base_scenario(data.get("scenario"), root)
-    plants = data.get("plants", ["simplified", "mujoco"])
-    if isinstance(plants, str):
-        plants = [plants]
-    if not (isinstance(plants, list) and plants and all(p in PLANTS for p in plants)
-            and len(set(plants)) == len(plants)):
-        raise ConfigError(f"sweep.plants = {plants!r}: a list of distinct plants out of "
-                          f"{', '.join(map(repr, PLANTS))}")
+    plants = distinct_plants(data.get("plants", ["simplified", "mujoco"]), PLANTS, "sweep.plants")
     fixed = data.get("set", {})
     if not isinstance(fixed, dict):
         raise ConfigError(f"sweep.set = {fixed!r}: expected a table of dotted keys")

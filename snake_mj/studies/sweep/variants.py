@@ -59,6 +59,19 @@ class Variant:
         return ", ".join(parts) or "the sweep's scenario as written"
 
 
+def distinct_plants(value: Any, allowed, where: str, whose: str = "") -> list[str]:
+    """``value`` (a plant name or a list of them) as a list of distinct plants out of
+    ``allowed``, or a ConfigError naming ``where`` and the allowed plants."""
+    if isinstance(value, str):
+        value = [value]
+    if not (isinstance(value, list) and value and all(p in allowed for p in value)
+            and len(set(value)) == len(value)):
+        names = ", ".join(map(repr, allowed))
+        raise ConfigError(f"{where} = {value!r}: a list of distinct plants out of "
+                          + (f"{whose}({names})" if whose else names))
+    return value
+
+
 def parse_variants(raw: Any, base: cfg.Scenario, axes: tuple,
               plants: tuple[str, ...]) -> tuple[Variant, ...]:
     """The ``[[variant]]`` tables, checked: each name distinct, each key a scenario key that
@@ -108,12 +121,7 @@ def parse_variants(raw: Any, base: cfg.Scenario, axes: tuple,
                               flatten=_flatten_table)
         only = v.get("plants")
         if only is not None:
-            if isinstance(only, str):
-                only = [only]
-            if not (isinstance(only, list) and only and all(p in plants for p in only)
-                    and len(set(only)) == len(only)):
-                raise ConfigError(f"{where}.plants = {only!r}: a list of distinct plants out of "
-                                  f"the sweep's ({', '.join(map(repr, plants))})")
+            only = distinct_plants(only, plants, f"{where}.plants", "the sweep's ")
             only = tuple(p for p in plants if p in only)
         conv = v.get("convergence", True)
         if not isinstance(conv, bool):
