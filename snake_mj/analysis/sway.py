@@ -87,11 +87,6 @@ class SwayFit:
         """Largest relative deviation of an experiment's own |k| from the joint fit's."""
         return max(abs(e["amplitude"] / self.amplitude - 1.0) for e in self.per_experiment)
 
-    def robot(self, base):
-        """``base`` (a RobotConfig) with the fitted sway."""
-        import dataclasses
-        return dataclasses.replace(base, **self.estimate)
-
     def summary(self) -> list[str]:
         lines = [f"{n} = {self.estimate[n]:+.4g} {UNIT} (95 % [{self.interval95[n][0]:+.4g}, "
                  f"{self.interval95[n][1]:+.4g}])" for n in PARAMETERS]
