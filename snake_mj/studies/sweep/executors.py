@@ -212,42 +212,91 @@ class RayExecutor:
         opened = not ray.is_initialized()
         if opened:
             self.connect()
+        pending: dict = {}
         try:
-            remote = ray.remote(num_cpus=1, max_retries=0)(execute)
-            limit = 2 * max(1, int(ray.cluster_resources().get("CPU", 1)))
-            queue, pending = iter(tasks), {}
-            version = code_version()
+            with _SafePoints() as caught:
+                remote = ray.remote(num_cpus=1, max_retries=0)(execute)
+                limit = 2 * max(1, int(ray.cluster_resources().get("CPU", 1)))
+                queue = iter(tasks)
+                version = code_version()
 
-            def submit() -> None:
-                while len(pending) < limit:
-                    task = next(queue, None)
-                    if task is None:
-                        return
-                    pending[remote.remote(task)] = task
+                def submit() -> None:
+                    while len(pending) < limit:
+                        task = next(queue, None)
+                        if task is None:
+                            return
+                        pending[remote.remote(task)] = task
 
-            submit()
-            while pending:
-                done, _ = ray.wait(list(pending), num_returns=1)
-                for ref in done:
-                    task = pending.pop(ref)
-                    try:
-                        row = ray.get(ref)
-                    except Exception as exc:  # noqa: BLE001 - a crashed worker, a lost node
-                        row = task.crash_result(f"Ray task failed: {type(exc).__name__}: "
-                                               f"{str(exc).splitlines()[0] if str(exc) else ''}")
-                    if row.get("code_version") not in (None, version):
-                        row = task.crash_result(f"the Ray worker runs snake_mj {row['code_version']}, "
-                                               f"this sweep {version}: install the same code on "
-                                               "every node")
-                    on_row(row)
                 submit()
+                while pending:
+                    caught.check()
+                    done, _ = ray.wait(list(pending), num_returns=1, timeout=POLL_S)
+                    for ref in done:
+                        task = pending.pop(ref)
+                        try:
+                            row = ray.get(ref)
+                        except Exception as exc:  # noqa: BLE001 - a crashed worker, a lost node
+                            row = task.crash_result(f"Ray task failed: {type(exc).__name__}: "
+                                                   f"{str(exc).splitlines()[0] if str(exc) else ''}")
+                        if row.get("code_version") not in (None, version):
+                            row = task.crash_result(f"the Ray worker runs snake_mj {row['code_version']}, "
+                                                   f"this sweep {version}: install the same code on "
+                                                   "every node")
+                        on_row(row)
+                        caught.check()
+                    submit()
         except BaseException:
             for ref in pending:
                 ray.cancel(ref, force=True)
+            # Let the cancelled tasks' replies arrive before ray.shutdown() (below): one that
+            # arrives during the shutdown can make Ray's core worker abort the driver.
+            _settle(list(pending))
             raise
         finally:
             if opened:
                 self.close()
+
+
+POLL_S = 0.25
+"""How often the Ray loop looks for a deferred signal [s]."""
+
+
+class _SafePoints:
+    """SIGINT, SIGTERM and SIGHUP, while the Ray loop runs, are noted and raised as
+    :class:`~snake_mj.simulation.runner.Interrupted` (named by the signal) at the loop's safe
+    points (:meth:`check`), never inside a Ray call: a KeyboardInterrupt raised within Ray's
+    task submission or reply handling left its core worker inconsistent, and Ray 2.61 then
+    aborted the driver ("Tried to complete task that was not pending") before the CLI's
+    one-line message. Off the main thread, nothing is changed."""
+
+    def __enter__(self) -> "_SafePoints":
+        self.saved, self.signals = _handlers(), []
+        for sig in self.saved:
+            signal.signal(sig, lambda signum, frame: self.signals.append(signum))
+        return self
+
+    def check(self) -> None:
+        if self.signals:
+            from snake_mj.simulation.runner import Interrupted
+            raise Interrupted(signal.Signals(self.signals[0]).name)
+
+    def __exit__(self, *exc) -> None:
+        _restore(self.saved)
+
+
+SETTLE_S = 10.0
+"""How long an interrupted Ray sweep waits for its cancelled tasks to end [s]."""
+
+
+def _settle(refs: list) -> None:
+    """Wait, at most :data:`SETTLE_S`, until ``refs`` are resolved, whatever their result (a
+    second interrupt ends the wait)."""
+    import ray
+    if refs:
+        try:
+            ray.wait(refs, num_returns=len(refs), timeout=SETTLE_S)
+        except Exception:   # noqa: BLE001 - a lost cluster: nothing left to wait for
+            pass
 
 
 _SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
