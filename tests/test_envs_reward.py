@@ -13,9 +13,12 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from dm_control.utils import rewards
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from snake_mj.core import config as cfg
-from snake_mj.envs.tasks import LAMBDA_DOT_MAX, PHI_O_MAX, Formation, Track
+from snake_mj.envs.tasks import LAMBDA_DOT_MAX, PHI_O_MAX, REWARD_TERMS, Formation, Track, tolerance
 
 from conftest import EXPERIMENTS
 
@@ -114,3 +117,14 @@ def test_action_bounds(formation):
     assert j.shape == (3, 9)
     np.testing.assert_allclose(j.maximum, 0.095, rtol=1e-12)
     np.testing.assert_allclose(j.minimum, -0.095, rtol=1e-12)
+
+
+@settings(max_examples=200, deadline=None)
+@given(x=st.lists(st.floats(-50, 50), min_size=1, max_size=8),
+       term=st.sampled_from(REWARD_TERMS))
+def test_the_reward_factor_is_dm_controls_tolerance_bit_for_bit(x, term):
+    """tasks.tolerance, one vectorised call for all factors, gives what dm_control's
+    ``rewards.tolerance`` (gaussian, value 0.1 at the margin) gives, to the bit."""
+    _, b, m = term
+    x = np.array(x)
+    assert np.array_equal(tolerance(x, b, m), rewards.tolerance(x, bounds=(-b, b), margin=m))

@@ -90,6 +90,9 @@ class SnakePhysics(control.Physics):
         self.diverged: PlantDiverged | None = None
         self._perturbed = False
         self.joint_level = False
+        self.generation = 0
+        """Counts the changes of the plant's state (steps, resets): what the tasks' per-step
+        values (errors) are cached on."""
         k = scenario.robot.n_links - 1
         self.phi_ref, self.phi_ref_end = np.zeros((n, k)), np.zeros((n, k))
 
@@ -113,6 +116,7 @@ class SnakePhysics(control.Physics):
 
     def _reset(self, initial: InitialState | None) -> None:
         self.plant.reset(initial)
+        self.generation += 1
         n = self.n_robots
         self.lam, self.phi_o, self.lam_dot = np.zeros(n), np.zeros(n), np.zeros(n)
         self.phi_o_end, self.lam_dot_end = np.zeros(n), np.zeros(n)
@@ -124,6 +128,7 @@ class SnakePhysics(control.Physics):
         if self._perturbed and self.plant.name == "mujoco":
             self.plant.sync()
         self._perturbed = False
+        self.generation += 1
 
     def set_control(self, control_: np.ndarray) -> None:
         """``control_`` (R, 2): per robot (φ_o [m], λ̇ [rad/s]) to reach at the end of the
@@ -158,6 +163,7 @@ class SnakePhysics(control.Physics):
             if self.diverged is not None:
                 return
             command, lam_ddot = self.command()
+            self.generation += 1
             try:
                 self.plant.step(command, self.dt)
             except PlantDiverged as exc:

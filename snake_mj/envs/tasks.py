@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import math
 
 import numpy as np
 from dm_control.rl import control
-from dm_control.utils import rewards
 from dm_env import specs
 
 from snake_mj.control.formation import FormationLaw
@@ -40,6 +40,25 @@ PHI_REF_MARGIN = 0.05
 """Bound of the joint-level action |φ_ref| [m] beyond the gait amplitude: |φ_ref| <= α +
 PHI_REF_MARGIN (0.095 m for α = 0.045 m, 0.7 of a 0.14 m link), the largest |α sin(.) +
 φ_o| the gait-level spec allows, so both specs reach the same joint range."""
+
+
+REWARD_TERMS = (("cross_track", 0.05, 1.0), ("speed_error", 0.02, 0.2), ("sync_error", 0.05, 1.0))
+"""(error, half-width b of the bounds (-b, b), margin) of each reward factor (the last for
+``formation`` only): :class:`PathTask`'s reward table."""
+_HALF_WIDTH = np.array([[b] for _, b, _ in REWARD_TERMS])
+_MARGIN = np.array([[m] for _, _, m in REWARD_TERMS])
+_GAUSSIAN_SCALE = math.sqrt(-2.0 * math.log(0.1))
+"""dm_control's gaussian sigmoid scale for value 0.1 at the margin."""
+
+
+def tolerance(x: np.ndarray, half_width, margin) -> np.ndarray:
+    """dm_control's ``rewards.tolerance(x, bounds=(-b, b), margin, sigmoid="gaussian",
+    value_at_margin=0.1)`` on arrays, bit for bit (``b``, ``margin`` broadcast against ``x``):
+    1 inside the bounds, exp(-(d s)²/2) at the distance d / margin beyond them, s² = -2 ln 0.1.
+    One vectorised call for all factors: dm_control's three calls were most of a step's
+    reward cost (experiments/bench_env_step.py)."""
+    d = np.maximum(np.abs(x) - half_width, 0.0) / margin     # 0 inside: exp(-0) = 1 exactly
+    return np.exp(-0.5 * (d * _GAUSSIAN_SCALE) ** 2)
 
 
 class PathTask(control.Task):
@@ -189,6 +208,7 @@ class PathTask(control.Task):
             physics.reset_to(dataclasses.replace(s, theta=s.theta + heading, py=s.py + lateral))
 
     def action_spec(self, physics: SnakePhysics) -> specs.BoundedArray:
+        """A new spec (its bound arrays are the caller's; ``before_step`` keeps its own)."""
         n = physics.n_robots
         if self.action == "joints":
             k = physics.scenario.robot.n_links - 1
@@ -199,7 +219,9 @@ class PathTask(control.Task):
         return specs.BoundedArray((n, 2), np.float64, lo, hi, name="phi_o, lambda_dot")
 
     def before_step(self, action, physics: SnakePhysics) -> None:
-        spec = self.action_spec(physics)
+        if getattr(self, "_spec_of", None) is not physics or self._spec_action != self.action:
+            self._spec, self._spec_of, self._spec_action = self.action_spec(physics), physics, self.action
+        spec = self._spec
         a = exact_shape(f"action ({spec.name})", action, spec.shape)
         a = np.clip(a, spec.minimum, spec.maximum)   # out of bounds is clipped, not refused
         if self.action == "joints":
@@ -208,7 +230,17 @@ class PathTask(control.Task):
             physics.set_control(a)
 
     def errors(self, physics: SnakePhysics) -> dict[str, np.ndarray]:
-        """cross_track, heading_error, speed_error (and sync_error) of the current state."""
+        """cross_track, heading_error, speed_error (and sync_error) of the current state
+        (computed once per state of a :class:`SnakePhysics`: the reward and the observation of
+        a step share them; read-only)."""
+        key = (physics, getattr(physics, "generation", None))
+        if key[1] is not None and getattr(self, "_errors_key", None) == key:
+            return self._errors
+        out = self._errors_of(physics)
+        self._errors_key, self._errors = key, out
+        return out
+
+    def _errors_of(self, physics: SnakePhysics) -> dict[str, np.ndarray]:
         self._setup(physics)
         s = physics.state()
         ct = s.py + self._eps * np.sin(s.theta) - self._y_path
@@ -225,18 +257,22 @@ class PathTask(control.Task):
             (name, np.array(getattr(s, name), dtype=np.float64))
             for name in ("phi", "v_phi", "theta", "v_theta", "px", "py", "vt", "vn", "pt"))
         obs["gait_phase"] = np.stack([np.cos(physics.lam), np.sin(physics.lam)], axis=-1)
-        obs.update((k, np.asarray(v, dtype=np.float64)) for k, v in self.errors(physics).items())
+        obs.update((k, np.array(v, dtype=np.float64)) for k, v in self.errors(physics).items())
         return obs
 
     def get_reward(self, physics: SnakePhysics) -> float:
         if physics.diverged is not None:
             return 0.0
         e = self.errors(physics)
-        r = (rewards.tolerance(e["cross_track"], bounds=(-0.05, 0.05), margin=1.0)
-             * rewards.tolerance(e["speed_error"], bounds=(-0.02, 0.02), margin=0.2))
+        terms = REWARD_TERMS if self.sync else REWARD_TERMS[:2]
+        x = np.empty((len(terms), physics.n_robots))
+        for i, (name, _, _) in enumerate(terms):
+            x[i] = e[name]
+        f = tolerance(x, _HALF_WIDTH[:len(terms)], _MARGIN[:len(terms)])
+        r = f[0] * f[1]
         if self.sync:
-            r = r * rewards.tolerance(e["sync_error"], bounds=(-0.05, 0.05), margin=1.0)
-        return float(np.mean(r))
+            r = r * f[2]
+        return float(r.sum() / r.size)   # the mean over robots
 
     def get_termination(self, physics: SnakePhysics):
         return 0.0 if physics.diverged is not None else None
