@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -36,12 +37,21 @@ def _tree(root: Path) -> dict[str, bytes]:
             if p.is_file()}
 
 
-@pytest.fixture
-def earlier(tmp_path):
-    """An output directory holding a complete earlier run and a user's own files."""
-    out = tmp_path / "out"
+@pytest.fixture(scope="module")
+def earlier_run(tmp_path_factory) -> Path:
+    """A complete earlier run (``snake-mj run``, written once per module: about 6-10 s)."""
+    out = tmp_path_factory.mktemp("earlier") / "out"
     assert cli.main(["run", str(TRIANGLE), "--duration", "1", "--out", str(out),
                      "--no-video", "--quiet"]) == 0
+    return out
+
+
+@pytest.fixture
+def earlier(tmp_path, earlier_run):
+    """An output directory holding a complete earlier run (a byte-for-byte copy of
+    ``earlier_run``, this test's own) and a user's own files."""
+    out = tmp_path / "out"
+    shutil.copytree(earlier_run, out)
     for name, data in USER_FILES.items():
         (out / name).parent.mkdir(parents=True, exist_ok=True)
         (out / name).write_bytes(data)
