@@ -33,7 +33,7 @@ KNOWN = {"sway_sin": -1.0, "sway_cos": -2.97}
 @given(lam=st.floats(-50, 50), alpha=st.floats(0.001, 0.2), phi_o=st.floats(-0.05, 0.05),
        n_joints=st.sampled_from([9, 18]))
 def test_the_features_of_a_whole_wave_gait_are_its_sine_and_cosine(lam, alpha, phi_o, n_joints):
-    """(N-1) δ a multiple of π (9 joints at 40°, 18 at 40°: 360°, 720°): F φ = (α sin λ,
+    """(N-1) δ a multiple of 2π (9 joints at 40°, 18 at 40°: 360°, 720°): F φ = (α sin λ,
     α cos λ), whatever φ_o."""
     ph = gait_phases(n_joints, math.radians(40))
     phi = alpha * np.sin(lam + ph) + phi_o

@@ -54,11 +54,10 @@ def gait_phases(n_joints: int, delta: float) -> np.ndarray:
 def wave_features(phases: np.ndarray) -> np.ndarray:
     """F, (2, N-1): F @ φ = (f_sin, f_cos) [m], the sine and cosine amplitudes of the joint wave
     φ with phases ``phases`` (the gait's (i-1)δ): w = (2/(N-1)) Σ_i φ_i (e^{-iϕ_i} - mean_j
-    e^{-iϕ_j}), f_sin = Re w, f_cos = -Im w. For the gait (10) over a whole number of half
-    waves ((N-1)δ a multiple of π), f = (α sin λ, α cos λ) and φ_o drops out; otherwise they
-    are the same linear readout of φ. The heading sway of the simplified plant
-    (``robot.sway_sin``, ``robot.sway_cos``) and its fit (snake_mj.analysis.calibration) both
-    read φ through F."""
+    e^{-iϕ_j}), f_sin = Re w, f_cos = -Im w. φ_o always drops out; for the gait (10) over
+    whole waves ((N-1)δ a multiple of 2π), f = (α sin λ, α cos λ); otherwise they are the
+    same linear readout of φ. The heading sway of the simplified plant (``robot.sway_sin``,
+    ``robot.sway_cos``) and its fit (snake_mj.analysis.sway) both read φ through F."""
     phases = np.asarray(phases, dtype=float)
     e = np.exp(-1j * phases)
     e = (e - e.mean()) * (2.0 / len(phases))
