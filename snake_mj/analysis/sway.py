@@ -25,12 +25,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from snake_mj.analysis.calibration import Z95
 from snake_mj.core.simplified_model import gait_phases, wave_features
 
 PARAMETERS = ("sway_sin", "sway_cos")
 """The fitted gains (RobotConfig's field names), rad/m."""
 UNIT = "rad/m"
-Z95 = 1.959963984540054
 IDENTIFIABLE = 1e-2
 """σ_min/σ_max of the two (scaled) features below which the pair counts as not identifiable."""
 
@@ -86,14 +86,6 @@ class SwayFit:
     def spread(self) -> float:
         """Largest relative deviation of an experiment's own |k| from the joint fit's."""
         return max(abs(e["amplitude"] / self.amplitude - 1.0) for e in self.per_experiment)
-
-    def summary(self) -> list[str]:
-        lines = [f"{n} = {self.estimate[n]:+.4g} {UNIT} (95 % [{self.interval95[n][0]:+.4g}, "
-                 f"{self.interval95[n][1]:+.4g}])" for n in PARAMETERS]
-        lines.append(f"explains {100 * self.explained:.2f} % of the heading's detrended "
-                     f"variance; experiments' own |k| within {100 * self.spread():.1f} % of "
-                     f"{self.amplitude:.4g} {UNIT}")
-        return lines
 
 
 def _lstsq(parts):

@@ -16,7 +16,9 @@ time scales c_t and λ1 are held at the scenario's ``[robot]`` values (the paper
 data cannot separate them from c_n and λ2 (:data:`PRIOR_REASON`), so c_n and λ2 are fitted;
 a direction of the fit still not identifiable holds one more parameter (reported). It
 predicts the held-out runs with the paper's and the calibrated parameters (steady v_t and
-turning rate v_θ: means over the last whole gait periods in the last half) and writes, through :class:`~snake_mj.core.output_dir.OutputDir`,
+turning rate v_θ: means over the last whole gait periods in the last half), fits the
+heading sway to the same runs (:mod:`snake_mj.analysis.sway`), checks the closed loop
+(:mod:`snake_mj.studies.calibrate_closed_loop`) and writes, through :class:`~snake_mj.core.output_dir.OutputDir`,
 ``calibrated.toml`` (the input scenario with ``[model]`` set to the fit, ``[robot]``
 unchanged), ``calibration.json``, ``calibration.md`` and ``figures/calibration_heldout.png``.
 """
@@ -288,7 +290,7 @@ class CalibrationStudy:
         sway = data["sway"]
         lines.append("heading sway " + ", ".join(
             f"{n} {sway['estimate'][n]:+.4g}" for n in sw.PARAMETERS)
-            + f" rad/m (explains {100 * sway['explained']:.2f} % of the heading's sway)")
+            + f" rad/m (explains {100 * sway['explained']:.2f} % of the heading's detrended variance)")
         lines += closed_loop_lines(data["closed_loop"])
         lines.append(f"wrote {self.out}/ ({', '.join(FILES)})")
         return lines
@@ -328,7 +330,7 @@ class Identification:
     """Wall time of the probe and the fit set's MuJoCo runs [s]."""
     fit_s: float
     """Wall time of the fit [s]."""
-    sway: sw.SwayFit | None = None
+    sway: sw.SwayFit
     """The heading sway fitted to the same runs (snake_mj.analysis.sway): the simplified
     plant's, not the controller's (the paper's controller has no such term)."""
 
@@ -338,7 +340,7 @@ class Identification:
 
     def plant_robot(self) -> dict[str, float]:
         """The calibrated simplified plant's ``[robot]`` values: :meth:`model` and the sway."""
-        return {**self.model(), **(self.sway.estimate if self.sway else {})}
+        return {**self.model(), **self.sway.estimate}
 
 
 def identify(scenario: cfg.Scenario, *, duration: float = DURATION_S,
