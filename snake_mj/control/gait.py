@@ -70,6 +70,29 @@ def _gait_reference(S, C, lam_dot, lam_ddot, phi_o, phi_o_dot, phi_o_ddot, phi_o
     return out[0], out[1], out[2], out[3]
 
 
+@njit
+def gait_ramp_reference(lam, alpha, phases, lam_dot, lam_dot_end, phi_o, phi_o_end, dt):
+    """The gait (10) over one period of ``dt`` [s] in which λ̇ and φ_o ramp linearly from
+    (``lam_dot``, ``phi_o``) to (``lam_dot_end``, ``phi_o_end``) (R,): λ̈ = Δλ̇ / dt and
+    φ̇_o = Δφ_o / dt held, φ̈_o = φ⃛_o = 0. Returns (refs, λ̈): refs (4, R, N-1) φ_ref and its
+    three derivatives at the period's start (:func:`gait_vectors_at`,
+    :func:`gait_reference_at` at λ = ``lam``), λ̈ (R,) [rad/s²]. One call per period of
+    :class:`snake_mj.envs.physics.SnakePhysics`; the same numbers as :func:`gait_vectors`
+    then :func:`gait_reference`."""
+    n, k = lam.shape[0], phases.shape[0]
+    out = np.empty((4, n, k))
+    lam_ddot = np.empty(n)
+    for r in range(n):
+        ldd = (lam_dot_end[r] - lam_dot[r]) / dt
+        pod = (phi_o_end[r] - phi_o[r]) / dt
+        lam_ddot[r] = ldd
+        for i in range(k):
+            s, c = gait_vectors_at(lam[r], alpha[r], phases[i])
+            out[0, r, i], out[1, r, i], out[2, r, i], out[3, r, i] = gait_reference_at(
+                s, c, lam_dot[r], ldd, phi_o[r], pod, 0.0, 0.0)
+    return out, lam_ddot
+
+
 def _row(n: int, x) -> np.ndarray:
     """``x`` as a contiguous float (n,) array (broadcast; a wrong length raises); one that is
     already such an array is passed as it is (the per-period path: no copy)."""

@@ -5,8 +5,9 @@
 φ_o [m] and a gait frequency λ̇ [rad/s], the values to reach at the end of the control period;
 over the period both ramp linearly from their current values (first-order hold: λ̈ and φ̇_o
 held). Each period it evaluates the gait (10) at the current gait phase λ with the functions
-:class:`OpenLoopGait` uses (:func:`~snake_mj.control.gait.gait_vectors`,
-:func:`~snake_mj.control.gait.gait_reference`, here with that λ̈ and φ̇_o), hands the plant
+:class:`OpenLoopGait` uses (:func:`~snake_mj.control.gait.gait_vectors_at`,
+:func:`~snake_mj.control.gait.gait_reference_at`, here with that λ̈ and φ̇_o, in one compiled
+call: :func:`~snake_mj.control.gait.gait_ramp_reference`), hands the plant
 that :class:`JointCommand` (the plant evaluates the joint law (12) on it), then advances
 λ by λ̇ dt + λ̈ dt²/2. One physics step is one control period ``scenario.simulation.dt``.
 
@@ -42,7 +43,7 @@ import math
 import numpy as np
 from dm_control.rl import control
 
-from snake_mj.control.gait import gait_reference, gait_vectors, scenario_phases
+from snake_mj.control.gait import gait_ramp_reference, scenario_phases
 from snake_mj.core.config import ConfigError, Scenario
 from snake_mj.core.interface import InitialState, JointCommand, ReducedState
 from snake_mj.plants import make_plant
@@ -151,12 +152,10 @@ class SnakePhysics(control.Physics):
             z = np.zeros_like(self.phi_ref)
             ramp = (self.phi_ref_end - self.phi_ref) / self.dt
             return JointCommand(self.phi_ref, ramp, z, z, self._k_p, self._k_d), self._zero
-        S, C = gait_vectors(self.lam, self._alpha, self._phases)
-        z = self._zero
-        lam_ddot = (self.lam_dot_end - self.lam_dot) / self.dt
-        phi_o_dot = (self.phi_o_end - self.phi_o) / self.dt
-        refs = gait_reference(S, C, self.lam_dot, lam_ddot, self.phi_o, phi_o_dot, z, z)
-        return JointCommand(*refs, self._k_p, self._k_d), lam_ddot
+        refs, lam_ddot = gait_ramp_reference(self.lam, self._alpha, self._phases, self.lam_dot,
+                                             self.lam_dot_end, self.phi_o, self.phi_o_end,
+                                             self.dt)
+        return JointCommand(refs[0], refs[1], refs[2], refs[3], self._k_p, self._k_d), lam_ddot
 
     def step(self, n_sub_steps: int = 1) -> None:
         for _ in range(n_sub_steps):

@@ -223,7 +223,7 @@ class PathTask(control.Task):
             self._spec, self._spec_of, self._spec_action = self.action_spec(physics), physics, self.action
         spec = self._spec
         a = exact_shape(f"action ({spec.name})", action, spec.shape)
-        a = np.clip(a, spec.minimum, spec.maximum)   # out of bounds is clipped, not refused
+        a = np.minimum(np.maximum(a, spec.minimum), spec.maximum)   # out of bounds is clipped
         if self.action == "joints":
             physics.set_joint_control(a)
         else:
@@ -256,7 +256,9 @@ class PathTask(control.Task):
         obs = collections.OrderedDict(
             (name, np.array(getattr(s, name), dtype=np.float64))
             for name in ("phi", "v_phi", "theta", "v_theta", "px", "py", "vt", "vn", "pt"))
-        obs["gait_phase"] = np.stack([np.cos(physics.lam), np.sin(physics.lam)], axis=-1)
+        phase = obs["gait_phase"] = np.empty((physics.n_robots, 2))
+        np.cos(physics.lam, out=phase[:, 0])
+        np.sin(physics.lam, out=phase[:, 1])
         obs.update((k, np.array(v, dtype=np.float64)) for k, v in self.errors(physics).items())
         return obs
 
