@@ -2,7 +2,7 @@
 
 Layers (the table of docs/architecture.md, checked here against LAYERS and the package),
 lowest first: core → control, plants (siblings that never import each other) → simulation →
-analysis, envs (siblings too) → presentation → studies → cli. Every import of a snake_mj
+analysis → presentation → studies, envs (siblings too) → cli. Every import of a snake_mj
 module, at the top of a file or inside a function, is checked.
 """
 
@@ -16,8 +16,8 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "snake_mj"
 ARCHITECTURE = PACKAGE.parent / "docs" / "architecture.md"
-LAYERS = {"core": 0, "control": 1, "plants": 1, "simulation": 2, "analysis": 3, "envs": 3,
-          "presentation": 4, "studies": 5, "cli": 6}
+LAYERS = {"core": 0, "control": 1, "plants": 1, "simulation": 2, "analysis": 3,
+          "presentation": 4, "studies": 5, "envs": 5, "cli": 6}
 MAX_LINES = 600
 MODULES = sorted(p for p in PACKAGE.rglob("*.py"))
 
@@ -133,9 +133,10 @@ def test_the_checker_sees_an_upward_import_anywhere():
                                                "(use snake_mj.<layer>...)"]
     assert violations("snake_mj.core.config", "from snake_mj import cli\n") != []
     envs = "from snake_mj.envs import load\n"
-    assert "sibling" in violations("snake_mj.analysis.metrics", envs)[0]
-    assert "above" in violations("snake_mj.simulation.runner", envs)[0]
-    assert violations("snake_mj.presentation.rrd", envs) == []
+    assert "sibling" in violations("snake_mj.studies.run", envs)[0]
+    assert "above" in violations("snake_mj.presentation.rrd", envs)[0]
+    assert violations("snake_mj.cli", envs) == []
+    assert violations("snake_mj.envs.pixels", "from snake_mj.presentation.video import scene\n") == []
 
 
 @pytest.mark.parametrize("path", MODULES, ids=lambda p: str(p.relative_to(PACKAGE)))

@@ -17,7 +17,8 @@ from dm_env import test_utils
 from snake_mj.core import config as cfg
 from snake_mj.envs import TASKS, load
 from snake_mj.envs.policy import PaperPolicy
-from snake_mj.envs.tasks import ACTIONS, LAMBDA_DOT_MAX, PHI_O_MAX, PHI_REF_MARGIN
+from snake_mj.envs.tasks import (ACTIONS, LAMBDA_DOT_MAX, OBSERVATION_BOUNDS, PHI_O_MAX,
+                                 PHI_REF_MARGIN)
 
 CASES = [(task, plant) for task in TASKS for plant in ("simplified", "mujoco")]
 
@@ -102,6 +103,12 @@ def test_specs_conform_and_observations_stay_finite(task, plant):
                 "cross_track", "heading_error", "speed_error"} | ({"sync_error"} if
                                                                   task == "formation" else set())
     assert set(obs_spec) == expected
+    bounded = {k for k, s in obs_spec.items() if isinstance(s, dm_env.specs.BoundedArray)}
+    assert bounded == {"gait_phase"} and set(OBSERVATION_BOUNDS) == bounded
+    assert (obs_spec["gait_phase"].minimum, obs_spec["gait_phase"].maximum) == (-1.0, 1.0)
+    reward_spec = env.reward_spec()                  # bounded as PathTask documents: [0, 1]
+    assert isinstance(reward_spec, dm_env.specs.BoundedArray) and reward_spec.shape == ()
+    assert (reward_spec.minimum, reward_spec.maximum, reward_spec.dtype) == (0.0, 1.0, np.float64)
     steps = _episode(env, _random_actions(env, 4, 250))
     assert steps[-1].last() and len(steps) == 201 and steps[-1].discount == 1.0
     for ts in steps:
@@ -109,6 +116,7 @@ def test_specs_conform_and_observations_stay_finite(task, plant):
             s.validate(ts.observation[k])
             assert np.all(np.isfinite(ts.observation[k])), k
         if not ts.first():
+            reward_spec.validate(np.float64(ts.reward))
             assert 0.0 <= ts.reward <= 1.0
 
 
@@ -246,3 +254,14 @@ def test_an_action_of_another_shape_is_refused_naming_the_spec_shape():
         ph.set_control(np.zeros(6))
     with pytest.raises(cfg.ConfigError, match=r"set_joint_control: phi_ref has shape"):
         ph.set_joint_control(np.zeros(ph.phi_ref.size))
+
+
+def test_a_fresh_environment_steps_into_its_reset_ignoring_the_action():
+    """dm_control's reset-on-first-step, as README's snippet says: a fresh environment's
+    first ``step`` is the reset (FIRST, reward None), its action is not applied."""
+    env = load("track", random=0)
+    ts = env.step(np.array([[PHI_O_MAX, LAMBDA_DOT_MAX]]))
+    assert ts.first() and ts.reward is None and ts.discount is None
+    assert env.physics.time() == 0.0 and env.physics.lam_dot_end[0] == 0.0
+    ts = env.step(np.array([[PHI_O_MAX, LAMBDA_DOT_MAX]]))
+    assert ts.mid() and env.physics.lam_dot[0] == LAMBDA_DOT_MAX

@@ -29,6 +29,9 @@ masses and servo gains change on the same model too (:meth:`set_friction`,
 :meth:`set_link_mass`, :meth:`set_servo_gains`); N, the friction kind and the actuation kind
 are the scene's structure (a new env: ``load(..., scenario=...)`` compiles once).
 
+Pixels: :meth:`render` like dm_control's ``Physics.render``, drawn by the video's renderer
+(:mod:`snake_mj.envs.pixels`); :meth:`free` releases its OpenGL contexts.
+
 Divergence: a :class:`~snake_mj.plants.base.PlantDiverged` in a step is kept in
 :attr:`diverged` (the plant's state stays at the last valid period), further steps do nothing,
 and :meth:`check_divergence` raises it as a :class:`dm_control.rl.control.PhysicsError`. The
@@ -38,6 +41,7 @@ tasks end the episode there (discount 0), as ``control.Environment`` itself catc
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 from dm_control.rl import control
@@ -47,6 +51,7 @@ from snake_mj.core.config import ConfigError, Scenario
 from snake_mj.core.interface import InitialState, JointCommand, ReducedState
 from snake_mj.plants import make_plant
 from snake_mj.plants.base import PlantDiverged
+from snake_mj.presentation.video.gl import select_gl_backend
 
 
 def exact_shape(what: str, value, shape: tuple[int, ...]) -> np.ndarray:
@@ -74,9 +79,12 @@ class SnakePhysics(control.Physics):
       lam: (R,) gait phase λ [rad]; phi_o: (R,) joint offset [m]; lam_dot: (R,) gait
       frequency [rad/s], at the start of the period; phi_o_end, lam_dot_end: the action.
       diverged: the PlantDiverged of this episode, or None.
+      episode: counts the resets.
     """
 
     def __init__(self, scenario: Scenario, plant: str = "simplified"):
+        if "mujoco" not in sys.modules:   # MUJOCO_GL is read once, at mujoco's import
+            select_gl_backend()
         self.scenario = scenario
         self.plant = make_plant(scenario, plant)
         self.dt = float(scenario.simulation.dt)
@@ -93,6 +101,9 @@ class SnakePhysics(control.Physics):
         self.generation = 0
         """Counts the changes of the plant's state (steps, resets): what the tasks' per-step
         values (errors) are cached on."""
+        self.episode = 0
+        self._views: dict = {}
+        """:class:`~snake_mj.envs.pixels.LiveView` per (height, width, camera, caption)."""
         k = scenario.robot.n_links - 1
         self.phi_ref, self.phi_ref_end = np.zeros((n, k)), np.zeros((n, k))
 
@@ -117,6 +128,7 @@ class SnakePhysics(control.Physics):
     def _reset(self, initial: InitialState | None) -> None:
         self.plant.reset(initial)
         self.generation += 1
+        self.episode += 1
         n = self.n_robots
         self.lam, self.phi_o, self.lam_dot = np.zeros(n), np.zeros(n), np.zeros(n)
         self.phi_o_end, self.lam_dot_end = np.zeros(n), np.zeros(n)
@@ -184,6 +196,38 @@ class SnakePhysics(control.Physics):
     def check_divergence(self) -> None:
         if self.diverged is not None:
             raise control.PhysicsError(str(self.diverged)) from self.diverged
+
+    def render(self, height: int = 240, width: int = 320, camera_id: int | str = 0, *,
+               caption: bool = False) -> np.ndarray:
+        """The current state drawn offscreen: (height, width, 3) uint8 RGB, top row first, a
+        new array, as dm_control's ``Physics.render`` returns (so
+        ``dm_control.suite.wrappers.pixels.Wrapper`` works). ``camera_id``: 0 or ``"track"``
+        (the video's tracking camera, -70 deg; -1, dm_control's default, is 0), 1 or ``"top"``
+        (straight down); both follow the formation (:mod:`snake_mj.envs.pixels`).
+        ``caption``: the video's captions. The first call for a size and camera builds its
+        scene and OpenGL context (kept until :meth:`free`). Headless: the physics chose
+        ``MUJOCO_GL`` as the videos do (EGL, else OSMesa) if it was built before anything
+        imported mujoco; otherwise set ``MUJOCO_GL=egl`` (or osmesa) yourself first.
+
+        Raises:
+          ConfigError: a size outside [16, 8192] px or an unknown camera.
+          RuntimeError: no offscreen OpenGL context (the message says what headless
+            rendering needs).
+        """
+        from snake_mj.envs.pixels import LiveView, check_render_args
+
+        key = (*check_render_args(height, width, camera_id), bool(caption))
+        view = self._views.get(key)
+        if view is None:
+            view = self._views[key] = LiveView(self, *key[:3], caption=key[3])
+        return view.draw(self)
+
+    def free(self) -> None:
+        """Release the OpenGL contexts of :meth:`render` (harmless when there are none; a
+        later render makes them again)."""
+        views, self._views = self._views, {}
+        for view in views.values():
+            view.close()
 
     # -- snake_mj ----------------------------------------------------------------------------
 

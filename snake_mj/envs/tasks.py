@@ -45,6 +45,14 @@ PHI_REF_MARGIN (0.095 m for α = 0.045 m, 0.7 of a 0.14 m link), the largest |α
 REWARD_TERMS = (("cross_track", 0.05, 1.0), ("speed_error", 0.02, 0.2), ("sync_error", 0.05, 1.0))
 """(error, half-width b of the bounds (-b, b), margin) of each reward factor (the last for
 ``formation`` only): :class:`PathTask`'s reward table."""
+REWARD_RANGE = (0.0, 1.0)
+"""Bounds of the reward (a mean of products of tolerances): the environment's
+``reward_spec()``."""
+OBSERVATION_BOUNDS = {"gait_phase": (-1.0, 1.0)}
+"""The observations bounded by construction, (min, max): a ``BoundedArray`` in the
+observation spec; every other key is an unbounded ``Array`` (the state and the errors have no
+physical bound: positions grow along the path, θ is continuous, speeds and joint rates are
+whatever the plant does)."""
 _HALF_WIDTH = np.array([[b] for _, b, _ in REWARD_TERMS])
 _MARGIN = np.array([[m] for _, _, m in REWARD_TERMS])
 _GAUSSIAN_SCALE = math.sqrt(-2.0 * math.log(0.1))
@@ -100,7 +108,10 @@ class PathTask(control.Task):
     sync_error        (R,)      m         (Γ(p_x - D_x))_j of (51) (``formation`` only)
     ================  ========  ========  ==================================================
 
-    Reward in [0, 1], the mean over robots of the product of
+    Only ``gait_phase`` is bounded (:data:`OBSERVATION_BOUNDS`: a ``BoundedArray`` in
+    [-1, 1] in the observation spec); the others are unbounded ``Array`` specs.
+
+    Reward in [0, 1] (``reward_spec()``: a bounded scalar), the mean over robots of the product of
     ``tolerance(cross_track, bounds=(-0.05, 0.05), margin=1.0)`` (within 5 cm: 1; 1 m off
     beyond that: 0.1) and ``tolerance(speed_error, bounds=(-0.02, 0.02), margin=0.2)``
     (gaussian sigmoids, value 0.1 at the margin), and for ``formation`` of
@@ -217,6 +228,18 @@ class PathTask(control.Task):
         lo = np.tile([-PHI_O_MAX, 0.0], (n, 1))
         hi = np.tile([PHI_O_MAX, LAMBDA_DOT_MAX], (n, 1))
         return specs.BoundedArray((n, 2), np.float64, lo, hi, name="phi_o, lambda_dot")
+
+    def observation_spec(self, physics: SnakePhysics) -> collections.OrderedDict:
+        """The spec of :meth:`get_observation`: float64 arrays of its shapes, bounded where
+        :data:`OBSERVATION_BOUNDS` says."""
+        out = collections.OrderedDict()
+        for key, value in self.get_observation(physics).items():
+            if key in OBSERVATION_BOUNDS:
+                lo, hi = OBSERVATION_BOUNDS[key]
+                out[key] = specs.BoundedArray(value.shape, np.float64, lo, hi, name=key)
+            else:
+                out[key] = specs.Array(value.shape, np.float64, name=key)
+        return out
 
     def before_step(self, action, physics: SnakePhysics) -> None:
         if getattr(self, "_spec_of", None) is not physics or self._spec_action != self.action:

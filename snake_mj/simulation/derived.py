@@ -49,6 +49,13 @@ def link_poses(record: RunRecord) -> np.ndarray:
     """(T, R, N, 3) link poses of a run: recorded (MuJoCo) or reconstructed (simplified)."""
     if "link_pose" in record.signals:
         return record.signals["link_pose"]
-    sc = record.scenario
-    q = JointMap.from_scenario(sc).to_q(record["phi"])
-    return chain_poses(record["theta"], record["px"], record["py"], q, sc.robot.link_length)
+    return chain_link_poses(record.scenario, record["theta"], record["px"], record["py"],
+                            record["phi"])
+
+
+def chain_link_poses(scenario: cfg.Scenario, theta, px, py, phi) -> np.ndarray:
+    """(..., N, 3) link poses (x [m], y [m], angle [rad]) of the chains whose reduced state
+    has heading θ, centre of mass (p_x, p_y) (...,) and joint coordinates φ (..., N-1) [m]:
+    how the simplified plant's links are drawn (its model has no others)."""
+    q = JointMap.from_scenario(scenario).to_q(phi)
+    return chain_poses(theta, px, py, q, scenario.robot.link_length)

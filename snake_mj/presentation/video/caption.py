@@ -5,7 +5,8 @@ faults a line under the band listing the active ones, and, for a run that stoppe
 saying where and why.
 
 :class:`CaptionSpec` is what does not change during a video (texts, colours); its values per
-frame are (R, 4) arrays of :data:`VALUES` (:func:`record_values`, :func:`sample_values`).
+frame are (R, 4) arrays of :data:`VALUES` (:func:`record_values`, :func:`sample_values`,
+:func:`state_values`).
 :class:`Captioner` draws them: static text is rasterised once into masks, only the numbers are
 drawn per frame, into small greyscale images (docs/video.md, *Captions*, and
 experiments/bench_video.py measure it against MuJoCo's own overlay text).
@@ -25,7 +26,7 @@ from PIL import Image, ImageDraw, ImageFont
 from snake_mj.core import palette
 
 __all__ = ["CaptionSpec", "Captioner", "VALUES", "caption_spec", "record_values", "caption_font",
-           "sample_values", "plant_label", "BANNER_S"]
+           "sample_values", "state_values", "plant_label", "BANNER_S"]
 
 VALUES = ("cross_track", "sync_err", "vt", "vt_ref")
 """The per-robot values of a frame's panel, in this order (record signal names)."""
@@ -108,14 +109,19 @@ def record_values(record, idx: np.ndarray) -> np.ndarray:
 def sample_values(scenario, sample) -> np.ndarray:
     """(R, 4) :data:`VALUES` of one :class:`~snake_mj.simulation.runner.Sample` (the record's
     derived signals, computed for that one sample)."""
+    return state_values(scenario, sample.state, sample.output.signals.get("vt_ref"))
+
+
+def state_values(scenario, state, vt_ref=None) -> np.ndarray:
+    """(R, 4) :data:`VALUES` of one :class:`~snake_mj.core.interface.ReducedState` (the
+    record's derived signals, computed for that state); ``vt_ref`` (R,) [m/s], None: not
+    known (NaN, drawn as a dash)."""
     from snake_mj.simulation.derived import derive
 
-    st = sample.state
-    sig = {k: np.asarray(getattr(st, k), float)[None]
+    sig = {k: np.asarray(getattr(state, k), float)[None]
            for k in ("theta", "px", "py", "vn", "v_theta", "vt", "pt")}
     d = derive(scenario, sig)
-    ref = sample.output.signals.get("vt_ref")
-    vt_ref = np.full(scenario.n_robots, np.nan) if ref is None else np.asarray(ref, float)
+    vt_ref = np.full(scenario.n_robots, np.nan) if vt_ref is None else np.asarray(vt_ref, float)
     return np.stack([d["cross_track"][0], d["sync_err"][0], sig["vt"][0], vt_ref], -1)
 
 
