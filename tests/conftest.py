@@ -58,6 +58,27 @@ def compiled_kernels() -> dict[str, float]:
     return compiled.compile_times()
 
 
+HEAVY_FIRST = (
+    "test_safe_output.py", "test_faults.py", "test_envelope.py", "test_sweep_engine.py",
+    "test_command_signals.py", "test_readme_numbers.py", "test_faults_effects.py",
+    "test_output_paths.py", "test_library_api.py", "test_video.py", "test_calibrate.py",
+    "test_figures.py", "test_law_recipe.py", "test_sweep_report.py", "test_regression.py",
+    "test_envs.py", "test_sweep_calibrated.py", "test_calibration.py", "test_outcome.py",
+    "test_sweep_processes.py", "test_video_captions.py", "test_transfer_calibrated.py")
+"""Test files by their measured time, heaviest first (``--durations=0`` on 2 workers, each over
+9 s). Under xdist's ``--dist loadfile`` the files are handed out in collection order
+(pyproject's ``--no-loadscope-reorder``), so the longest start first and the run does not end
+waiting on one long file: only the order changes, never what runs."""
+
+
+def pytest_collection_modifyitems(config, items):
+    """Collect the files of :data:`HEAVY_FIRST` first, in its order; the rest after them in
+    their own order (within a file the order is untouched)."""
+    rank = {name: i for i, name in enumerate(HEAVY_FIRST)}
+    order = {id(item): n for n, item in enumerate(items)}
+    items.sort(key=lambda item: (rank.get(item.path.name, len(rank)), order[id(item)]))
+
+
 def pytest_terminal_summary(terminalreporter):
     """Say how long the kernels took to compile (or load) before the tests, outside every
     test's duration."""
