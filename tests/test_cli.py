@@ -93,6 +93,17 @@ def test_metrics_agree_with_the_timeseries(run_dir):
             assert r["max_abs"]["phi_o"] == pytest.approx(float(np.abs(z["phi_o"][:, j]).max()))
 
 
+def test_summary_names_the_window_its_statistics_used(run_dir):
+    """The 5 s run's rms is over all of it (the window is the last 10 s or the whole run)."""
+    from snake_mj.analysis.metrics import summary_table
+
+    _, out = run_dir
+    m = json.loads((out / "metrics.json").read_text())
+    text = summary_table(m)
+    assert "heading_err is the rms over the whole 5 s run" in text and "10 s" not in text
+    assert "rms over the last 10 s" in summary_table({**m, "duration_s": 12.0})
+
+
 def test_written_scenario_reloads_to_the_run(run_dir, paper_formation):
     _, out = run_dir
     sc = cfg.load(out / "scenario.toml")

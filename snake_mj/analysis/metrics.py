@@ -41,6 +41,14 @@ def last_window(t: np.ndarray) -> np.ndarray:
     return t >= (t[-1] if len(t) else 0.0) - WINDOW_S - 1e-9
 
 
+def window_text(duration_s: float) -> str:
+    """The final window of a run of ``duration_s`` [s] in words: "the last 10 s", or for a run
+    shorter than WINDOW_S (whose window is all of it) "the whole 5 s run"."""
+    if duration_s >= WINDOW_S:
+        return f"the last {WINDOW_S:g} s"
+    return f"the whole {duration_s:.3g} s run"
+
+
 def _first_time(t: np.ndarray, x: np.ndarray, limit: float) -> float | None:
     """The first sample time [s] where |x| of any robot exceeds ``limit`` (None: never)."""
     if not len(t):
@@ -153,8 +161,8 @@ def summary_table(metrics: dict[str, Any]) -> str:
     widths = [max(len(row[i]) for row in rows) for i in range(len(cols))]
     lines = [head, "  ".join(c.rjust(w) for c, w in zip(rows[0], widths))]
     lines += ["  ".join(c.rjust(w) for c, w in zip(row, widths)) for row in rows[1:]]
-    lines.append("(final samples; heading_err is the rms over the last 10 s; lengths in m, "
-                 "angles in rad, speeds in m/s)")
+    lines.append(f"(final samples; heading_err is the rms over {window_text(metrics['duration_s'])}; "
+                 "lengths in m, angles in rad, speeds in m/s)")
     return "\n".join(lines)
 
 
