@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -102,6 +103,32 @@ def test_summary_names_the_window_its_statistics_used(run_dir):
     text = summary_table(m)
     assert "heading_err is the rms over the whole 5 s run" in text and "10 s" not in text
     assert "rms over the last 10 s" in summary_table({**m, "duration_s": 12.0})
+
+
+def _files(out) -> set[str]:
+    return {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
+
+
+@pytest.mark.parametrize("command", ["run", "gait"])
+def test_the_wrote_list_names_every_file(command, tmp_path, capsys, experiments_dir):
+    """What a command says it wrote is what its directory holds, manifest.json included."""
+    out = tmp_path / command
+    if command == "run":
+        argv = ["run", str(experiments_dir / "paper_formation.toml"), "--plant", "simplified",
+                *(f for f in _sink_flags() if f != "--quiet")]
+    else:
+        argv = ["gait", str(experiments_dir / "paper_single.toml"), "--plant", "simplified",
+                "--amplitude", "0.045", "--phase", "40", "--omega", "10"]
+    assert main([*argv, "--duration", "0.3", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    if command == "run":
+        lines = text.split(f"wrote {out}/:\n", 1)[1].splitlines()
+        listed = {Path(line.strip()).relative_to(out).as_posix() for line in lines}
+    else:
+        (line,) = [t for t in text.splitlines() if t.startswith(f"wrote {out}/ (")]
+        listed = set(line.split(" (", 1)[1].removesuffix(")").split(", "))
+    assert "manifest.json" in listed
+    assert listed == _files(out)
 
 
 def test_written_scenario_reloads_to_the_run(run_dir, paper_formation):

@@ -35,6 +35,7 @@ if (sys.argv[:1] == ["-m"] or os.path.basename(sys.argv[0]) == "snake-mj") \
         signal.signal(getattr(signal, _name), _early_signal)
 
 from snake_mj.core import config as cfg  # noqa: E402 - after the early signal handlers
+from snake_mj.core.output_dir import MANIFEST  # noqa: E402
 from snake_mj.cli.parser import build_parser, video_size
 from snake_mj.presentation.video import select_gl_backend
 from snake_mj.studies.run import OutputOptions
@@ -115,9 +116,15 @@ def _run_with_outputs(args, sc: cfg.Scenario, plant: str, out_dir: Path, search)
     if not args.quiet:
         print(summary_table(result.metrics))
         print(f"wrote {result.out}/:")
-        for path in result.files:
+        for path in [*result.files, result.out / MANIFEST]:
             print(f"  {path}")
     return EXIT_OK if result.ok else EXIT_FAILED
+
+
+def _wrote(out: Path, names) -> str:
+    """The "wrote" line of a command: its output directory and the files of this run there
+    (relative names), the manifest (snake_mj.core.output_dir) last."""
+    return f"wrote {out}/ ({', '.join([*map(str, names), MANIFEST])})"
 
 
 def cmd_gait(args) -> int:
@@ -133,7 +140,7 @@ def cmd_gait(args) -> int:
         drift = data["heading_drift"]
         print(f"mean_forward_speed = {'nan' if speed is None else f'{speed:.4f}'} m/s, "
               f"heading_drift = {'nan' if drift is None else f'{drift:+.4f}'} rad")
-        print(f"wrote {result.out}/gait.json")
+        print(_wrote(result.out, [f.relative_to(result.out) for f in result.files]))
     return EXIT_OK if data["completed"] else EXIT_FAILED
 
 
@@ -164,10 +171,9 @@ def cmd_transfer(args) -> int:
         runs = [*(BOTH if calibrated is None else RUNS3), *(k for k in result.metrics
                                                             if k not in BOTH + RUNS3)]
         print("outcome: " + ", ".join(f"{k} {result.metrics[k].get('outcome') or '—'}" for k in runs))
-        n_plots = sum(1 for f in result.files if f.parent.name == "figures")
-        vid = ", video.mp4" if any(f.name == "video.mp4" for f in result.files) else ""
-        print(f"wrote {result.out}/ (transfer.json, transfer.md, timeseries_*.npz, {n_plots} plots "
-              f"in figures/{vid})")
+        top = [f.name for f in result.files if f.parent == result.out]
+        n_plots = sum(1 for f in result.files if f.parent == result.out / "figures")
+        print(_wrote(result.out, [*top, f"{n_plots} plots in figures/"]))
     return EXIT_OK if result.completed else EXIT_FAILED
 
 
@@ -294,7 +300,7 @@ def cmd_sweep(args) -> int:
     if not args.quiet:
         counts = ", ".join(f"{n} {k}" for k, n in sorted(result.counts.items()))
         print(f"sweep {spec.name}: {result.ran} runs now, {result.skipped} already done; {counts}")
-        print(f"wrote {result.out}/ (sweep.parquet, sweep.csv, sweep.json, envelope.md)")
+        print(_wrote(result.out, ["sweep.parquet", "sweep.csv", "sweep.json", "envelope.md"]))
     errors = result.counts.get("error", 0)
     if not result.report_written:
         return EXIT_FAILED   # logged: the report could not be drawn; --replot redraws it
@@ -324,7 +330,7 @@ def _sheet(args, out: Path, code: int = EXIT_OK) -> int:
         from snake_mj.studies.sweep.sheet import sheet_for
         path = sheet_for(args.sweep, out, args.contact_sheet, quick=args.quick, force=args.force)
         if not args.quiet:
-            print(f"wrote {path}")
+            print(_wrote(path.parent, [path.name]))
     return code
 
 
@@ -339,8 +345,8 @@ def cmd_models(args) -> int:
         with out as stage:
             write_models(stage)
             out.commit(files, completed=True)
-        for rel in changed:
-            print(f"wrote {args.write / rel}")
+        print(_wrote(args.write, changed) if changed else
+              f"wrote {args.write / MANIFEST} (the models were up to date)")
         return EXIT_OK
     changed = write_models(args.check, check=True)
     for rel in changed:

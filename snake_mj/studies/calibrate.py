@@ -37,7 +37,7 @@ import numpy as np
 from snake_mj.analysis import calibration as cal
 from snake_mj.analysis import sway as sw
 from snake_mj.core import config as cfg
-from snake_mj.core.output_dir import OutputDir, write_json, write_text
+from snake_mj.core.output_dir import MANIFEST, OutputDir, write_json, write_text
 from snake_mj.presentation.figures.calibration import plot_heldout
 from snake_mj.studies.calibrate_closed_loop import MIN_DURATION_S, closed_loop_check
 from snake_mj.studies.calibrate_report import LABELS, markdown
@@ -292,7 +292,7 @@ class CalibrationStudy:
             f"{n} {sway['estimate'][n]:+.4g}" for n in sw.PARAMETERS)
             + f" rad/m (explains {100 * sway['explained']:.2f} % of the heading's detrended variance)")
         lines += closed_loop_lines(data["closed_loop"])
-        lines.append(f"wrote {self.out}/ ({', '.join(FILES)})")
+        lines.append(f"wrote {self.out}/ ({', '.join([*FILES, MANIFEST])})")
         return lines
 
 
