@@ -70,6 +70,27 @@ def test_short_failed_record_without_optional_signals_still_plots(formation_reco
         assert_png(p)
 
 
+CLAIMS = ("converge", "stability", "becomes zero", "move in the desired", "follows")
+
+
+def test_default_titles_say_what_is_plotted_not_an_outcome(formation_record):
+    """A run figure's title holds whatever the run did: no claim of convergence (a diverged run
+    gets the same title); the paper's captions are quoted as the paper's, and a failed paper
+    run says it failed."""
+    from matplotlib import pyplot as plt
+
+    for stem, fn in figures.RUN_FIGURES:
+        fig = fn(formation_record)
+        title = fig.get_suptitle()
+        plt.close(fig)
+        assert title and not any(c in title.lower() for c in CLAIMS), (stem, title)
+    failed = RunRecord(formation_record.scenario, "simplified", formation_record.t,
+                       formation_record.signals, {**formation_record.meta, "completed": False})
+    text = "The cross-track errors of all snake robots converge to zero"
+    assert paper.paper_title(9, text, formation_record) == f"Fig. 9, the paper's caption: “{text}”"
+    assert paper.paper_title(9, text, failed).startswith("Fig. 9, this run failed")
+
+
 def test_paper_figures_then_replot_without_simulating(tmp_path, monkeypatch, capsys):
     """paper_figures saves both records and plots from them; ``snake-mj figures --replot``
     re-plots the saved npz files and simulates nothing."""

@@ -1,5 +1,6 @@
 """The paper's figures (section 8, Figs 3-11): the two runs on the simplified plant, saved,
-then plotted from the saved records with the paper's captions (``snake-mj figures``)."""
+then plotted from the saved records with the paper's captions, quoted as the paper's
+(``snake-mj figures``)."""
 
 from __future__ import annotations
 
@@ -78,6 +79,14 @@ def _load_record(path: Path) -> RunRecord:
         raise cfg.ConfigError(f"{path}: {exc}") from None
     except (OSError, ValueError, KeyError) as exc:
         raise cfg.ConfigError(f"{path}: not a snake_mj record ({exc})") from None
+
+
+def paper_title(number: int, caption: str, record: RunRecord) -> str:
+    """The title of Fig. ``number``: the paper's ``caption``, named as the paper's (it states the
+    paper's result, not necessarily this run's), and, for a run that failed, that it failed."""
+    if not record.meta.get("completed", True):
+        return f"Fig. {number}, this run failed (the paper's caption: “{caption}”)"
+    return f"Fig. {number}, the paper's caption: “{caption}”"
 
 
 def paper_figure_files(fmt: str = "png") -> list[str]:
@@ -160,7 +169,7 @@ def paper_figures(out_dir: str | Path = Path("out") / "figures", *,
             rec = records[pf.run]
             caption = pf.caption.format(v_d=rec.scenario.formation.v_d,
                                         y1=rec.scenario.formation.robots[0].y_path)
-            fig = pf.fn(rec, None, title=f"Fig. {pf.number}: {caption}")
+            fig = pf.fn(rec, None, title=paper_title(pf.number, caption, rec))
             paths.append(save_figure(fig, stage / pf.filename(fmt)))
     if failures:
         msg = "; ".join(f"{k}: {v}" for k, v in failures.items())

@@ -2,7 +2,9 @@
 :class:`~snake_mj.simulation.record.RunRecord` only (never simulates).
 
 :func:`plot_run` draws them for any number of robots, either plant, any controller; a signal
-the controller did not report leaves its panel with a note instead of a curve.
+the controller did not report leaves its panel with a note instead of a curve. A default
+title says what is plotted, never an outcome (a run may not converge); the final values are
+in a note on the plot.
 """
 
 from __future__ import annotations
@@ -74,7 +76,7 @@ def fig_joint_errors(record: RunRecord, robots: Sequence[int] | None = None,
     else:
         missing(ax, "phi_ref")
     time_axis(ax)
-    caption(fig, record, title or "Exponential stability of the joint tracking errors")
+    caption(fig, record, title or r"Joint tracking errors $\phi_i - \phi_{ref,i}$")
     return fig
 
 
@@ -170,8 +172,8 @@ def fig_gait(record: RunRecord, robots: Sequence[int] | None = None,
     legend(ax1, loc="upper right")
     legend(ax2, loc="upper right", ncol=len(js) + 1)
     time_axis(ax2)
-    caption(fig, record, title or r"The joint oscillation frequency $\dot\lambda$ converges to a "
-            r"positive constant and the joint offset $\phi_o$ is bounded and becomes zero")
+    caption(fig, record, title or r"Joint oscillation frequency $\dot\lambda$ and joint offset "
+            r"$\phi_o$ with its bound $\pm\alpha$")
     return fig
 
 
@@ -216,10 +218,10 @@ def fig_position(record: RunRecord, robots: Sequence[int] | None = None,
     if title is None:
         if len(js) == 1:
             rb = robots_cfg[js[0]]
-            title = (f"Snake robot j = {rb.id} converges to $p_y^{{{rb.id}}} = {rb.y_path:g}$ m "
-                     "and follows the reference position")
+            title = (f"Snake robot j = {rb.id}: position $p_y$ against its path $y = {rb.y_path:g}$ m, "
+                     "and the reference position")
         else:
-            title = "Snake robots converge to their paths and follow the reference position"
+            title = "Snake robots' positions $p_y$ against their paths, and the reference positions"
     caption(fig, record, title)
     return fig
 
@@ -240,15 +242,14 @@ def fig_reference_velocities(record: RunRecord, robots: Sequence[int] | None = N
     ax.set_ylabel(r"$v_{t,ref}$ [m/s]")
     legend(ax, loc="upper right")
     time_axis(ax)
-    caption(fig, record, title or "The reference velocities converge to the desired speed "
-            f"profile of the formation $v_d = {v_d:g}$ m/s after compensating the formation "
-            "error")
+    caption(fig, record, title or "Reference velocities $v_{t,ref}$ of the formation and its "
+            f"desired speed $v_d = {v_d:g}$ m/s")
     return fig
 
 
 def _per_robot_error(record: RunRecord, robots: Sequence[int] | None, name: str,
                      ylabel: str, title: str, needs_formation: bool = False) -> Figure:
-    """One error signal of every robot against time, converging to zero (Figs 9, 10)."""
+    """One error signal of every robot against time, with the zero line (Figs 9, 10)."""
     js = robot_indices(record, robots)
     fig, (ax,) = new_figure(1)
     values = signal_or_none(record, name)
@@ -271,7 +272,7 @@ def fig_cross_track(record: RunRecord, robots: Sequence[int] | None = None,
                     title: str | None = None) -> Figure:
     """Fig 9: cross-track errors p̄_y − y_j of every robot."""
     return _per_robot_error(record, robots, "cross_track", r"cross-track error $\bar p_y - y_j$ [m]",
-                            title or "The cross-track errors of all snake robots converge to zero")
+                            title or r"Cross-track errors $\bar p_y - y_j$ of all snake robots")
 
 
 def fig_sync_errors(record: RunRecord, robots: Sequence[int] | None = None,
@@ -280,7 +281,7 @@ def fig_sync_errors(record: RunRecord, robots: Sequence[int] | None = None,
     Σ_i γ_ji ((p_x^j − p_x^i) − d_ji)."""
     return _per_robot_error(record, robots, "sync_err",
                             r"$\sum_i \gamma_{ji}\,((p_x^j - p_x^i) - d_{ji})$ [m]",
-                            title or "The synchronisation errors defined in (51) converge to zero",
+                            title or "Synchronisation errors defined in (51)",
                             needs_formation=True)
 
 
@@ -304,7 +305,7 @@ def fig_formation(record: RunRecord, robots: Sequence[int] | None = None,
     robots_cfg = record.scenario.formation.robots
     if px is None or py is None:
         missing(ax, "px", "py")
-        caption(fig, record, title or "Snake robots move in the desired geometric formation")
+        caption(fig, record, title or "Snake robots and the desired geometric formation")
         return fig
     x_lo, x_hi = float(np.nanmin(px[:, js])), float(np.nanmax(px[:, js]))
     for j in js:
@@ -346,7 +347,7 @@ def fig_formation(record: RunRecord, robots: Sequence[int] | None = None,
     ax.set_xlabel(r"$p_x$ [m]")
     ax.set_ylabel(r"$p_y$ [m]")
     legend(ax, loc="upper left", ncol=2, fontsize=8)
-    caption(fig, record, title or "Snake robots move in the desired geometric formation")
+    caption(fig, record, title or "Snake robots and the desired geometric formation")
     return fig
 
 
