@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -19,6 +20,7 @@ import numpy as np
 import pytest
 
 pytest.importorskip("rerun")
+from rerun.blueprint import Corner2D  # noqa: E402
 from rerun.chunk import RrdReader  # noqa: E402
 
 from snake_mj.core import config  # noqa: E402
@@ -110,12 +112,15 @@ def test_entities_and_timelines(run, rrd):
     chunks = _chunks(rrd)
     entities = {ch.entity_path for ch in chunks}
     for rid in (1, 2, 3):
-        for group, names in (("speed", ("vt", "vt_ref", "vn")), ("heading", ("theta", "theta_ref")),
-                             ("gait", ("lambda_dot", "phi_o")),
-                             ("errors", ("cross_track", "pt_err", "sync_err", "heading_err"))):
+        for group, names in (("speed", ("vn", "vbar_n")), ("heading", ("theta", "theta_ref")),
+                             ("gait", ("lambda", "u_lambda")), ("errors", ("vt_err", "joint_err"))):
             assert f"/robots/{rid}/{group}" in entities
             legend = _static(rrd, f"robots/{rid}/{group}")["SeriesLines:names"]
             assert {f"r{rid} {n}" for n in names} <= set(legend)
+        # the overview's signals are entities of their own, one series each
+        for rel in ("speed/vt", "speed/vt_ref", "gait/lambda_dot", "gait/phi_o", "errors/cross_track",
+                    "errors/pt_err", "errors/sync_err", "errors/heading_err"):
+            assert _static(rrd, f"robots/{rid}/{rel}")["SeriesLines:names"] == [f"r{rid} {rel.split('/')[1]}"]
         for rel in ("joints/phi", "joints/phi_ref"):
             assert f"/robots/{rid}/{rel}" in entities
         for rel in ("links", "com", "com_path", "los_target", "los"):
@@ -123,23 +128,25 @@ def test_entities_and_timelines(run, rrd):
         assert f"/world/paths/{rid}" in entities
     assert {"/world/formation/frp", "/world/formation/slots", "/provenance/scenario",
             "/provenance/run"} <= entities
-    assert not any(e.startswith("/robots/1/speed/") for e in entities)  # series, not entities
+    assert "/robots/1/speed/vn" not in entities  # a series of the group, not an entity
     temporal = [ch for ch in chunks if not ch.is_static and not ch.entity_path.startswith("/__")]
     assert temporal
     for ch in temporal:  # one timeline: no `step` duplicating sim_time
         assert set(ch.timeline_names) == {"sim_time"}, ch.entity_path
     # each signal entity carries every sample exactly once
     assert sum(ch.num_rows for ch in temporal if ch.entity_path == "/robots/2/speed") == len(run.t)
-    # one entity per robot and group or joint signal: 7 groups + 6 joint signals per robot
+    # one entity per robot and group, joint signal or overview signal: 7 + 6 + 8 per robot
     scalar = {ch.entity_path for ch in temporal if ch.entity_path.startswith("/robots/")}
-    assert len(scalar) == 3 * (7 + 6)
+    assert len(scalar) == 3 * (7 + 6 + 8)
 
 
 def test_values_equal_the_run(run, rrd):
     cols = _temporal(rrd, "robots/2/speed")
     np.testing.assert_array_equal(np.array(cols["sim_time"]), np.round(run.t * 1e9).astype(np.int64))
     assert "step" not in cols
-    vt = _series(rrd, "robots/2/speed")["r2 vt"]
+    vn = _series(rrd, "robots/2/speed")["r2 vn"]
+    np.testing.assert_array_equal(vn, run["vn"][:, 1])
+    vt = _series(rrd, "robots/2/speed/vt")["r2 vt"]
     np.testing.assert_array_equal(vt, run["vt"][:, 1])
     # joint signals: one entity per robot and signal, instance i-1 = joint i
     phi = np.array(_temporal(rrd, "robots/3/joints/phi")["Scalars:scalars"])
@@ -175,8 +182,9 @@ def test_every_signal_plotted_or_drawn(run, rrd):
         values = np.asarray(run[name], dtype=float)
         for j, rid in enumerate(ids):
             group = rerun_sink.SIGNAL_GROUPS[name]
-            if values.ndim == 3:
+            if rerun_sink.own_entity(name, values.ndim):
                 got = np.array(_temporal(rrd, f"robots/{rid}/{group}/{name}")["Scalars:scalars"])
+                got = got[:, 0] if values.ndim == 2 else got
             else:
                 path = f"robots/{rid}/{group}"
                 series = groups.setdefault(path, _series(rrd, path))
@@ -187,11 +195,16 @@ def test_every_signal_plotted_or_drawn(run, rrd):
 
 
 def test_series_styles(run, rrd):
-    style = _static(rrd, "robots/2/speed")
-    assert style["SeriesLines:names"] == ["r2 vt", "r2 vt_ref", "r2 vt_ref_dot", "r2 vn", "r2 vbar_n"]
+    style = _static(rrd, "robots/2/heading")
+    assert style["SeriesLines:names"] == ["r2 theta", "r2 v_theta", "r2 theta_ref", "r2 theta_ref_dot",
+                                          "r2 theta_los"]
     colors, widths = style["SeriesLines:colors"], style["SeriesLines:widths"]
-    assert colors[0] == _packed(robot_rgb(1)) and colors[3] == _packed(robot_rgb(1))
-    assert colors[1] != colors[0] and widths[1] < widths[0]  # the reference: lighter, thinner
+    assert colors[0] == _packed(robot_rgb(1)) and colors[1] == _packed(robot_rgb(1))
+    assert colors[2] != colors[0] and widths[2] < widths[0]  # the reference: lighter, thinner
+    vt, vt_ref = _static(rrd, "robots/2/speed/vt"), _static(rrd, "robots/2/speed/vt_ref")
+    assert vt["SeriesLines:colors"] == [_packed(robot_rgb(1))]
+    assert vt_ref["SeriesLines:colors"] != vt["SeriesLines:colors"]
+    assert vt_ref["SeriesLines:widths"][0] < vt["SeriesLines:widths"][0]
     assert len(_static(rrd, "robots/1/joints/phi")["SeriesLines:names"]) == 9
     assert len(set(_static(rrd, "robots/1/joints/phi")["SeriesLines:colors"])) == 9  # a hue per joint
     assert _static(rrd, "world/formation/frp")["Points3D:colors"] == [_packed(FRP_RGB)]
@@ -246,31 +259,93 @@ def test_scene_capsules_follow_link_poses(run, rrd):
     assert len(trail) == len(run.t)
 
 
-def test_blueprint_stored(rrd):
-    reader = RrdReader(rrd)
+def _blueprint(path) -> dict[str, dict]:
+    """The stored blueprint of the recording at ``path``: blueprint entity path (``view/<id>``,
+    ``container/<id>``, ``view/<id>/PlotLegend``, ...) -> its last value of each component."""
+    reader = RrdReader(path)
     (bp,) = reader.blueprints()
-    names, classes, visible, timelines = set(), set(), [], set()
+    out: dict[str, dict] = {}
     for ch in reader.stream(store=bp):
         batch = ch.to_record_batch()
-        for column, found in (("ViewBlueprint:display_name", names),
-                              ("ViewBlueprint:class_identifier", classes),
-                              ("TimePanelBlueprint:timeline", timelines)):
-            if column in batch.schema.names:
-                found.update(v for row in batch.column(column).to_pylist() for v in (row or []))
-        if "SeriesLines:visible_series" in batch.schema.names:
-            visible.append((ch.entity_path, batch.column("SeriesLines:visible_series").to_pylist()[-1]))
-    assert {"3D", "TimeSeries", "TextDocument"} <= classes
-    assert "plane" in names
-    assert any(n.startswith("tracking errors") for n in names)
-    assert any(n.startswith("synchronisation") for n in names)
-    assert any("λ̇" in n for n in names) and any("φ_o" in n for n in names)
-    assert timelines == {"sim_time"}
-    # the overview plots pick their series of a group entity: e.g. only sync_err of `errors`
-    errors = ["cross_track", "heading_err", "vt_err", "pt_err", "joint_err", "sync_err"]
-    assert [n == "sync_err" for n in errors] in [v for _, v in visible]
-    assert [n in ("vt", "vt_ref", "vn") for n in ("vt", "vt_ref", "vt_ref_dot", "vn", "vbar_n")] \
-        in [v for _, v in visible]
-    assert all("/robots/" in p for p, _ in visible)
+        values = out.setdefault(ch.entity_path.strip("/"), {})
+        for name in batch.schema.names:
+            if ":" in name:
+                values[name.split(":", 1)[1]] = batch.column(name).to_pylist()[-1]
+    return out
+
+
+def _views(bp: dict, container: str) -> list[str]:
+    """The views below ``container`` (depth first, in layout order)."""
+    found = []
+    for item in bp[container].get("contents") or []:
+        found += [item] if item.startswith("view/") else _views(bp, item)
+    return found
+
+
+def _tab(bp: dict, name: str) -> str:
+    (tab,) = [k for k, v in bp.items() if k.startswith("container/") and v.get("display_name") == [name]]
+    return tab
+
+
+def _panel(bp: dict, view: str, rrd) -> dict:
+    """What the view ``view`` plots, from the file alone: title, unit of its title, series
+    (legend name -> entity), legend corner and visibility."""
+    (title,) = bp[view]["display_name"]
+    unit = re.fullmatch(r".* \[([^\]]+)\]", title)
+    series = {}
+    for query in bp[f"{view}/ViewContents"]["query"]:
+        op, entity = query.split(" ", 1)
+        assert op == "+" and "*" not in entity, query  # whole entities, nothing filtered out
+        for name in _static(rrd, entity.lstrip("/"))["SeriesLines:names"]:
+            series[name] = entity
+    legend = bp.get(f"{view}/PlotLegend", {})
+    return {"title": title, "unit": unit and unit.group(1), "series": series,
+            "corner": (legend.get("corner") or [None])[0], "legend": (legend.get("visible") or [True])[0]}
+
+
+def _unit_of(series: str) -> str:
+    """The unit (SIGNALS) of the signal a legend entry ``r{id} {signal}[i]`` names."""
+    signal = re.fullmatch(r"r\d+ (\w+?)(\[\d+\])?", series).group(1)
+    return SIGNALS[signal][0]
+
+
+def test_every_panel_one_unit_and_its_series_named_per_robot(run, rrd):
+    """The dashboard read back from the file: each plot's entities, series and title unit."""
+    bp = _blueprint(rrd)
+    entities = {ch.entity_path for ch in _chunks(rrd)}
+    ids = [rb.id for rb in run.scenario.formation.robots]
+    overview = [_panel(bp, v, rrd) for v in _views(bp, _tab(bp, "overview"))
+                if bp[v]["class_identifier"] == ["TimeSeries"]]
+    joints = [_panel(bp, v, rrd) for v in _views(bp, _tab(bp, "joints"))]
+    assert len(joints) == len(ids)
+    for panel in overview + joints:
+        assert set(panel["series"].values()) <= entities, panel["title"]
+        units = {_unit_of(s) for s in panel["series"]}
+        assert units == {panel["unit"]}, (panel["title"], units)   # one unit, the title's
+    by_title = {p["title"].split(" [")[0]: p for p in overview}
+    want = {"cross-track error p̄_y − y_j": ("cross_track",), "heading error θ − θ_ref": ("heading_err",),
+            "position error p_t − p_t,ref": ("pt_err",),
+            "synchronisation error (51)": ("sync_err",), "gait frequency λ̇": ("lambda_dot",),
+            "velocity v_t, reference v_t,ref": ("vt", "vt_ref"),
+            "joint offset φ_o": ("phi_o",)}
+    assert set(by_title) == set(want)
+    for label, signals in want.items():
+        panel = by_title[label]
+        # exactly the plotted series, every robot's: nothing hidden that the legend would list
+        assert set(panel["series"]) == {f"r{i} {s}" for i in ids for s in signals}, label
+        assert panel["legend"] is True
+        # on the right, off the start-up transient (errors decay to zero: top; speeds rise: bottom)
+        rising = signals[0] in ("vt", "lambda_dot")
+        assert panel["corner"] == (Corner2D.RightBottom if rising else Corner2D.RightTop).value, label
+    for panel, rid in zip(joints, ids):
+        assert panel["title"].startswith(f"robot {rid}:")
+        assert set(panel["series"]) == {f"r{rid} {s}[{i}]" for s in ("phi", "phi_ref") for i in range(1, 10)}
+        assert panel["legend"] is False   # 18 series: the legend would cover the plot
+    # no per-view series filter is stored (it left hidden series in the legend)
+    assert not any("visible_series" in v for v in bp.values())
+    assert {v["class_identifier"][0] for k, v in bp.items() if "class_identifier" in v} == \
+        {"3D", "TimeSeries", "TextDocument"}
+    assert [n for k, v in bp.items() for n in v.get("timeline", [])] == ["sim_time"]
 
 
 def test_provenance(run, rrd):
@@ -318,8 +393,9 @@ def test_record_without_optional_signals(run, tmp_path):
     path = write_rrd(_with(run, signals=signals), tmp_path / "x.rrd")
     entities = {ch.entity_path for ch in _chunks(path)}
     assert "/robots/1/speed" in entities
-    assert "r1 phi_o" not in _static(path, "robots/1/gait")["SeriesLines:names"]
-    assert "r1 heading_err" not in _static(path, "robots/1/errors")["SeriesLines:names"]
+    assert "r1 theta_ref" not in _static(path, "robots/1/heading")["SeriesLines:names"]
+    assert not {"/robots/1/gait/phi_o", "/robots/1/errors/heading_err"} & entities
+    assert "/robots/1/errors/cross_track" in entities
     with pytest.raises(KeyError):
         read_scalars(path, "robots/1/gait/phi_o")
     _, _, extra = read_scalars(path, "robots/3/other/my_extra")

@@ -3,7 +3,7 @@
 :func:`write_rrd` writes a headless ``.rrd`` file (no viewer, no network) from a
 :class:`~snake_mj.simulation.record.RunRecord` with rerun's public API: ``send_columns`` for
 every time series (one timeline, ``sim_time``), static components for styles, a stored
-blueprint. :func:`read_scalars` reads a signal back. The file format (entity table, scene,
+blueprint (:mod:`snake_mj.presentation.rrd_layout`). :func:`read_scalars` reads a signal back. The file format (entity table, scene,
 provenance, layout, viewer versions) and the design notes are in ``docs/rerun.md``.
 """
 
@@ -25,14 +25,15 @@ import numpy as np
 
 from snake_mj.core import config as cfg
 from snake_mj.core.palette import FRP_RGB, robot_rgb
+from snake_mj.presentation.rrd_layout import PLOTTED, TIMELINE, blueprint
 from snake_mj.simulation.derived import link_poses
 from snake_mj.simulation.record import SIGNALS, RunRecord
 
 APPLICATION_ID = "snake_mj"
-TIMELINE = "sim_time"
 
 # signal -> group. A (T, R) signal is one series of the entity robots/{id}/{group}; a joint
-# signal (group "joints") or any (T, R, K) signal is its own entity robots/{id}/{group}/{name}.
+# signal (group "joints"), any (T, R, K) signal and a signal an overview plot shows
+# (rrd_layout.PLOTTED) is its own entity robots/{id}/{group}/{name} (own_entity).
 SIGNAL_GROUPS: dict[str, str] = {
     "phi": "joints", "v_phi": "joints", "u_bar": "joints", "phi_ref": "joints",
     "phi_dot_ref": "joints", "phi_ddot_ref": "joints",
@@ -55,30 +56,23 @@ FAULT_SIGNALS = ("fault_active", "ground_patch")  # drawn under faults/, not per
 OTHER_GROUP = "other"
 REFERENCES = ("theta_los", "phi_o_cmd")  # drawn like references (name *_ref): lighter, thinner
 
-# The default layout's overview plots: title -> the signals shown (other series hidden).
-OVERVIEW_PLOTS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("tracking errors: cross-track [m], heading [rad], p_t [m]", ("cross_track", "heading_err", "pt_err")),
-    ("velocities v_t, v_t,ref, v_n [m/s]", ("vt", "vt_ref", "vn")),
-    ("gait frequency λ̇ [rad/s]", ("lambda_dot",)),
-    ("joint offset φ_o [m]", ("phi_o",)),
-    ("synchronisation errors [m]", ("sync_err",)),
-)
-
 
 def _lighter(color: tuple[int, int, int], f: float = 0.5) -> tuple[int, int, int]:
     return tuple(int(round(c + (255 - c) * f)) for c in color)  # type: ignore[return-value]
 
 
-def _own_entity(name: str, ndim: int) -> bool:
-    """Whether signal ``name`` of ``ndim`` dimensions ((T, R) or (T, R, K)) is its own entity."""
-    return ndim == 3 or SIGNAL_GROUPS.get(name, OTHER_GROUP) in (JOINT_GROUP, OTHER_GROUP)
+def own_entity(name: str, ndim: int) -> bool:
+    """Whether signal ``name`` of ``ndim`` dimensions ((T, R) or (T, R, K)) is its own entity:
+    a (T, R, K) signal, a joint or unknown signal, or a signal of an overview panel."""
+    return ndim == 3 or name in PLOTTED or SIGNAL_GROUPS.get(name, OTHER_GROUP) in (JOINT_GROUP, OTHER_GROUP)
 
 
 def signal_path(name: str, robot_id: int) -> str:
     """Address ``robots/{id}/{group}/{name}`` of signal ``name`` of robot ``robot_id`` (1-based).
 
-    For a joint or unknown signal it is the entity path; for a (T, R) signal of a group it names
-    the series ``name`` of the entity ``robots/{id}/{group}``. :func:`read_scalars` takes both.
+    For a joint, unknown or overview signal (:func:`own_entity`) it is the entity path; for
+    another (T, R) signal it names the series ``name`` of the entity ``robots/{id}/{group}``.
+    :func:`read_scalars` takes both.
     """
     return f"robots/{robot_id}/{SIGNAL_GROUPS.get(name, OTHER_GROUP)}/{name}"
 
@@ -96,6 +90,8 @@ def entity_table() -> str:
         desc = desc.replace("|", "\\|")
         if group == JOINT_GROUP:
             path, series = f"robots/{{id}}/{group}/{name}", f"`r{{id}} {name}[1]` … `[N-1]`"
+        elif own_entity(name, 2):
+            path, series = f"robots/{{id}}/{group}/{name}", f"`r{{id}} {name}`"
         else:
             path, series = f"robots/{{id}}/{group}", f"`r{{id}} {name}`"
         rows.append(f"| `{path}` | {series} | `{name}` | {unit} | {desc} |")
@@ -234,7 +230,7 @@ def _plan(record: RunRecord) -> list[_Entity]:
     groups: dict[str, list[str]] = {}
     own: list[str] = []
     for name in order:
-        if _own_entity(name, usable[name].ndim):
+        if own_entity(name, usable[name].ndim):
             own.append(name)
         else:
             groups.setdefault(SIGNAL_GROUPS[name], []).append(name)
@@ -384,57 +380,6 @@ def _scene(rr, rec, record: RunRecord, sel: np.ndarray) -> None:
 
 
 # ----------------------------------------------------------------------------------------------
-# Layout
-# ----------------------------------------------------------------------------------------------
-
-
-def _plot(rr, rrb, title: str, wanted: tuple[str, ...], entities: list[_Entity]):
-    """A time-series view of the ``wanted`` signals: their entities, other series hidden."""
-    contents, overrides = [], {}
-    for e in entities:
-        shown = [s in wanted for s in e.signals]
-        if any(shown):
-            contents.append(f"+ /{e.path}")
-            if not all(shown):
-                overrides[f"/{e.path}"] = rr.SeriesLines.from_fields(visible_series=shown)
-    if not contents:
-        return None
-    return rrb.TimeSeriesView(name=title, origin="/robots", contents=contents, overrides=overrides or None)
-
-
-def _blueprint(rr, rrb, record: RunRecord, entities: list[_Entity], with_scene: bool):
-    plots = [p for title, wanted in OVERVIEW_PLOTS if (p := _plot(rr, rrb, title, wanted, entities))]
-    left = []
-    if with_scene:
-        y = np.array([rb.y_path for rb in record.scenario.formation.robots])
-        px0 = np.asarray(record["px"])[0]
-        x0 = float(px0[np.isfinite(px0)].mean()) if np.isfinite(px0).any() else 0.0
-        y0 = float(y.mean())
-        spread = float(y.max() - y.min()) + 2.0
-        eye = rrb.EyeControls3D(position=(x0, y0 - 0.8 * spread, 1.2 * spread), look_target=(x0, y0, 0.0),
-                                eye_up=(0.0, 0.0, 1.0), tracking_entity="/world/formation/frp")
-        left.append(rrb.Spatial3DView(name="plane", origin="/world", eye_controls=eye))
-    overview = left + ([rrb.Vertical(*plots)] if plots else [])
-    tabs = []
-    if overview:
-        tabs.append(rrb.Horizontal(*overview, name="overview",
-                                   column_shares=[3, 2] if len(overview) == 2 else None))
-    joint_views = []
-    for rb in record.scenario.formation.robots:
-        mine = [e for e in entities if e.robot_id == rb.id and e.per_joint]
-        view = _plot(rr, rrb, f"robot {rb.id}: φ, φ_ref [m]", ("phi", "phi_ref"), mine)
-        if view is not None:
-            joint_views.append(view)
-    if joint_views:
-        tabs.append(rrb.Vertical(*joint_views, name="joints"))
-    tabs.append(rrb.Vertical(rrb.TextDocumentView(name="run", origin="/provenance/run"),
-                             rrb.TextDocumentView(name="scenario", origin="/provenance/scenario"),
-                             name="provenance"))
-    return rrb.Blueprint(rrb.Tabs(*tabs, active_tab=0), rrb.TimePanel(timeline=TIMELINE),
-                         auto_layout=False, auto_views=False)
-
-
-# ----------------------------------------------------------------------------------------------
 # Writing
 # ----------------------------------------------------------------------------------------------
 
@@ -481,7 +426,7 @@ def write_rrd(record: RunRecord, path: str | Path, *, provenance: Mapping[str, A
         part.unlink(missing_ok=True)
         with catch_and_log_exceptions("snake_mj.write_rrd", strict=True):
             entities = _plan(record)
-            rec.save(part, default_blueprint=_blueprint(rr, rrb, record, entities, with_scene))
+            rec.save(part, default_blueprint=blueprint(rrb, record, entities, with_scene=with_scene))
             rec.send_recording_name(f"{record.scenario.name} ({record.plant})")
             rec.send_property("provenance", rr.AnyValues(**properties))
             rec.log("provenance/scenario", rr.TextDocument(toml, media_type="text/plain"),
