@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import importlib.util
 import os
 import re
 import shutil
@@ -447,9 +448,12 @@ def test_failure_removes_the_part_file(run, tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
-def _rerun_cli() -> str | None:
-    here = Path(sys.executable).parent / "rerun"
-    return str(here) if here.exists() else shutil.which("rerun")
+def _rerun_cli() -> list[str] | None:
+    """The `rerun` command of the rerun-sdk this process imports (the version that wrote the file)."""
+    if importlib.util.find_spec("rerun_cli") is not None:
+        return [sys.executable, "-m", "rerun_cli"]
+    here = shutil.which("rerun")
+    return [here] if here else None
 
 
 def test_rerun_cli_verifies_the_file(rrd):
@@ -457,7 +461,7 @@ def test_rerun_cli_verifies_the_file(rrd):
     cli = _rerun_cli()
     if cli is None:
         pytest.skip("no rerun command")
-    out = subprocess.run([cli, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120,
+    out = subprocess.run([*cli, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120,
                          env={**os.environ, "RERUN_ANALYTICS": "false"})
     assert out.returncode == 0, out.stdout + out.stderr
     assert "verified without error" in out.stdout + out.stderr
