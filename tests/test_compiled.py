@@ -57,12 +57,35 @@ def test_the_cli_says_when_a_run_compiled_kernels(monkeypatch, capsys):
 
     from snake_mj import cli
     from snake_mj.core import compiled
-    monkeypatch.setattr(compiled, "compile_times", lambda: {"mujoco plant": 6.0, "c": 1.5})
+    monkeypatch.setattr(compiled, "compile_seconds", lambda: 7.5)
     cli._compile_note(SimpleNamespace(quiet=False))
     assert "7.5 s of this run went to compiling kernels" in capsys.readouterr().err
-    monkeypatch.setattr(compiled, "compile_times", lambda: {"mujoco plant": 0.4})   # a cache load
+    monkeypatch.setattr(compiled, "compile_seconds", lambda: 0.4)
     cli._compile_note(SimpleNamespace(quiet=False))
     assert capsys.readouterr().err == ""
+
+
+@pytest.mark.skipif(not compiled.enabled(), reason="numba is not available")
+def test_only_numba_compiling_counts_not_a_slow_cache_load():
+    """A warm-up that takes long without compiling (a cache load on a machine busy with another
+    process of the checkout took 2.2 s, over the CLI's 2 s) is no compilation: the seconds the
+    CLI's note reads do not move. A kernel compiled now is counted, with its name."""
+    import time
+
+    before = compiled.compile_seconds()
+    assert compiled.warm("test: a slow cache load", lambda: time.sleep(0.2)) >= 0.2
+    assert compiled.compiled_during_warm()["test: a slow cache load"] == 0.0
+    assert compiled.compile_seconds() == before
+
+    @compiled.njit
+    def fresh(x):   # defined here: not in the cache's package, compiled now
+        return x * 3.0 + 1.0
+
+    t0 = compiled.compile_seconds()
+    assert compiled.warm("test: a fresh kernel", lambda: fresh(2.0)) > 0
+    spent = compiled.compile_seconds() - t0
+    assert spent > 0 and compiled.compiled_during_warm()["test: a fresh kernel"] == spent
+    assert compiled.compiled_kernels()[-1].endswith("fresh")
 
 
 # -- parameter sets by name (compiled.params, pack, unpack, indices) ---------------------------

@@ -78,9 +78,11 @@ COMPILE_NOTE_S = 2.0
 
 
 def _compile_note(args) -> None:
-    """Say so when this command compiled kernels (a machine's first run; numba caches them)."""
+    """Say so when this command compiled kernels (a machine's first run; numba caches them).
+    Only numba's compiler time counts (:func:`snake_mj.core.compiled.compile_seconds`): a cache
+    load slowed by a busy machine is no compilation and gets no note."""
     from snake_mj.core import compiled
-    total = sum(compiled.compile_times().values())
+    total = compiled.compile_seconds()
     if total > COMPILE_NOTE_S and not getattr(args, "quiet", False):
         print(f"snake-mj: {total:.1f} s of this run went to compiling kernels (numba), once per "
               "machine: later runs load them from the cache", file=sys.stderr)

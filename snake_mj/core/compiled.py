@@ -11,6 +11,11 @@ numba's own cache checks only the file that defines a kernel, so a kernel callin
 kernel of another module would keep running the old one. Kernels of this package are
 therefore cached under a stamp of every snake_mj module that defines kernels: any edit to
 one of them recompiles them all (:func:`_install_locators`).
+
+How long this process spent compiling is measured in numba's compiler itself (its
+``numba:compile`` events, :func:`compile_seconds`): a kernel loaded from the cache is never
+counted, however long the load takes on a busy machine (:func:`compile_times` is the wall
+time of each warm-up, compilation or cache load).
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ from typing import Any
 log = logging.getLogger(__name__)
 
 _compile_s: dict[str, float] = {}
+_compiled_in: dict[str, float] = {}
 _PACKAGE = Path(__file__).resolve().parents[1]
 _CACHE = False
 """Whether kernels are cached on disk (only with the package-wide stamp installed)."""
@@ -80,6 +86,45 @@ try:  # pragma: no cover - which branch runs depends on the machine
 except Exception as exc:  # noqa: BLE001 - any failure to get numba means: run as Python
     _numba = None
     _REASON = f"{type(exc).__name__}: {exc}"
+
+
+class _CompileClock:
+    """Seconds spent in numba's compiler (outermost ``numba:compile`` events: a kernel's
+    compilation includes its callees') and every kernel compiled (callees too), in this
+    process."""
+
+    def __init__(self):
+        self.depth, self.t0, self.seconds, self.kernels = 0, 0.0, 0.0, []
+
+    def on_start(self, event) -> None:
+        if self.depth == 0:
+            self.t0 = time.perf_counter()
+        self.depth += 1
+        fn = getattr((event.data or {}).get("dispatcher"), "py_func", None)
+        self.kernels.append(f"{fn.__module__}.{fn.__qualname__}" if fn is not None else "?")
+
+    def on_end(self, event) -> None:
+        self.depth -= 1
+        if self.depth == 0:
+            self.seconds += time.perf_counter() - self.t0
+
+
+def _compile_clock() -> _CompileClock:
+    """A :class:`_CompileClock` listening to numba's compile events (one that never hears
+    any without numba, or when numba's event API moved)."""
+    if _numba is None:
+        return _CompileClock()
+    try:
+        from numba.core import event
+        clock = type("SnakeMJCompileClock", (_CompileClock, event.Listener), {})()
+        event.register("numba:compile", clock)
+        return clock
+    except Exception as exc:  # noqa: BLE001 - numba's private API moved: count nothing
+        log.info("numba compile events are not available (%s: %s)", type(exc).__name__, exc)
+        return _CompileClock()
+
+
+_CLOCK = _compile_clock()
 
 
 def enabled() -> bool:
@@ -168,12 +213,14 @@ def _unpack_intrinsic():
 
 def warm(name: str, fn: Callable[[], Any]) -> float:
     """Run ``fn`` (a call that triggers compilation or a cache load) once per process and
-    record how long it took [s] under ``name`` (:func:`compile_times`)."""
+    record how long it took [s] under ``name`` (:func:`compile_times`) and how much of that
+    numba spent compiling (:func:`compiled_during_warm`)."""
     if name in _compile_s:
         return 0.0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), compile_seconds()
     fn()
     _compile_s[name] = time.perf_counter() - t0
+    _compiled_in[name] = compile_seconds() - c0
     if _numba is None:
         log.debug("%s: %s", name, status())
     return _compile_s[name]
@@ -204,6 +251,22 @@ def after_compile(fn: Callable[[], Any]) -> None:
 def compile_times() -> dict[str, float]:
     """Seconds each :func:`warm` call took in this process (compilation or cache load)."""
     return dict(_compile_s)
+
+
+def compiled_during_warm() -> dict[str, float]:
+    """Seconds of each :func:`warm` call spent in numba's compiler (0: loaded from the cache)."""
+    return dict(_compiled_in)
+
+
+def compile_seconds() -> float:
+    """Seconds this process has spent in numba's compiler (cache loads not counted; 0 without
+    numba)."""
+    return _CLOCK.seconds + (time.perf_counter() - _CLOCK.t0 if _CLOCK.depth else 0.0)
+
+
+def compiled_kernels() -> list[str]:
+    """The kernels this process compiled (``module.name``, in order; cache loads not listed)."""
+    return list(_CLOCK.kernels)
 
 
 unpack = _unpack_intrinsic() if _numba is not None else _unpack_python
