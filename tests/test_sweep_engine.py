@@ -367,3 +367,18 @@ def test_contact_sheet_point_errors_name_the_flag(tmp_path):
     assert str(info.value) == "--contact-sheet 99: no such point; the sweep's points are 0 .. 1"
     with pytest.raises(ConfigError, match=r"^--contact-sheet: 13 points, at most 12$"):
         write_contact_sheet(spec, [], tmp_path / "out", points=[0] * 13)
+
+
+def test_the_summary_counts_rows_and_runs_apart(tmp_path):
+    """The rows of the table (by status) and the runs behind them are two numbers, said apart:
+    16 rows from 12 runs where points share runs, not "12 runs ... 9 completed, 7 failed"."""
+    from snake_mj.cli import sweep_summary
+    from snake_mj.studies.sweep.engine import SweepResult
+    rows = [{"status": "completed"}] * 9 + [{"status": "failed"}] * 7
+    shared = SweepResult(rows, ran=10, skipped=2, finished=True, out=tmp_path)
+    assert sweep_summary("s", shared) == (
+        "sweep s: 16 table rows (9 completed, 7 failed), from 12 runs (points whose runs are the "
+        "same share one); 10 runs now, 2 already done")
+    one_each = SweepResult(rows[:12], ran=12, skipped=0, finished=True, out=tmp_path)
+    assert sweep_summary("s", one_each) == (
+        "sweep s: 12 table rows (9 completed, 3 failed), one run each; 12 runs now, 0 already done")

@@ -294,8 +294,7 @@ def cmd_sweep(args) -> int:
               file=sys.stderr)
         return EXIT_FAILED
     if not args.quiet:
-        counts = ", ".join(f"{n} {k}" for k, n in sorted(result.counts.items()))
-        print(f"sweep {spec.name}: {result.ran} runs now, {result.skipped} already done; {counts}")
+        print(sweep_summary(spec.name, result))
         print(f"wrote {result.out}/ (sweep.parquet, sweep.csv, sweep.json, envelope.md)")
     errors = result.counts.get("error", 0)
     if not result.report_written:
@@ -304,6 +303,17 @@ def cmd_sweep(args) -> int:
         print(f"snake-mj: {errors} runs could not be done (status error; see the table's error "
               "column); --resume runs them again", file=sys.stderr)
     return _sheet(args, out, EXIT_FAILED if errors else EXIT_OK)
+
+
+def sweep_summary(name: str, result) -> str:
+    """The sweep's one-line summary: the table's rows by status, then the runs behind them
+    (fewer than the rows where points share a run) and how many ran now."""
+    rows, runs = len(result.rows), result.ran + result.skipped
+    counts = ", ".join(f"{n} {k}" for k, n in sorted(result.counts.items()))
+    share = ("one run each" if runs == rows else
+             f"from {runs} run{'s' if runs != 1 else ''} (points whose runs are the same share one)")
+    return (f"sweep {name}: {rows} table row{'s' if rows != 1 else ''} ({counts}), {share}; "
+            f"{result.ran} runs now, {result.skipped} already done")
 
 
 def _kept(exc: KeyboardInterrupt, out: Path) -> str:
