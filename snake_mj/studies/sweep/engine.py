@@ -21,7 +21,7 @@ from typing import Any
 
 from snake_mj.core import config as cfg
 from snake_mj.core.output_dir import OutputDir, write_json
-from snake_mj.studies.sweep import calibrated, spec as sweep_spec
+from snake_mj.studies.sweep import calibrated, columns, spec as sweep_spec
 from snake_mj.studies.sweep.keys import assign
 from snake_mj.studies.sweep.executors import RAY_TIMEOUT_S, LocalExecutor, RayExecutor
 from snake_mj.studies.sweep.report import planned_report_files, write_report
@@ -236,7 +236,8 @@ def _write(spec, rows, tasks, out_dir: OutputDir, fmt: str, convergence: bool,
            finished: bool) -> list[Path]:
     """The tables, sweep.json and the report of the rows there are."""
     with out_dir as stage:
-        write_tables(rows, stage / "sweep.parquet", stage / "sweep.csv")
+        write_tables(rows, stage / "sweep.parquet", stage / "sweep.csv",
+                     axes=columns.axis_columns(spec.axes, spec.base))
         info = sweep_spec.to_dict(spec)
         info.update({"code_version": code_version(), "convergence": convergence,
                      "finished": finished, "tasks": len(tasks), "rows": len(rows),

@@ -8,6 +8,9 @@ once it has checked it against its task, studies.sweep.engine). :func:`write_tab
 gathers the rows of a plan, in plan order, into ``sweep.parquet`` and ``sweep.csv``
 (spreadsheets); :func:`read_table` reads either back as a list of row dictionaries. Column
 order: point, variant (a sweep with variants), plant, axis columns, status and failure, timings, metrics, step errors.
+``sweep.parquet`` carries each column's unit and meaning (Parquet field metadata) and the
+schema version (file metadata), from the one declaration in studies.sweep.columns;
+:func:`rewrite_table` writes a table again from its own rows under the current schema.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ import pyarrow.parquet as pq
 
 from snake_mj.core import config as cfg
 from snake_mj.core.output_dir import write_text
+from snake_mj.studies.sweep import columns
 
 log = logging.getLogger(__name__)
 
@@ -142,12 +146,25 @@ def to_arrow(rows: list[dict[str, Any]]) -> pa.Table:
     return pa.table(arrays, names=cols) if cols else pa.table({})
 
 
-def write_tables(rows: list[dict[str, Any]], parquet: Path, csv_path: Path) -> None:
-    """``rows`` (in order) to ``parquet`` and ``csv_path`` (each written whole, then renamed)."""
-    table = to_arrow(rows)
+def with_metadata(table: pa.Table, *, axes=None, not_measured=(), note: str | None = None) -> pa.Table:
+    """``table`` with each column's unit and meaning as field metadata (``axes``:
+    :func:`~.columns.axis_columns` of the sweep, for the axis columns) and the schema version
+    (and the columns not measured, with ``note``) as file metadata."""
+    fields = [f.with_metadata(columns.field_metadata(f.name, axes)) for f in table.schema]
+    schema = pa.schema(fields, metadata=columns.file_metadata(not_measured, note))
+    return pa.Table.from_arrays(table.columns, schema=schema)
+
+
+def write_tables(rows: list[dict[str, Any]], parquet: Path, csv_path: Path | None, *, axes=None,
+                 not_measured=(), note: str | None = None) -> None:
+    """``rows`` (in order) to ``parquet`` and ``csv_path`` (each written whole, then renamed;
+    no CSV when None). ``axes``, ``not_measured``, ``note``: :func:`with_metadata`."""
+    table = with_metadata(to_arrow(rows), axes=axes, not_measured=not_measured, note=note)
     tmp = parquet.with_name(f".{parquet.name}.{os.getpid()}.tmp")
     pq.write_table(table, tmp)
     os.replace(tmp, parquet)
+    if csv_path is None:
+        return
     cols = table.column_names
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
@@ -155,6 +172,35 @@ def write_tables(rows: list[dict[str, Any]], parquet: Path, csv_path: Path) -> N
     for r in table.to_pylist():
         writer.writerow(["" if r[c] is None else _csv(r[c]) for c in cols])
     write_text(csv_path, buf.getvalue())
+
+
+def rewrite_table(path: str | Path, *, axes=None) -> list[str]:
+    """Write the table at ``path`` again from its own rows under the current schema (column
+    types, order and metadata; ``axes`` as for :func:`with_metadata`): nothing is run again,
+    so the columns every run now has but these rows lack are listed as not measured (and
+    named by the code versions that wrote the rows). Returns those columns."""
+    path = Path(path)
+    rows = read_table(path)
+    names = ordered_columns(rows)
+    missing = [c for c in columns.required(names) if c not in names]
+    versions = sorted({str(r.get("code_version")) for r in rows})
+    note = (f"rewritten from its own rows under schema {columns.SCHEMA_VERSION}; the rows were "
+            f"written by snake_mj {', '.join(versions)}, before the columns "
+            f"{', '.join(missing)} existed: not measured") if missing else None
+    write_tables(rows, path, None, axes=axes, not_measured=missing, note=note)
+    return missing
+
+
+def read_schema(path: str | Path) -> tuple[int, dict[str, tuple[str, str]], list[str]]:
+    """A table's schema version (1: no metadata), each column's (unit, meaning) and the
+    columns it lists as not measured."""
+    import json
+    schema = pq.read_schema(Path(path))
+    meta = schema.metadata or {}
+    version = int(meta.get(columns.META_VERSION, b"1"))
+    units = {f.name: ((f.metadata or {}).get(b"unit", b"").decode(),
+                      (f.metadata or {}).get(b"meaning", b"").decode()) for f in schema}
+    return version, units, json.loads(meta.get(columns.META_NOT_MEASURED, b"[]"))
 
 
 def _csv(v: Any) -> str:
