@@ -41,20 +41,15 @@ def window_max(record, name: str, spans, robot: int = 0) -> list[float]:
 @pytest.fixture(scope="session", autouse=True)
 def compiled_kernels() -> dict[str, float]:
     """Compile the kernels (or load them from numba's cache) once, before the first test, so
-    that ``--durations`` times the tests and not the compiler: a few periods of the paper's
-    controller on each plant (simplified rk4, euler and a faulted period; MuJoCo computed
-    torque and servos). Returns :func:`snake_mj.core.compiled.compile_times`; nothing to do
-    without numba (SNAKE_MJ_NO_JIT=1)."""
+    that ``--durations`` times the tests and not the compiler: what ``snake-mj warmup`` runs
+    (snake_mj.simulation.warmup.WARMUPS: a few periods of each plant's configurations).
+    Returns :func:`snake_mj.core.compiled.compile_times`; nothing to do without numba
+    (SNAKE_MJ_NO_JIT=1)."""
     from snake_mj.core import compiled
+    from snake_mj.simulation.warmup import warm_up
     if not compiled.enabled():
         return {}
-    robots = [{"id": 1, "y_path": 1.0}]
-    base = config.Scenario().replace(**{"formation.robots": robots})
-    gain = [{"kind": "gain_loss", "robot": 1, "joint": 2, "gain": 0.5}]
-    for plant, changes in (("simplified", {}), ("simplified", {"simulation.integrator": "euler"}),
-                           ("simplified", {"faults": gain}), ("mujoco", {}),
-                           ("mujoco", {"mujoco.actuation": "servo"})):
-        simulate(base.replace(**changes), plant=plant, duration=0.03, link_poses=False)
+    warm_up()
     return compiled.compile_times()
 
 

@@ -129,3 +129,24 @@ def test_a_name_that_is_not_declared_does_not_compile():
 def test_indices_name_the_rows():
     rows = compiled.indices("Rows", ("lambda", "pt_ref", "z1"))
     assert (rows.lambda_, rows.pt_ref, rows.z1) == (0, 1, 2)
+
+
+@pytest.mark.skipif(not compiled.enabled(), reason="numba is not available")
+def test_warmup_command_says_what_it_did(capsys):
+    """`snake-mj warmup` runs every configuration of WARMUPS and prints each with its time and
+    what compiled; in this session the kernels are ready (conftest ran the same warm-up), so it
+    compiles nothing. A plant that is not one is exit 2 naming the flag and the choices."""
+    from snake_mj.cli import main
+    from snake_mj.simulation.warmup import WARMUPS
+    assert main(["warmup"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith(compiled.status() + "; cache: ")
+    for plant, what, _, _ in WARMUPS:
+        assert any(line.split()[:1] == [plant] and what in line and " s  " in line for line in out), what
+    assert out[-1].startswith(f"{len(WARMUPS)} runs in ") and "0.0 s of it compiling" in out[-1]
+    assert main(["warmup", "--plant", "mujoco"]) == 0
+    assert capsys.readouterr().out.splitlines()[-1].startswith(
+        f"{sum(p == 'mujoco' for p, *_ in WARMUPS)} runs in ")
+    assert main(["warmup", "--plant", "lunar"]) == 2
+    err = capsys.readouterr().err
+    assert "--plant" in err and "'lunar'" in err and "'simplified', 'mujoco'" in err

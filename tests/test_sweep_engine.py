@@ -127,7 +127,8 @@ def test_killed_sweep_resumes_to_the_same_table(tmp_path):
     res = subprocess.run([sys.executable, "-m", "snake_mj.cli", "sweep", str(path), "--out",
                           str(out), "--workers", "2", "--resume"], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
-    assert f"{12 - len(kept)} runs now, {len(kept)} already done" in res.stdout
+    n = 12 - len(kept)
+    assert f"{n} run{'s' if n != 1 else ''} now, {len(kept)} already done" in res.stdout
     after = {p.name: p.stat().st_mtime_ns for p in (out / "rows").glob("*.parquet")}
     assert {k: after[k] for k in kept} == kept   # no finished point ran twice
     assert comparable(read_table(out / "sweep.parquet")) == comparable(ref.rows)

@@ -146,3 +146,73 @@ def test_ray_address_with_nothing_listening_is_exit_2_at_once(tmp_path, capsys):
     assert main(["sweep", str(path), "--out", str(out), "--ray", "auto",
                  "--ray-timeout", "0"]) == 2
     assert "--ray-timeout = '0': allowed range is (0, 3600]" in capsys.readouterr().err
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_the_documented_ray_recipe_on_loopback():
+    """docs/sweeps.md *Ray*, for real (about 30 s; slow: it starts a Ray cluster): a token made with `ray get-auth-token
+    --generate`, `ray start --head` on 127.0.0.1 with that token (its own temp dir and ports,
+    `--block` so that stopping it stops only its own processes: `ray stop` would stop every Ray
+    on the machine), a sweep joined with `--ray 127.0.0.1:PORT` (each node warms its kernels
+    first), and a driver without the token refused with exit 2 and Ray's own advice."""
+    import shutil
+    import tempfile
+    pytest.importorskip("ray")
+    ray = Path(sys.executable).with_name("ray")
+    tmp = Path(tempfile.mkdtemp(prefix="snake_mj-ray-", dir="/tmp"))   # short: Ray's socket paths
+    token = tmp / "home" / ".ray" / "auth_token"
+    head = None
+    try:
+        (tmp / "home").mkdir()
+        subprocess.run([str(ray), "get-auth-token", "--generate"], env={**os.environ, "HOME": str(tmp / "home")},
+                       check=True, capture_output=True, timeout=60)
+        assert token.stat().st_size > 0
+        env = {k: v for k, v in os.environ.items() if not k.startswith("RAY_")}
+        env["RAY_AUTH_TOKEN_PATH"] = str(token)   # this machine's copy of the cluster's token
+        port = _free_port()
+        ports = [f"--{name}={_free_port()}" for name in (
+            "node-manager-port", "object-manager-port", "dashboard-port", "dashboard-agent-listen-port",
+            "dashboard-agent-grpc-port", "metrics-export-port", "runtime-env-agent-port")]
+        head = subprocess.Popen([str(ray), "start", "--head", "--block", "--node-ip-address=127.0.0.1",
+                                 f"--port={port}", *ports, f"--temp-dir={tmp / 'r'}", "--num-cpus=1",
+                                 "--include-dashboard=false", "--disable-usage-stats"],
+                                env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        path = write_sweep(tmp, 'duration = 1.0\nplants = ["simplified"]\n[[axis]]\n'
+                                'key = "formation.v_d"\nvalues = [0.15]\n')
+        sweep = [sys.executable, "-m", "snake_mj.cli", "sweep", str(path), "--ray", f"127.0.0.1:{port}"]
+        done = subprocess.run([*sweep, "--out", str(tmp / "out")], env=env, capture_output=True,
+                              text=True, timeout=240)
+        assert done.returncode == 0, (done.stdout, done.stderr, head.poll())
+        assert "kernels on Ray node" in done.stdout and "1 table row (1 completed)" in done.stdout
+        rows = read_table(tmp / "out" / "sweep.parquet")
+        assert [r["status"] for r in rows] == ["completed"]
+        # a driver without the token: refused, exit 2, nothing created
+        bare = {**{k: v for k, v in env.items() if k != "RAY_AUTH_TOKEN_PATH"}, "HOME": str(tmp)}
+        refused = subprocess.run([*sweep, "--out", str(tmp / "out2")], env=bare, capture_output=True,
+                                 text=True, timeout=120)
+        assert refused.returncode == 2, (refused.stdout, refused.stderr)
+        assert "Token authentication is enabled" in refused.stderr and "RAY_AUTH_TOKEN_PATH" in refused.stderr
+        assert not (tmp / "out2").exists()
+    finally:
+        if head is not None:
+            head.terminate()   # --block: the head stops its own processes
+            try:
+                head.communicate(timeout=90)
+            except subprocess.TimeoutExpired:
+                head.kill()
+                head.communicate()
+        for pid in [int(p) for p in os.listdir("/proc") if p.isdigit()]:   # anything of ours left
+            try:
+                with open(f"/proc/{pid}/cmdline", "rb") as f:
+                    ours = str(tmp).encode() in f.read()
+            except OSError:
+                continue
+            if ours and pid != os.getpid():
+                os.kill(pid, signal.SIGKILL)
+        shutil.rmtree(tmp, ignore_errors=True)

@@ -44,7 +44,7 @@ def run_rows():
 
 def test_the_doc_table_is_generated_from_the_declaration():
     assert columns.markdown() in DOC, ("docs/sweeps.md's column table is not the declaration's: "
-                                       "paste `python -m snake_mj.studies.sweep.columns` there")
+                                       "paste snake_mj.studies.sweep.columns.markdown() there")
 
 
 def test_every_column_a_run_writes_is_declared_and_every_run_has_the_required_ones(run_rows):

@@ -294,6 +294,8 @@ def cmd_sweep(args) -> int:
               file=sys.stderr)
         return EXIT_FAILED
     if not args.quiet:
+        for note in result.notes:
+            print(note)
         print(sweep_summary(spec.name, result))
         print(f"wrote {result.out}/ (sweep.parquet, sweep.csv, sweep.json, envelope.md)")
     errors = result.counts.get("error", 0)
@@ -313,7 +315,7 @@ def sweep_summary(name: str, result) -> str:
     share = ("one run each" if runs == rows else
              f"from {runs} run{'s' if runs != 1 else ''} (points whose runs are the same share one)")
     return (f"sweep {name}: {rows} table row{'s' if rows != 1 else ''} ({counts}), {share}; "
-            f"{result.ran} runs now, {result.skipped} already done")
+            f"{result.ran} run{'s' if result.ran != 1 else ''} now, {result.skipped} already done")
 
 
 def _kept(exc: KeyboardInterrupt, out: Path) -> str:
@@ -340,6 +342,14 @@ def _sheet(args, out: Path, code: int = EXIT_OK) -> int:
     return code
 
 
+def cmd_warmup(args) -> int:
+    from snake_mj.plants import PLANTS
+    from snake_mj.simulation.warmup import warm_up
+    done = warm_up(plants=tuple(dict.fromkeys(args.plant)) if args.plant else PLANTS)
+    print("\n".join(done.lines()))
+    return EXIT_OK
+
+
 def cmd_models(args) -> int:
     from snake_mj.plants.mujoco.mjcf import generated_files, write_models
 
@@ -361,7 +371,8 @@ def cmd_models(args) -> int:
 
 
 COMMANDS = {"regress": cmd_regress, "run": cmd_run, "demo": cmd_demo, "gait": cmd_gait, "transfer": cmd_transfer,
-            "calibrate": cmd_calibrate, "figures": cmd_figures, "models": cmd_models, "sweep": cmd_sweep}
+            "calibrate": cmd_calibrate, "figures": cmd_figures, "models": cmd_models, "sweep": cmd_sweep,
+            "warmup": cmd_warmup}
 
 
 class _StderrHandler(logging.Handler):

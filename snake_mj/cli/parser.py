@@ -168,6 +168,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_figure_format(sw)
     _add_force(sw)
 
+    wu = sub.add_parser("warmup", help="compile the numba kernels now (or load them from the "
+                        "cache) and say what it did: a machine's first run or sweep task then "
+                        "does not spend its first minute or two compiling (docs/sweeps.md)")
+    wu.add_argument("--plant", choices=PLANTS, action="append",
+                    help="only this plant's kernels (repeat for both; default both)")
+
     md = sub.add_parser("models", help="regenerate or check the committed MJCF files (models/)")
     mg = md.add_mutually_exclusive_group(required=True)
     mg.add_argument("--write", metavar="DIR", type=Path, help="write the models under DIR")

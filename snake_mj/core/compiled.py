@@ -145,8 +145,43 @@ def njit(fn: Callable | None = None, **options: Any):
     def wrap(f: Callable) -> Callable:
         if _numba is None:
             return f
-        return _numba.njit(cache=_CACHE, **options)(f)
+        dispatcher = _numba.njit(cache=_CACHE, **options)(f)
+        _KERNELS.append(dispatcher)
+        return dispatcher
     return wrap(fn) if fn is not None else wrap
+
+
+_KERNELS: list = []
+"""Every dispatcher :func:`njit` made in this process (:func:`kernels`)."""
+
+
+def kernels() -> list[tuple[str, int, int, int]]:
+    """Every kernel of this process that has machine code now, as (``module.name``, signatures,
+    signatures loaded from the cache, signatures compiled): a kernel called only from other
+    kernels is part of their code, so it is listed only where this process compiled it."""
+    out = []
+    for d in _KERNELS:
+        if d.overloads:
+            st = d.stats
+            out.append((f"{d.py_func.__module__}.{d.py_func.__qualname__}", len(d.overloads),
+                        sum(st.cache_hits.values()), sum(st.cache_misses.values())))
+    return out
+
+
+def cache_dir() -> str | None:
+    """Where this process's kernels are cached: numba's in-tree ``__pycache__`` folders of the
+    package (``<package>/*/__pycache__``), or the one directory they share (NUMBA_CACHE_DIR);
+    None when they are not cached."""
+    paths = {Path(p) for d in _KERNELS
+             if (p := getattr(getattr(d, "stats", None), "cache_path", None))}
+    if not paths:
+        return None
+    if all(p.name == "__pycache__" and _PACKAGE in p.parents for p in paths):
+        return f"{_PACKAGE}/*/__pycache__"
+    user = os.environ.get("NUMBA_CACHE_DIR")
+    if user and all(Path(user) in p.parents for p in paths):
+        return user
+    return ", ".join(sorted(map(str, paths)))
 
 
 def params(name: str, fields) -> type:

@@ -211,6 +211,3 @@ def markdown() -> str:
         lines.append(f"| `{c.name}` | {c.unit} | {c.meaning.replace('|', chr(92) + '|')} |")
     return "\n".join(lines) + "\n"
 
-
-if __name__ == "__main__":  # pragma: no cover - regenerates the doc's table
-    print(markdown(), end="")

@@ -21,6 +21,7 @@ from typing import Any
 
 from snake_mj.core import config as cfg
 from snake_mj.core.output_dir import OutputDir, write_json
+from snake_mj.plants import PLANTS
 from snake_mj.studies.sweep import calibrated, columns, spec as sweep_spec
 from snake_mj.studies.sweep.keys import assign
 from snake_mj.studies.sweep.executors import RAY_TIMEOUT_S, LocalExecutor, RayExecutor
@@ -46,6 +47,8 @@ class SweepResult:
     finished: bool
     out: Path
     files: list[Path] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    """What the executor reports besides rows (a Ray sweep: each node's kernel warm-up)."""
 
     @property
     def report_written(self) -> bool:
@@ -105,7 +108,9 @@ def run_sweep(spec: sweep_spec.SweepSpec, *, out: str | Path, workers: int | Non
     """
     out = Path(out)
     tasks = plan(spec, convergence=convergence)
-    executor = (RayExecutor(ray, num_cpus=workers, timeout=ray_timeout) if ray is not None
+    plants = {t.plant for t in tasks} | (set(PLANTS) if any(t.calibration for t in tasks) else set())
+    executor = (RayExecutor(ray, num_cpus=workers, timeout=ray_timeout,
+                            plants=[p for p in PLANTS if p in plants]) if ray is not None
                 else LocalExecutor(workers))
     executor.connect()   # before anything is created
     try:
@@ -168,7 +173,8 @@ def _run(spec, tasks: list[Task], executor, out: Path, resume: bool, convergence
         rows = [with_outcome(t.as_row_of(done[t.key]), spec.criteria) for t in tasks
                 if t.key in done]
         paths = _write(spec, rows, tasks, out_dir, figure_format, convergence, finished)
-        result = SweepResult(rows, ran, len(wanted) - len(todo) - settled, finished, out, paths)
+        result = SweepResult(rows, ran, len(wanted) - len(todo) - settled, finished, out, paths,
+                             list(getattr(executor, "warmed", [])))
         if interrupt is not None:
             interrupt.sweep = result   # what was written, for the caller's message
     return result

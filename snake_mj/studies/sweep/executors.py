@@ -12,7 +12,9 @@ takes its local workers with it (studies.sweep.forkserver).
 process loads the compiled kernels once, then serves many tasks).
 :class:`RayExecutor` submits :func:`~.task.execute` as a Ray task (one CPU, no retries),
 at most twice the cluster's CPUs in flight; :meth:`RayExecutor.connect` joins the cluster
-first, waiting at most ``timeout`` seconds. Ray is optional (``pip install -e ".[ray]"``).
+first, waiting at most ``timeout`` seconds, and before the first task each node runs the
+kernels' warm-up once (snake_mj.simulation.warmup), so that a new node compiles them in one
+process rather than in every worker at once. Ray is optional (``pip install -e ".[ray]"``).
 """
 
 from __future__ import annotations
@@ -161,7 +163,7 @@ class RayExecutor:
     with local workers."""
 
     def __init__(self, address: str, *, num_cpus: int | None = None,
-                 timeout: float = RAY_TIMEOUT_S):
+                 timeout: float = RAY_TIMEOUT_S, plants=("simplified", "mujoco")):
         try:
             import ray  # noqa: F401 - only: is it there?
         except ImportError:
@@ -171,6 +173,10 @@ class RayExecutor:
         self.address, self.num_cpus, self.timeout = address, num_cpus, float(timeout)
         self.description = f"Ray at {address}"
         self.started = False
+        self.plants = tuple(plants)
+        self.warmed: list[str] = []
+        """One line per node of the warm-up before the first task (:meth:`warm_nodes`)."""
+        self._warm_done = False
 
     def connect(self) -> None:
         """Join the cluster (or start the local instance) unless Ray is running already."""
@@ -215,6 +221,9 @@ class RayExecutor:
         pending: dict = {}
         try:
             with _SafePoints() as caught:
+                if not self._warm_done:
+                    self._warm_done = True
+                    self.warm_nodes(caught)
                 remote = ray.remote(num_cpus=1, max_retries=0)(execute)
                 limit = 2 * max(1, int(ray.cluster_resources().get("CPU", 1)))
                 queue = iter(tasks)
@@ -255,6 +264,43 @@ class RayExecutor:
         finally:
             if opened:
                 self.close()
+
+
+    def warm_nodes(self, caught: "_SafePoints") -> None:
+        """Run the kernels' warm-up (:func:`snake_mj.simulation.warmup.warm_up` of the sweep's
+        plants) once on every live node with a CPU, each pinned to its node, and wait for all:
+        a new node compiles its kernels in one process (about 100 s, once: numba caches them on
+        the node) instead of in each of its workers at once, and the tasks' ``cpu_s`` is their
+        runs'. A node where it fails is named in :attr:`warmed`; its tasks compile what they
+        need. Nodes that join later are not warmed."""
+        import ray
+        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+        from snake_mj.simulation.warmup import warm_up
+        nodes = [n for n in ray.nodes()
+                 if n.get("Alive") and n.get("Resources", {}).get("CPU", 0) >= 1]
+        remote = ray.remote(num_cpus=1, max_retries=0)(warm_up)
+        pending = {remote.options(scheduling_strategy=NodeAffinitySchedulingStrategy(
+            n["NodeID"], soft=False)).remote(plants=self.plants): n for n in nodes}
+        try:
+            while pending:
+                caught.check()
+                done, _ = ray.wait(list(pending), num_returns=1, timeout=POLL_S)
+                for ref in done:
+                    where = pending.pop(ref).get("NodeManagerAddress", "?")
+                    try:
+                        line = f"kernels on Ray node {where}: {ray.get(ref).summary()}"
+                    except Exception as exc:  # noqa: BLE001 - the tasks compile what they need
+                        line = (f"kernels on Ray node {where}: the warm-up failed "
+                                f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); "
+                                "its tasks compile what they need")
+                    log.info("%s", line)
+                    self.warmed.append(line)
+        except BaseException:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            _settle(list(pending))
+            raise
 
 
 POLL_S = 0.25
