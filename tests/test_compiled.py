@@ -77,8 +77,10 @@ def test_only_numba_compiling_counts_not_a_slow_cache_load():
     assert compiled.compiled_during_warm()["test: a slow cache load"] == 0.0
     assert compiled.compile_seconds() == before
 
-    @compiled.njit
-    def fresh(x):   # defined here: not in the cache's package, compiled now
+    import numba
+
+    @numba.njit(cache=False)   # never cached: compiled by this test, every time
+    def fresh(x):
         return x * 3.0 + 1.0
 
     t0 = compiled.compile_seconds()

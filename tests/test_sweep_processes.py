@@ -156,11 +156,12 @@ def _free_port() -> int:
 
 @pytest.mark.slow
 def test_the_documented_ray_recipe_on_loopback():
-    """docs/sweeps.md *Ray*, for real (about 30 s; slow: it starts a Ray cluster): a token made with `ray get-auth-token
-    --generate`, `ray start --head` on 127.0.0.1 with that token (its own temp dir and ports,
-    `--block` so that stopping it stops only its own processes: `ray stop` would stop every Ray
-    on the machine), a sweep joined with `--ray 127.0.0.1:PORT` (each node warms its kernels
-    first), and a driver without the token refused with exit 2 and Ray's own advice."""
+    """docs/sweeps.md *Ray*, for real (slow: it starts a Ray cluster; 39 s on 2 busy cores): a
+    token made with `ray get-auth-token --generate`, `ray start --head` on 127.0.0.1 with that
+    token (its own temp dir and ports, `--block` so that stopping it stops only its own
+    processes: `ray stop` would stop every Ray on the machine), a sweep joined with
+    `--ray 127.0.0.1:PORT` (each node warms its kernels first), and a driver without the token
+    refused with exit 2 and Ray's own advice."""
     import shutil
     import tempfile
     pytest.importorskip("ray")
@@ -170,8 +171,8 @@ def test_the_documented_ray_recipe_on_loopback():
     head = None
     try:
         (tmp / "home").mkdir()
-        subprocess.run([str(ray), "get-auth-token", "--generate"], env={**os.environ, "HOME": str(tmp / "home")},
-                       check=True, capture_output=True, timeout=60)
+        subprocess.run([str(ray), "get-auth-token", "--generate"], check=True, capture_output=True,
+                       env={**os.environ, "HOME": str(tmp / "home")}, timeout=60)
         assert token.stat().st_size > 0
         env = {k: v for k, v in os.environ.items() if not k.startswith("RAY_")}
         env["RAY_AUTH_TOKEN_PATH"] = str(token)   # this machine's copy of the cluster's token
