@@ -156,12 +156,12 @@ def _free_port() -> int:
 
 @pytest.mark.slow
 def test_the_documented_ray_recipe_on_loopback():
-    """docs/sweeps.md *Ray*, for real (slow: it starts a Ray cluster; 39 s on 2 busy cores): a
-    token made with `ray get-auth-token --generate`, `ray start --head` on 127.0.0.1 with that
-    token (its own temp dir and ports, `--block` so that stopping it stops only its own
-    processes: `ray stop` would stop every Ray on the machine), a sweep joined with
-    `--ray 127.0.0.1:PORT` (each node warms its kernels first), and a driver without the token
-    refused with exit 2 and Ray's own advice."""
+    """docs/sweeps.md *Ray*, for real (slow: it starts a Ray cluster; 18 s here, 39 s at a load
+    of 8 on 2 cores): a token made with `ray get-auth-token --generate`, `ray start --head` on
+    127.0.0.1 with that token (its own temp dir and ports, `--block` so that stopping it stops
+    only its own processes: `ray stop` would stop every Ray on the machine), a sweep joined
+    with `--ray 127.0.0.1:PORT` (each node warms its kernels first), and a driver without the
+    token refused with exit 2 and Ray's own advice."""
     import shutil
     import tempfile
     pytest.importorskip("ray")

@@ -114,7 +114,8 @@ COLUMNS: tuple[Column, ...] = (
              + " (the signals' units: `snake_mj.simulation.record.SIGNALS`)", True)
       for group, (text, keys) in GROUPS.items()),
     Column("step_error.<metric>", "the metric's", "with `--convergence`, MuJoCo rows: the "
-           "metric's estimated physics-step error (Richardson, *Error bars*)"),
+           "metric's estimated physics-step error at the sweep's step h, 2 (m(h) − m(h/2)) "
+           "(Richardson, first order: `snake_mj.studies.sweep.task.step_errors`)"),
 )
 """Every column of the table, in its order (families as one entry each)."""
 
