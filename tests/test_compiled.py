@@ -57,12 +57,37 @@ def test_the_cli_says_when_a_run_compiled_kernels(monkeypatch, capsys):
 
     from snake_mj import cli
     from snake_mj.core import compiled
-    monkeypatch.setattr(compiled, "compile_times", lambda: {"mujoco plant": 6.0, "c": 1.5})
+    monkeypatch.setattr(compiled, "compile_seconds", lambda: 7.5)
     cli._compile_note(SimpleNamespace(quiet=False))
     assert "7.5 s of this run went to compiling kernels" in capsys.readouterr().err
-    monkeypatch.setattr(compiled, "compile_times", lambda: {"mujoco plant": 0.4})   # a cache load
+    monkeypatch.setattr(compiled, "compile_seconds", lambda: 0.4)
     cli._compile_note(SimpleNamespace(quiet=False))
     assert capsys.readouterr().err == ""
+
+
+@pytest.mark.skipif(not compiled.enabled(), reason="numba is not available")
+def test_only_numba_compiling_counts_not_a_slow_cache_load():
+    """A warm-up that takes long without compiling (a cache load on a machine busy with another
+    process of the checkout took 2.2 s, over the CLI's 2 s) is no compilation: the seconds the
+    CLI's note reads do not move. A kernel compiled now is counted, with its name."""
+    import time
+
+    before = compiled.compile_seconds()
+    assert compiled.warm("test: a slow cache load", lambda: time.sleep(0.2)) >= 0.2
+    assert compiled.compiled_during_warm()["test: a slow cache load"] == 0.0
+    assert compiled.compile_seconds() == before
+
+    import numba
+
+    @numba.njit(cache=False)   # never cached: compiled by this test, every time
+    def fresh(x):
+        return x * 3.0 + 1.0
+
+    t0 = compiled.compile_seconds()
+    assert compiled.warm("test: a fresh kernel", lambda: fresh(2.0)) > 0
+    spent = compiled.compile_seconds() - t0
+    assert spent > 0 and compiled.compiled_during_warm()["test: a fresh kernel"] == spent
+    assert compiled.compiled_kernels()[-1].endswith("fresh")
 
 
 # -- parameter sets by name (compiled.params, pack, unpack, indices) ---------------------------
@@ -106,3 +131,24 @@ def test_a_name_that_is_not_declared_does_not_compile():
 def test_indices_name_the_rows():
     rows = compiled.indices("Rows", ("lambda", "pt_ref", "z1"))
     assert (rows.lambda_, rows.pt_ref, rows.z1) == (0, 1, 2)
+
+
+@pytest.mark.skipif(not compiled.enabled(), reason="numba is not available")
+def test_warmup_command_says_what_it_did(capsys):
+    """`snake-mj warmup` runs every configuration of WARMUPS and prints each with its time and
+    what compiled; in this session the kernels are ready (conftest ran the same warm-up), so it
+    compiles nothing. A plant that is not one is exit 2 naming the flag and the choices."""
+    from snake_mj.cli import main
+    from snake_mj.simulation.warmup import WARMUPS
+    assert main(["warmup"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith(compiled.status() + "; cache: ")
+    for plant, what, _, _ in WARMUPS:
+        assert any(line.split()[:1] == [plant] and what in line and " s  " in line for line in out), what
+    assert out[-1].startswith(f"{len(WARMUPS)} runs in ") and "0.0 s of it compiling" in out[-1]
+    assert main(["warmup", "--plant", "mujoco"]) == 0
+    assert capsys.readouterr().out.splitlines()[-1].startswith(
+        f"{sum(p == 'mujoco' for p, *_ in WARMUPS)} runs in ")
+    assert main(["warmup", "--plant", "lunar"]) == 2
+    err = capsys.readouterr().err
+    assert "--plant" in err and "'lunar'" in err and "'simplified', 'mujoco'" in err

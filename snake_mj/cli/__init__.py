@@ -79,9 +79,11 @@ COMPILE_NOTE_S = 2.0
 
 
 def _compile_note(args) -> None:
-    """Say so when this command compiled kernels (a machine's first run; numba caches them)."""
+    """Say so when this command compiled kernels (a machine's first run; numba caches them).
+    Only numba's compiler time counts (:func:`snake_mj.core.compiled.compile_seconds`): a cache
+    load slowed by a busy machine is no compilation and gets no note."""
     from snake_mj.core import compiled
-    total = sum(compiled.compile_times().values())
+    total = compiled.compile_seconds()
     if total > COMPILE_NOTE_S and not getattr(args, "quiet", False):
         print(f"snake-mj: {total:.1f} s of this run went to compiling kernels (numba), once per "
               "machine: later runs load them from the cache", file=sys.stderr)
@@ -298,8 +300,9 @@ def cmd_sweep(args) -> int:
               file=sys.stderr)
         return EXIT_FAILED
     if not args.quiet:
-        counts = ", ".join(f"{n} {k}" for k, n in sorted(result.counts.items()))
-        print(f"sweep {spec.name}: {result.ran} runs now, {result.skipped} already done; {counts}")
+        for note in result.notes:
+            print(note)
+        print(sweep_summary(spec.name, result))
         print(_wrote(result.out, ["sweep.parquet", "sweep.csv", "sweep.json", "envelope.md"]))
     errors = result.counts.get("error", 0)
     if not result.report_written:
@@ -308,6 +311,17 @@ def cmd_sweep(args) -> int:
         print(f"snake-mj: {errors} runs could not be done (status error; see the table's error "
               "column); --resume runs them again", file=sys.stderr)
     return _sheet(args, out, EXIT_FAILED if errors else EXIT_OK)
+
+
+def sweep_summary(name: str, result) -> str:
+    """The sweep's one-line summary: the table's rows by status, then the runs behind them
+    (fewer than the rows where points share a run) and how many ran now."""
+    rows, runs = len(result.rows), result.ran + result.skipped
+    counts = ", ".join(f"{n} {k}" for k, n in sorted(result.counts.items()))
+    share = ("one run each" if runs == rows else
+             f"from {runs} run{'s' if runs != 1 else ''} (points whose runs are the same share one)")
+    return (f"sweep {name}: {rows} table row{'s' if rows != 1 else ''} ({counts}), {share}; "
+            f"{result.ran} run{'s' if result.ran != 1 else ''} now, {result.skipped} already done")
 
 
 def _kept(exc: KeyboardInterrupt, out: Path) -> str:
@@ -334,6 +348,14 @@ def _sheet(args, out: Path, code: int = EXIT_OK) -> int:
     return code
 
 
+def cmd_warmup(args) -> int:
+    from snake_mj.plants import PLANTS
+    from snake_mj.simulation.warmup import warm_up
+    done = warm_up(plants=tuple(dict.fromkeys(args.plant)) if args.plant else PLANTS)
+    print("\n".join(done.lines()))
+    return EXIT_OK
+
+
 def cmd_models(args) -> int:
     from snake_mj.plants.mujoco.mjcf import generated_files, write_models
 
@@ -355,7 +377,8 @@ def cmd_models(args) -> int:
 
 
 COMMANDS = {"regress": cmd_regress, "run": cmd_run, "demo": cmd_demo, "gait": cmd_gait, "transfer": cmd_transfer,
-            "calibrate": cmd_calibrate, "figures": cmd_figures, "models": cmd_models, "sweep": cmd_sweep}
+            "calibrate": cmd_calibrate, "figures": cmd_figures, "models": cmd_models, "sweep": cmd_sweep,
+            "warmup": cmd_warmup}
 
 
 class _StderrHandler(logging.Handler):
