@@ -171,6 +171,16 @@ def test_no_command_is_bad_input(capsys):
     assert capsys.readouterr().err.startswith("snake-mj: error:")
 
 
+def test_run_help_says_the_default_plant_is_the_simplified_one(capsys):
+    """README's Commands says `run` defaults to the simplified plant; so does --help, and so it is."""
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--plant {simplified,mujoco}" in text and "default: simplified" in text
+    run = build_parser()._subparsers._group_actions[0].choices["run"]
+    assert next(a for a in run._actions if "--plant" in a.option_strings).default == "simplified"
+
+
 # --------------------------------------------------------------------------------------------
 # gait
 # --------------------------------------------------------------------------------------------

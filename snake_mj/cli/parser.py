@@ -69,9 +69,11 @@ def build_parser() -> argparse.ArgumentParser:
                    "error.log in the output directory)")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    run = sub.add_parser("run", help="run a scenario in closed loop")
+    run = sub.add_parser("run", help="run a scenario in closed loop (simplified plant unless --plant mujoco)")
     run.add_argument("config", type=Path, help="scenario TOML file")
-    run.add_argument("--plant", choices=PLANTS, default="simplified")
+    run.add_argument("--plant", choices=PLANTS, default="simplified",
+                     help="default: simplified, the paper's model (the reference the transfer is measured "
+                     "against); mujoco: the N-link rigid-body snakes (what snake-mj demo runs)")
     run.add_argument("--duration", type=_declared("--duration", "simulation.duration"), help="simulated time [s]")
     run.add_argument("--out", type=Path, help="output directory (default out/<scenario>-<plant>)")
     _add_output_flags(run)
