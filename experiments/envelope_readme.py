@@ -1,12 +1,14 @@
-"""README's transfer-envelope summary, printed from the committed envelope sweep's table.
+"""The transfer-envelope tables README and docs/transfer.md quote, printed from the committed
+envelope sweep's table.
 
     python experiments/envelope_readme.py [docs/envelope/sweep.parquet]
 
 The committed envelope (experiments/sweeps/transfer_envelope.toml) runs every point with
 several controller variants: the paper's controller as written, soft starts of v_t,ref over
 10 s and 20 s, and the controller believing the model calibrated on MuJoCo for the point's
-robot and ground, without and with the 20 s soft start. This prints the markdown README's
-"The transfer envelope" section quotes:
+robot and ground, without and with the 20 s soft start. This prints the markdown that README's
+"Does the control transfer?" and docs/transfer.md's "The transfer envelope" quote (``HOMES``
+says which file holds which table):
 
 - ``variants``: MuJoCo points that transfer per variant, by ground and physics step (and the
   simplified plant's under the paper's controller, the reference), with the points that
@@ -16,7 +18,8 @@ robot and ground, without and with the 20 s soft start. This prints the markdown
   does);
 - ``outcomes``: how MuJoCo's runs end, per variant, over the whole grid.
 
-tests/test_envelope.py checks that README holds exactly this text.
+tests/test_envelope.py checks that each table's home holds exactly this text, and no other
+document a copy of it.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from snake_mj.studies.sweep.table import read_table
 TABLE = Path(__file__).resolve().parents[1] / "docs" / "envelope" / "sweep.parquet"
 SHORT = {"paper": "P", "soft10": "S10", "soft20": "S20", "calibrated": "C",
          "calibrated_soft20": "CS20"}
-"""Each variant's short name in the grids (README's legend)."""
+"""Each variant's short name in the grids (docs/transfer.md's legend)."""
 STEP = "axis.mujoco.timestep"
 GROUND = "axis.mujoco.friction"
 
@@ -96,16 +99,25 @@ def outcomes(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+HOMES = {"variants": "README.md", "viscous": "docs/transfer.md", "coulomb": "docs/transfer.md",
+         "outcomes": "docs/transfer.md"}
+"""Each table's one home (a path from the repository root)."""
+
+
+def blocks(rows: list[dict]) -> dict[str, str]:
+    """Each quoted table by name (the keys of ``HOMES``), marked as its home marks it."""
+    tables = {
+        "variants": variant_counts(rows),
+        "viscous": grid(rows, friction="viscous", timestep=0.001, ratio=3.0),
+        "coulomb": grid(rows, friction="coulomb", timestep=0.001, ratio=3.0),
+        "outcomes": outcomes(rows),
+    }
+    return {name: f"<!--envelope:{name}-->\n{table}\n<!--/envelope-->" for name, table in tables.items()}
+
+
 def readme_text(rows: list[dict]) -> str:
-    """Everything README quotes, in order."""
-    return "\n\n".join([
-        "<!--envelope:variants-->\n" + variant_counts(rows) + "\n<!--/envelope-->",
-        "<!--envelope:viscous-->\n" + grid(rows, friction="viscous", timestep=0.001, ratio=3.0)
-        + "\n<!--/envelope-->",
-        "<!--envelope:coulomb-->\n" + grid(rows, friction="coulomb", timestep=0.001, ratio=3.0)
-        + "\n<!--/envelope-->",
-        "<!--envelope:outcomes-->\n" + outcomes(rows) + "\n<!--/envelope-->",
-    ])
+    """Every quoted table, in order (README's first, then docs/transfer.md's)."""
+    return "\n\n".join(blocks(rows).values())
 
 
 if __name__ == "__main__":

@@ -20,7 +20,7 @@ regress`` compares simulation metrics only and never reads that code.
 
 It prints one row per mutation: what caught it (the first failing test, the first regressed
 metric) and a verdict; a mutation that nothing catches is MISSED and the exit code is 1.
-Not part of CI (it runs the suite once per mutation; README Development says how long).
+Not part of CI (it runs the suite once per mutation; docs/development.md says how long).
 
     python experiments/mutation_audit.py [--only NAME,...] [--area AREA,...] [--full | --fast-only]
                                          [--markdown FILE]

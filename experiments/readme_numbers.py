@@ -1,20 +1,21 @@
-"""README's physics numbers, produced by the runs they describe.
+"""The physics numbers README and docs/ quote, produced by the runs they describe.
 
-Every physics number README states is a *fact* here: a named value computed from one or more
-deterministic runs, with the text README prints for it. README marks each one as
+Every physics number the documents state (README.md and docs/*.md: ``documents()``; most live in
+docs/transfer.md) is a *fact* here: a named value computed from one or more deterministic runs,
+with the text the documents print for it. The file that is a number's home marks it as
 
     <!--n:KEY-->TEXT<!--/n-->
 
 (an HTML comment pair that GitHub does not render), and ``docs/readme_numbers.json`` holds
 every fact's value, text and meaning. Benchmark timings are not facts: they vary by machine
-and are labelled in README with the machine and date they were taken on.
+and are labelled in docs/benchmarks.md with the machine and date they were taken on.
 
     python experiments/readme_numbers.py            # run everything, write docs/readme_numbers.json
-    python experiments/readme_numbers.py --readme   # ... and rewrite README's marked numbers
-    python experiments/readme_numbers.py --check    # README's marks against the JSON (no runs)
+    python experiments/readme_numbers.py --readme   # ... and rewrite every document's marked numbers
+    python experiments/readme_numbers.py --check    # the documents' marks against the JSON (no runs)
     python experiments/readme_numbers.py --groups transfer,servo   # a subset (no writing)
 
-tests/test_readme_numbers.py checks README's marks against the JSON (fast) and re-runs the
+tests/test_readme_numbers.py checks the documents' marks against the JSON (fast) and re-runs the
 cheap groups, failing when the tree no longer produces the committed text (slow).
 """
 
@@ -40,6 +41,7 @@ from snake_mj.simulation.runner import RunFailed, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
+DOCS = ROOT / "docs"
 RESULTS = ROOT / "docs" / "readme_numbers.json"
 EXPERIMENTS = ROOT / "experiments"
 MARK = re.compile(r"<!--n:([\w.\-]+)-->(.*?)<!--/n-->", re.S)
@@ -403,29 +405,55 @@ def compute(groups=None) -> dict[str, dict]:
 
 
 # ------------------------------------------------------------------------------------------
-# README marks
+# The documents' marks
 # ------------------------------------------------------------------------------------------
 
 
+def documents() -> list[Path]:
+    """Every file that may quote facts: README.md and the pages of docs/ (not the generated
+    reports under docs/envelope/)."""
+    return [README, *sorted(DOCS.glob("*.md"))]
+
+
+def read_documents() -> dict[str, str]:
+    """name (relative to the root, e.g. ``docs/transfer.md``) -> text, for every document."""
+    return {p.relative_to(ROOT).as_posix(): p.read_text(encoding="utf-8") for p in documents()}
+
+
 def marks(text: str) -> dict[str, list[str]]:
-    """key -> the texts README prints for it (a key may be quoted more than once)."""
+    """key -> the texts a document prints for it (a key may be quoted more than once)."""
     found: dict[str, list[str]] = {}
     for m in MARK.finditer(text):
         found.setdefault(m.group(1), []).append(m.group(2))
     return found
 
 
-def check_readme(readme: str, facts: dict[str, dict]) -> list[str]:
-    """Problems: a mark with no fact, or whose text differs from the fact's."""
+def all_marks(texts: dict[str, str]) -> dict[str, list[str]]:
+    """key -> the texts every document prints for it, over all the documents."""
+    found: dict[str, list[str]] = {}
+    for text in texts.values():
+        for key, quoted in marks(text).items():
+            found.setdefault(key, []).extend(quoted)
+    return found
+
+
+def check_readme(readme: str, facts: dict[str, dict], *, name: str = "README") -> list[str]:
+    """Problems in one document (``name`` says which): a mark with no fact, or whose text
+    differs from the fact's."""
     problems = []
     for key, texts in marks(readme).items():
         if key not in facts:
-            problems.append(f"README marks {key!r}, which docs/readme_numbers.json does not have")
+            problems.append(f"{name} marks {key!r}, which docs/readme_numbers.json does not have")
             continue
         for t in texts:
             if t != facts[key]["text"]:
-                problems.append(f"README {key}: {t!r}, the tree gives {facts[key]['text']!r}")
+                problems.append(f"{name} {key}: {t!r}, the tree gives {facts[key]['text']!r}")
     return problems
+
+
+def check_documents(texts: dict[str, str], facts: dict[str, dict]) -> list[str]:
+    """Problems over every document (``read_documents()``), each naming its file."""
+    return [p for name, text in texts.items() for p in check_readme(text, facts, name=name)]
 
 
 def rewrite_readme(readme: str, facts: dict[str, dict]) -> str:
@@ -439,14 +467,16 @@ def load_results(path: Path = RESULTS) -> dict[str, dict]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--check", action="store_true", help="compare README with the JSON; no runs")
-    ap.add_argument("--readme", action="store_true", help="also rewrite README's marked numbers")
+    ap.add_argument("--check", action="store_true",
+                    help="compare README.md's and docs/*.md's marks with the JSON; no runs")
+    ap.add_argument("--readme", action="store_true",
+                    help="also rewrite the marked numbers of README.md and docs/*.md")
     ap.add_argument("--groups", help="comma-separated subset to compute and print (writes nothing)")
     args = ap.parse_args(argv)
-    readme = README.read_text(encoding="utf-8")
+    texts = read_documents()
     if args.check:
-        problems = check_readme(readme, load_results())
-        print("\n".join(problems) or "README's marked numbers match docs/readme_numbers.json")
+        problems = check_documents(texts, load_results())
+        print("\n".join(problems) or "the marked numbers of README.md and docs/*.md match docs/readme_numbers.json")
         return 1 if problems else 0
     groups = args.groups.split(",") if args.groups else None
     facts = compute(groups)
@@ -463,9 +493,13 @@ def main(argv=None) -> int:
     tmp.replace(RESULTS)
     print(f"wrote {RESULTS.relative_to(ROOT)}")
     if args.readme:
-        README.write_text(rewrite_readme(readme, facts), encoding="utf-8")
-        missing = sorted(set(facts) - set(marks(readme)))
-        print(f"rewrote README ({len(marks(readme))} marked facts; not quoted: {', '.join(missing)})")
+        for name, text in texts.items():
+            new = rewrite_readme(text, facts)
+            if new != text:
+                (ROOT / name).write_text(new, encoding="utf-8")
+                print(f"rewrote {name} ({len(marks(text))} marked facts)")
+        missing = sorted(set(facts) - set(all_marks(texts)))
+        print(f"not quoted anywhere: {', '.join(missing) or 'none'}")
     return 0
 
 

@@ -1,5 +1,6 @@
-"""README's video stills, taken from real videos: frames decoded from the MP4s that
-``snake-mj demo`` and ``snake-mj transfer --video`` write for the paper's triangle.
+"""The video stills of README and docs/outputs.md, taken from real videos: frames decoded
+from the MP4s that ``snake-mj demo`` and ``snake-mj transfer --video`` write for the paper's
+triangle.
 
     python experiments/video_stills.py [--t 60] [--out docs/img]
 

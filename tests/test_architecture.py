@@ -86,18 +86,21 @@ def layer_table(text: str) -> dict[str, tuple[int, str]]:
 
 def test_the_one_layer_table_is_the_layers_and_the_packages():
     """docs/architecture.md's table names each layer of LAYERS at its number, as the package
-    snake_mj.<layer>, and every package of snake_mj/; README only points there, and a package
-    docstring that names its layer names this one."""
+    snake_mj.<layer>, and every package of snake_mj/; README's map of docs/ and docs/README.md's
+    "What is where" only point there, and a package docstring that names its layer names this one."""
     table = layer_table(ARCHITECTURE.read_text(encoding="utf-8"))
     assert {k: n for k, (n, _) in table.items()} == LAYERS
     assert all(pkg == f"snake_mj.{k}" for k, (_, pkg) in table.items()), table
     packages = {p.parent.name for p in PACKAGE.glob("*/__init__.py")}
     assert packages == set(table), f"packages {sorted(packages ^ set(table))} not in both"
     readme = (PACKAGE.parent / "README.md").read_text(encoding="utf-8")
-    where = readme.split("\n## What is where\n", 1)[1].split("\n## ", 1)[0]
-    assert "docs/architecture.md" in where
-    assert not re.search(r"^\|\s*(\d+\s*\|\s*)?(" + "|".join(LAYERS) + r")\s*\|", where, re.M | re.I), \
-        "README's What is where holds a layer table again"
+    index = (PACKAGE.parent / "docs" / "README.md").read_text(encoding="utf-8")
+    for name, where, link in (("README's Documentation", readme.split("\n## Documentation\n", 1)[1], "docs/architecture.md"),
+                              ("docs/README.md's What is where", index.split("\n## What is where\n", 1)[1], "architecture.md")):
+        where = where.split("\n## ", 1)[0]
+        assert link in where, name
+        assert not re.search(r"^\|\s*(\d+\s*\|\s*)?(" + "|".join(LAYERS) + r")\s*\|", where, re.M | re.I), \
+            f"{name} holds a layer table again"
     assert "docs/architecture.md" in ast.get_docstring(ast.parse((PACKAGE / "__init__.py").read_text()))
     for name in packages:
         doc = ast.get_docstring(ast.parse((PACKAGE / name / "__init__.py").read_text(encoding="utf-8")))

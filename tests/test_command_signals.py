@@ -1,6 +1,6 @@
 """Every command answers an interrupt like ``run``: SIGTERM or SIGINT while it works ends it with
 exit 1 and one line on stderr (no traceback), and leaves ``--out`` as the safe-output rules say
-(the earlier run intact, or this run's files written consistently: README "Safe output").
+(the earlier run intact, or this run's files written consistently: docs/outputs.md, "Safe output").
 
 An interrupt inside one of a command's runs is never taken for a failed run (the calibration's
 fitter once reported it as "the model diverged", regress as a regression).

@@ -290,10 +290,10 @@ def test_each_range_is_enforced_at_its_ends_as_declared(spec):
             assert str(info.value) == f"{where} = {value!r}: allowed range is {rng}"
 
 
-def test_readme_scenario_block_names_real_keys_with_their_declared_units():
-    """README's ``[section]  # key [unit], ...`` lines agree with the declarations."""
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
-    block = readme.split("## Scenarios", 1)[1].split("```toml", 1)[1].split("```", 1)[0]
+def test_the_scenario_block_of_scenarios_md_names_real_keys_with_their_declared_units():
+    """docs/scenarios.md's ``[section]  # key [unit], ...`` lines agree with the declarations."""
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "scenarios.md").read_text(encoding="utf-8")
+    block = doc.split("# Scenarios", 1)[1].split("```toml", 1)[1].split("```", 1)[0]
     by_path = {s.path: s for s in SPECS}
     sections = {p.split(".")[0] for p in by_path if "." in p}
     checked = 0
@@ -302,12 +302,12 @@ def test_readme_scenario_block_names_real_keys_with_their_declared_units():
         if not m:
             continue
         section, comment = m.groups()
-        assert section in sections, f"README names section [{section}]"
+        assert section in sections, f"scenarios.md names section [{section}]"
         for key, unit in re.findall(r"\b(\w+) \[([^\]]+)\]", comment):
-            assert by_path[f"{section}.{key}"].unit == unit, f"README: {section}.{key} [{unit}]"
+            assert by_path[f"{section}.{key}"].unit == unit, f"scenarios.md: {section}.{key} [{unit}]"
             checked += 1
         for key in re.findall(r"\b([a-z]\w*_\w+)\b", comment):
-            assert f"{section}.{key}" in by_path, f"README names {section}.{key}"
+            assert f"{section}.{key}" in by_path, f"scenarios.md names {section}.{key}"
     assert checked >= 8
 
 

@@ -1,7 +1,7 @@
 """The committed transfer envelope (docs/envelope/, from experiments/sweeps/transfer_envelope.toml,
 every point under each controller variant) holds for this tree: its --quick points, run again
-here, give the committed rows; README quotes its tables as experiments/envelope_readme.py prints
-them; its report puts the variants side by side and its figures exist."""
+here, give the committed rows; README and docs/transfer.md quote its tables as
+experiments/envelope_readme.py prints them; its report puts the variants side by side and its figures exist."""
 
 from __future__ import annotations
 
@@ -73,13 +73,20 @@ def test_quick_points_give_the_committed_rows(tmp_path):
         assert not diff, (where(row), diff[:5])
 
 
-def test_readme_quotes_the_committed_tables():
+def test_readme_and_transfer_md_quote_the_committed_tables_each_in_its_one_home():
     spec = importlib.util.spec_from_file_location("envelope_readme", ROOT / "experiments" / "envelope_readme.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
-    for block in mod.readme_text(committed()).split("\n\n"):
-        assert block in readme, block.splitlines()[0]
+    docs = {p.relative_to(ROOT).as_posix(): p.read_text(encoding="utf-8")
+            for p in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]}
+    blocks = mod.blocks(committed())
+    assert set(blocks) == set(mod.HOMES) and "README.md" in mod.HOMES.values()
+    for name, block in blocks.items():
+        home = mod.HOMES[name]
+        assert block in docs[home], (home, block.splitlines()[0])
+        table = block.split("\n", 1)[1].rsplit("\n", 1)[0]
+        elsewhere = [d for d, text in docs.items() if d != home and table in text]
+        assert not elsewhere, f"{name}: one home, {home}, but also in {elsewhere}"
 
 
 def test_the_report_and_its_figures_exist():

@@ -257,7 +257,7 @@ def test_an_action_of_another_shape_is_refused_naming_the_spec_shape():
 
 
 def test_a_fresh_environment_steps_into_its_reset_ignoring_the_action():
-    """dm_control's reset-on-first-step, as README's snippet says: a fresh environment's
+    """dm_control's reset-on-first-step, as docs/envs.md's snippet says: a fresh environment's
     first ``step`` is the reset (FIRST, reward None), its action is not applied."""
     env = load("track", random=0)
     ts = env.step(np.array([[PHI_O_MAX, LAMBDA_DOT_MAX]]))

@@ -190,13 +190,13 @@ def test_every_fault_experiment_loads_and_its_sweep_resolves(experiments_dir):
         assert len(points(spec)) >= 3, path
 
 
-def test_readme_holds_the_robustness_table_of_the_committed_sweeps(experiments_dir):
+def test_faults_md_holds_the_robustness_table_of_the_committed_sweeps(experiments_dir):
     import importlib.util
     spec = importlib.util.spec_from_file_location("readme_table", experiments_dir / "faults" / "readme_table.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    readme = (experiments_dir.parent / "README.md").read_text(encoding="utf-8")
-    assert mod.readme_text(mod.TABLES) in readme
+    doc = (experiments_dir.parent / "docs" / "faults.md").read_text(encoding="utf-8")
+    assert mod.readme_text(mod.TABLES) in doc.split("\n## Robustness", 1)[1]
 
 
 @pytest.mark.slow

@@ -1,7 +1,7 @@
 """The paper's controller, unchanged, in closed loop with the MuJoCo plant.
 
 Transfer setting: θ̇_ref and θ̈_ref from the θ_ref reference filter
-(``guidance.reference_derivatives = "filter"``, the default). README "Transfer" says, with
+(``guidance.reference_derivatives = "filter"``, the default). docs/transfer.md says, with
 numbers from experiments/readme_numbers.py, why the "model" derivatives leave robots 1 and 3
 of the triangle far off their paths on MuJoCo.
 """
@@ -18,7 +18,7 @@ TRANSFER = {"guidance.reference_derivatives": "filter"}
 MARGIN = 3.0
 """Test limits are MARGIN x the value measured on this tree (stated beside each), so that a
 change that makes the closed loop several times worse fails, while platform differences
-(README "Regression baselines": far below 1 %) do not."""
+(docs/regression.md: far below 1 %) do not."""
 
 
 def test_single_robot_converges_in_heading_and_speed(paper_single):

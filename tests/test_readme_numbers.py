@@ -1,9 +1,10 @@
-"""README's physics numbers are the ones this tree produces.
+"""The physics numbers of README and docs/ are the ones this tree produces.
 
-README marks each physics number as ``<!--n:KEY-->TEXT<!--/n-->``;
-``experiments/readme_numbers.py`` computes every KEY from deterministic runs and writes
-``docs/readme_numbers.json``. The fast test holds README to the JSON; the slow one re-runs the
-script and holds the JSON (and so README) to what the tree gives, to the printed precision.
+The file that is a number's home (README.md or a page of docs/, mostly docs/transfer.md) marks
+it as ``<!--n:KEY-->TEXT<!--/n-->``; ``experiments/readme_numbers.py`` computes every KEY from
+deterministic runs and writes ``docs/readme_numbers.json``. The fast tests hold every document
+to the JSON; the slow one re-runs the script and holds the JSON (and so the documents) to what
+the tree gives, to the printed precision.
 """
 
 from __future__ import annotations
@@ -29,23 +30,29 @@ def _script():
 rn = _script()
 
 
-def test_every_marked_readme_number_is_the_committed_result():
-    readme = rn.README.read_text(encoding="utf-8")
+def test_every_marked_number_is_the_committed_result():
+    texts = rn.read_documents()
+    assert "README.md" in texts and "docs/transfer.md" in texts
     facts = rn.load_results()
-    assert rn.check_readme(readme, facts) == []
-    marked = rn.marks(readme)
-    assert len(marked) >= 50, "README lost its marked numbers"
-    assert set(marked) == set(facts), "a fact README does not quote, or a mark with no fact"
+    assert rn.check_documents(texts, facts) == []
+    marked = rn.all_marks(texts)
+    assert len(marked) >= 50, "the documents lost their marked numbers"
+    assert set(marked) == set(facts), "a fact no document quotes, or a mark with no fact"
 
 
-def test_a_changed_readme_number_is_caught():
-    readme = rn.README.read_text(encoding="utf-8")
+def test_a_changed_number_is_caught_in_the_file_that_holds_it():
+    texts = rn.read_documents()
     facts = rn.load_results()
-    changed = readme.replace("<!--n:transfer.lambda_dot.mujoco-->", "<!--n:transfer.lambda_dot.mujoco-->7", 1)
-    problems = rn.check_readme(changed, facts)
+    home = [n for n, t in texts.items() if "<!--n:transfer.lambda_dot.mujoco-->" in t]
+    assert home == ["docs/transfer.md"]
+    changed = dict(texts)
+    changed[home[0]] = texts[home[0]].replace("<!--n:transfer.lambda_dot.mujoco-->",
+                                              "<!--n:transfer.lambda_dot.mujoco-->7", 1)
+    problems = rn.check_documents(changed, facts)
     assert len(problems) == 1 and "transfer.lambda_dot.mujoco" in problems[0]
-    unknown = readme + "\n<!--n:no.such.fact-->1<!--/n-->\n"
-    assert any("no.such.fact" in p for p in rn.check_readme(unknown, facts))
+    assert problems[0].startswith("docs/transfer.md ")
+    unknown = dict(texts, **{"README.md": texts["README.md"] + "\n<!--n:no.such.fact-->1<!--/n-->\n"})
+    assert any("no.such.fact" in p and p.startswith("README.md") for p in rn.check_documents(unknown, facts))
 
 
 def test_rewrite_puts_the_results_into_the_marks():
@@ -63,5 +70,5 @@ def test_the_tree_still_produces_the_committed_numbers():
     assert set(now) == set(committed)
     stale = {k: (committed[k]["text"], now[k]["text"]) for k in now
              if now[k]["text"] != committed[k]["text"]}
-    assert not stale, ("README numbers this tree no longer gives (committed, now); re-run "
+    assert not stale, ("numbers this tree no longer gives (committed, now); re-run "
                        f"python experiments/readme_numbers.py --readme: {stale}")

@@ -1,5 +1,5 @@
 """A user's controller, named by import path in the scenario, runs on the plants: the
-README's own example is extracted and run, so the README stays true."""
+example of docs/controllers.md is extracted and run, so the page stays true."""
 
 from __future__ import annotations
 
@@ -18,9 +18,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def readme_controller(tmp_path_factory):
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    text = (ROOT / "docs" / "controllers.md").read_text(encoding="utf-8")
     block = re.search(r"<!-- user-controller-example -->\s*```python\n(.*?)```", text, re.S)
-    assert block, "README lost its user-controller example"
+    assert block, "docs/controllers.md lost its user-controller example"
     d = tmp_path_factory.mktemp("user")
     (d / "my_controller.py").write_text(block.group(1), encoding="utf-8")
     sys.path.insert(0, str(d))
@@ -51,8 +51,8 @@ def test_controller_import_errors_are_bad_input(tmp_path):
     assert not out.exists()
 
 
-def test_a_scenario_executes_the_module_beside_it_and_readme_warns_so(tmp_path, monkeypatch):
-    """What README's warning is about: the `.py` beside a scenario runs as it is imported (here
+def test_a_scenario_executes_the_module_beside_it_and_the_docs_warn_so(tmp_path, monkeypatch):
+    """What docs/controllers.md's warning is about: the `.py` beside a scenario runs as it is imported (here
     it only leaves a file; the missing class then makes it exit 2)."""
     from snake_mj import cli
 
@@ -68,8 +68,8 @@ def test_a_scenario_executes_the_module_beside_it_and_readme_warns_so(tmp_path, 
     finally:
         sys.modules.pop("beside_mod", None)
     assert marker.exists()
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
-    section = text.split("## Your own controller", 1)[1].split("\n## ", 1)[0]
+    text = (ROOT / "docs" / "controllers.md").read_text(encoding="utf-8")
+    section = text.split("# Your own controller", 1)[1]
     assert "runs Python code" in section and "folder you do not trust" in section
 
 

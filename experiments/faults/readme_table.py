@@ -1,11 +1,11 @@
-"""README's robustness table, from the fault sweeps' tables.
+"""The robustness table of docs/faults.md (*Robustness*), from the fault sweeps' tables.
 
     for f in noise bias quantise delay drop jitter stop lock gain_loss ground push limp torque_limit; do
         snake-mj sweep experiments/faults/sweep_$f.toml --out out/faults/$f --workers 2; done
     python experiments/faults/readme_table.py [out/faults]   # default: the committed docs/faults/
 
-The tables README quotes are committed as docs/faults/<family>/sweep.parquet (copied from
-out/faults/<family>/); tests/test_faults.py checks that README holds this script's output.
+The tables it quotes are committed as docs/faults/<family>/sweep.parquet (copied from
+out/faults/<family>/); tests/test_faults.py checks that docs/faults.md holds this script's output.
 
 Prints markdown: one row per fault and severity with the triangle's tracking metrics on both
 plants (``simplified / MuJoCo``): the largest over the three robots of the rms cross-track and

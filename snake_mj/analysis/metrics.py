@@ -1,6 +1,6 @@
 """Tracking metrics of a run, computed from its :class:`~snake_mj.simulation.record.RunRecord`.
 
-:func:`compute_metrics` returns the ``metrics.json`` contract (README "Outputs"); other tools
+:func:`compute_metrics` returns the ``metrics.json`` contract (docs/outputs.md); other tools
 read it, so its keys only grow. Every value is a plain float (NaN becomes ``null`` in JSON),
 but for the run's description (scenario, plant, failure, ``outcome``: how the run ended, one of
 :data:`snake_mj.analysis.envelope.OUTCOMES`, and the evidence it is judged on).

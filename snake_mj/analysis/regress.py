@@ -11,7 +11,7 @@ measured, whether the metric is gated, and the package versions it was made with
 :func:`check` runs the cases and compares; :func:`check_tolerances` re-measures the
 tolerances and compares them with the committed ones.
 
-Tolerances are measured, not chosen (README "Regression baselines"): when a baseline is
+Tolerances are measured, not chosen (docs/regression.md): when a baseline is
 written, each case also runs
 
 * with the integration step halved (MuJoCo's physics step, or two RK4 steps per control period

@@ -10,7 +10,7 @@ The second-order reference model, the paper's (19) (for φ_o, Remark 2, and opti
 
 a smooth version of the input r and its derivative (ω_n [rad/s], ψ the damping [-]). The
 dirty derivative of δ2 in (35): ẋ ≈ (x - x_f)/τ with the lag ẋ_f = (x - x_f)/τ (the paper
-does not say how to obtain δ̇2; README.md, ``filter.delta2_tau``).
+does not say how to obtain δ̇2; docs/scenarios.md, ``filter.delta2_tau``).
 
 Each is a compiled kernel for one robot (``*_at``: the state, the input, the coefficients)
 that the paper controller's per-period kernel calls; the coefficients come from

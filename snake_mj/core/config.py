@@ -2,7 +2,7 @@
 
 This module owns every number a run depends on. The defaults are the values of the paper's
 section 8 (see ``docs/NOTES.md``); the values the paper leaves out are chosen here,
-explained in README.md ("Choices the paper leaves open") and configurable.
+explained in docs/scenarios.md ("Choices the paper leaves open") and configurable.
 
 Each field is declared once: ``param(default, unit=..., gt/ge/lt/le=...)`` holds its unit and
 range (:mod:`snake_mj.core.params`), a ``Literal[...]`` type its choices, the docstring under it
@@ -144,7 +144,7 @@ class GuidanceConfig:
     states; ``"model"`` differentiates (14) analytically through the simplified model's
     d p̄_y/dt and d² p̄_y/dt² evaluated on the reduced state. "filter" is the default because it
     transfers: on a rotational snake the estimated v_θ and v_n sway with the gait, and "model"
-    leaves a heading bias there (README "Transfer" says why)."""
+    leaves a heading bias there (docs/transfer.md says why)."""
     derivative_filter_omega: float = param(2.0, unit="rad/s", gt=0, le=1e4)
     """Natural frequency of the θ_ref reference model when ``reference_derivatives="filter"``."""
     vt_min: float = param(0.05, unit="m/s", gt=0)

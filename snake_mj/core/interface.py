@@ -122,7 +122,7 @@ class JointCommand:
     RK4 stage, every MuJoCo physics step) on the reference's third-order Taylor extension over
     the period (τ = time into the period), as a joint servo loop runs faster than the planner
     on a real robot. Holding ū, or the feedforward φ̈_ref, over the period instead makes an
-    error that grows with the period (README "Choices the paper leaves open" gives the joint
+    error that grows with the period (docs/scenarios.md, "The sampled loop", gives the joint
     errors with and without the jerk term).
 
     Attributes:

@@ -10,7 +10,7 @@ the map explicit, documented and configurable (``mujoco.joint_map``, ``joint_map
 Angle convention: link i's absolute angle is θ_i (tail link 1 ... head link N) and joint i,
 between links i and i+1, has angle q_i = θ_{i+1} - θ_i (the MuJoCo hinge of link i+1 relative
 to link i, about +z). ``sign`` is fixed so that both plants agree: a positive joint offset φ_o
-turns both in the same direction (counter-clockwise, θ increasing, as (7) says), see README.
+turns both in the same direction (counter-clockwise, θ increasing, as (7) says), see docs/mujoco_plant.md.
 """
 
 from __future__ import annotations

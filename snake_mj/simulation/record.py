@@ -3,8 +3,8 @@ reads. Simulation writes it; post-processing only reads it, so figures re-plot w
 re-simulating (``RunRecord.load``).
 
 Every array has a leading time axis ``T`` and a robot axis ``R``: scalars per robot are
-(T, R), joint signals (T, R, N-1). ``SIGNALS`` lists the names and units; README's table is
-generated from the same list.
+(T, R), joint signals (T, R, N-1). ``SIGNALS`` lists the names and units; docs/outputs.md's table
+(timeseries.npz) holds the same list (tests/test_docs.py checks it).
 """
 
 from __future__ import annotations
