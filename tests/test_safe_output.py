@@ -526,6 +526,27 @@ def test_a_signal_inside_a_finaliser_is_delivered_after_it():
             signal.signal(getattr(signal, n), h)
 
 
+def test_a_signal_during_an_import_is_delivered_after_it(tmp_path, monkeypatch):
+    """A signal whose exception would surface inside an import (a lazy ``import mujoco``
+    interrupted in its C extension's initialisation failed as "ImportError: initialization
+    failed", a traceback, in `transfer` under SIGTERM) is delivered once the import is done."""
+    from snake_mj.simulation.runner import Interrupted
+    (tmp_path / "slow_module_for_the_signal_test.py").write_text(
+        "import os, signal, time\nos.kill(os.getpid(), signal.SIGTERM)\ntime.sleep(0.1)\n"
+        "DONE = True\n", encoding="utf-8")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    old = {n: signal.signal(getattr(signal, n), cli._on_signal) for n in ("SIGTERM", "SIGHUP")}
+    try:
+        with pytest.raises(Interrupted, match="SIGTERM"):
+            import slow_module_for_the_signal_test as m   # the handler runs inside the import
+            assert m.DONE                     # the module's code ran to its end
+            time.sleep(2.0)
+    finally:
+        for n, h in old.items():
+            signal.signal(getattr(signal, n), h)
+    assert sys.modules["slow_module_for_the_signal_test"].DONE
+
+
 @pytest.mark.slow
 def test_sigterm_while_the_kernels_compile_ends_the_run_cleanly(tmp_path):
     """A fresh numba cache: the signal comes during compilation and still ends the run as

@@ -405,14 +405,17 @@ def _deferred(signum: int, frame) -> bool:
     rerun stream's, run by the garbage collector: printed as "Exception ignored" and lost) and
     inside numba's own Python code outside the compiler (a kernel's first call: its dispatcher
     types the arguments and loads the cache; an exception there came back as a SystemError,
-    or not at all); in these two delivered again 10 ms later, until that code has returned."""
+    or not at all) and inside an import (a lazy ``import mujoco`` interrupted in its C
+    extension's initialisation fails as "ImportError: initialization failed"); in these three
+    delivered again 10 ms later, until that code has returned."""
     from snake_mj.core import compiled
     if compiled.compiling():
         compiled.after_compile(lambda: os.kill(os.getpid(), signum))
         return True
     while frame is not None:
         module = frame.f_globals.get("__name__") or ""
-        if frame.f_code.co_name == "__del__" or module.partition(".")[0] in ("numba", "llvmlite"):
+        if (frame.f_code.co_name == "__del__" or module.partition(".")[0] in ("numba", "llvmlite")
+                or module == "importlib._bootstrap"):
             timer = threading.Timer(0.01, os.kill, (os.getpid(), signum))
             timer.daemon = True
             timer.start()
