@@ -38,3 +38,18 @@ def test_transfer_bad_config_writes_nothing(tmp_path, capsys):
     assert cli.main(["transfer", str(bad), "--out", str(out)]) == 2
     assert "mujoco.friction" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_overlays_draw_a_run_stopped_before_its_first_sample(tmp_path, paper_formation):
+    """A MuJoCo run interrupted (or failed) before its first sample has no signals at all: the
+    overlays still draw the other run (SIGTERM at that moment once ended `transfer` in a
+    KeyError traceback instead of writing what ran)."""
+    import numpy as np
+
+    from snake_mj.presentation.figures.overlays import overlay_files, plot_overlays
+    from snake_mj.simulation.record import RunRecord
+    from snake_mj.simulation.runner import simulate
+    simplified = simulate(paper_formation, plant="simplified", duration=0.5)
+    empty = RunRecord(paper_formation, "mujoco", np.zeros(0), {}, {"completed": False})
+    paths = plot_overlays(simplified, empty, tmp_path)
+    assert [p.name for p in paths] == overlay_files() and all(p.stat().st_size > 0 for p in paths)

@@ -42,10 +42,10 @@ def plot_overlays(simplified: RunRecord, mujoco: RunRecord, out_dir: str | Path,
         fig, (ax,) = new_figure(1, sharex=False)
         for j in range(n):
             c, lab = robot_color(j), robot_label(simplified, j)
-            ax.plot(simplified["px"][:, j], simplified["py"][:, j], color=c, label=f"{lab} simplified")
-            ax.plot(mujoco["px"][:, j], mujoco["py"][:, j], "--", color=c, label=f"{lab} MuJoCo")
+            ax.plot(simplified.get("px")[:, j], simplified.get("py")[:, j], color=c, label=f"{lab} simplified")
+            ax.plot(mujoco.get("px")[:, j], mujoco.get("py")[:, j], "--", color=c, label=f"{lab} MuJoCo")
             if calibrated is not None:
-                ax.plot(calibrated["px"][:, j], calibrated["py"][:, j], "-.", color=c,
+                ax.plot(calibrated.get("px")[:, j], calibrated.get("py")[:, j], "-.", color=c,
                         label=f"{lab} MuJoCo, calibrated model")
             ax.axhline(simplified.scenario.formation.robots[j].y_path, color=c, lw=0.6, alpha=0.5)
         ax.set(xlabel="p_x [m]", ylabel="p_y [m]", title="Paths in the plane: simplified vs MuJoCo"
