@@ -19,28 +19,29 @@ from snake_mj.presentation.video import select_gl_backend
 
 select_gl_backend()  # before mujoco is first imported
 
-import imageio_ffmpeg  # noqa: E402
+import mediapy  # noqa: E402
 import numpy as np  # noqa: E402
 from PIL import Image  # noqa: E402
 
 from snake_mj import cli  # noqa: E402
+from snake_mj.presentation.notebook import use_project_ffmpeg  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 FPS = 30
 
 
 def frame_at(path: Path, t: float) -> np.ndarray:
-    """The frame of the MP4 at ``path`` nearest time ``t`` [s] (the last if it is shorter)."""
-    gen = imageio_ffmpeg.read_frames(str(path))
-    meta = next(gen)
-    w, h = meta["size"]
-    k, frame = round(t * meta["fps"]), None
-    for i, raw in enumerate(gen):
-        frame = raw
-        if i >= k:
-            break
-    gen.close()
-    return np.frombuffer(frame, np.uint8).reshape(h, w, 3)
+    """The frame of the MP4 at ``path`` nearest time ``t`` [s] (the last if it is shorter),
+    decoded by mediapy (frames read one at a time, up to that one)."""
+    use_project_ffmpeg()
+    frame = None
+    with mediapy.VideoReader(path) as reader:
+        k = round(t * reader.fps)
+        for i, image in enumerate(reader):
+            frame = image
+            if i >= k:
+                break
+    return np.asarray(frame)
 
 
 def main() -> None:

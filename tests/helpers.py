@@ -115,13 +115,17 @@ def assert_formation_reached(rec: RunRecord, *, sync_err: float, vt: float,
 
 
 def decode_video(path) -> tuple[dict, np.ndarray]:
-    """(ffmpeg's metadata, frames (T, H, W, 3) uint8) of an MP4, read with imageio-ffmpeg's
-    ffmpeg (``mediapy.read_video`` fails with ffmpeg 9)."""
-    import imageio_ffmpeg
-    gen = imageio_ffmpeg.read_frames(str(path))
-    meta = next(gen)
-    w, h = meta["size"]
-    return meta, np.stack([np.frombuffer(b, np.uint8).reshape(h, w, 3) for b in gen])
+    """(metadata {"fps" [1/s], "size" (W, H) [px], "n_frames"}, frames (T, H, W, 3) uint8) of
+    an MP4, read by ``mediapy.read_video`` with the encoder's ffmpeg
+    (:func:`snake_mj.presentation.notebook.use_project_ffmpeg`)."""
+    import mediapy
+
+    from snake_mj.presentation.notebook import use_project_ffmpeg
+    use_project_ffmpeg()
+    video = mediapy.read_video(path)
+    m = video.metadata
+    return {"fps": m.fps, "size": (m.shape[1], m.shape[0]), "n_frames": m.num_images}, \
+        np.asarray(video)
 
 
 

@@ -2,7 +2,7 @@
 output, streaming, headless backend choice (the cameras alone: test_video_cameras.py).
 
 Short runs of the paper's triangle on the simplified plant, rendered small (160x120) and
-decoded back with imageio-ffmpeg.
+decoded back with mediapy.read_video.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@ the transfer video's ghosts (video.transfer), stills and a sweep's contact sheet
 studies.sweep.sheet), the GPU device choice (video.gl) and the CLI flags.
 
 Short runs of the paper's triangle, rendered small (160x120); the frames are taken before
-encoding (render_frames / render_transfer_frames) or decoded back with imageio-ffmpeg.
+encoding (render_frames / render_transfer_frames) or decoded back with mediapy.read_video.
 """
 
 from __future__ import annotations

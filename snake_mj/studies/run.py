@@ -191,6 +191,28 @@ class RunResult:
         """Completed, and every requested file written."""
         return self.completed and not self.errors
 
+    def show_video(self, *, width: int | None = None, title: str | None = None,
+                   return_html: bool = False) -> str | None:
+        """Show the run's video inline in a notebook (mediapy): the ``video.mp4`` it wrote,
+        as encoded, or, when it wrote none, one rendered from the record at the video's
+        defaults (:mod:`snake_mj.presentation.notebook`, whose ``show_video(self.record,
+        ...)`` takes the frame size, rate and camera); ``width`` [px]: shown this wide."""
+        from snake_mj.presentation import notebook
+
+        video = self.out / "video.mp4"
+        if video in self.files and video.is_file():
+            return notebook.show_video_file(video, width=width, title=title,
+                                            return_html=return_html)
+        kw = {} if width is None else {"width": width, "height": int(width) * 3 // 4 // 2 * 2}
+        return notebook.show_video(self.record, title=title, return_html=return_html, **kw)
+
+    def show_stills(self, **kwargs) -> str | None:
+        """Show frames of the run inline in a notebook (mediapy; by default 4 from start to
+        end, top camera); ``kwargs`` as :func:`snake_mj.presentation.notebook.show_stills`."""
+        from snake_mj.presentation import notebook
+
+        return notebook.show_stills(self.record, **kwargs)
+
 
 def failure_note(record: RunRecord, out: Path, what: str = "run") -> str:
     """One line saying why a run failed and where its traceback is."""

@@ -23,13 +23,14 @@ _EXPORTS = {
     "VideoScene": "write", "render_frames": "write", "write_video": "write",
     "VideoStream": "stream", "Captioner": "caption", "caption_spec": "caption",
     "TransferScene": "transfer", "render_transfer_frames": "transfer",
-    "write_transfer_video": "transfer", "still": "sheet", "contact_sheet": "sheet",
+    "write_transfer_video": "transfer", "still": "sheet", "stills": "sheet",
+    "contact_sheet": "sheet",
 }
 __all__ = ["select_gl_backend", "choose_gl_backend", "CAMERAS", "frame_times", "trail_times",
            "CameraPath", "camera_path", "SceneModel", "FrameRenderer", "ffmpeg_exe",
            "part_path", "VideoScene", "render_frames", "write_video", "VideoStream",
            "Captioner", "caption_spec", "TransferScene", "render_transfer_frames",
-           "write_transfer_video", "still", "contact_sheet"]
+           "write_transfer_video", "still", "stills", "contact_sheet"]
 
 if TYPE_CHECKING:
     from snake_mj.presentation.video.caption import Captioner, caption_spec
@@ -39,7 +40,7 @@ if TYPE_CHECKING:
     from snake_mj.presentation.video.gl import choose_gl_backend, select_gl_backend
     from snake_mj.presentation.video.render import FrameRenderer
     from snake_mj.presentation.video.scene import SceneModel
-    from snake_mj.presentation.video.sheet import contact_sheet, still
+    from snake_mj.presentation.video.sheet import contact_sheet, still, stills
     from snake_mj.presentation.video.stream import VideoStream
     from snake_mj.presentation.video.transfer import (TransferScene, render_transfer_frames,
                                                       write_transfer_video)

@@ -1,4 +1,4 @@
-"""Stills and contact sheets: one rendered frame of a record (:func:`still`), and a grid of
+"""Stills and contact sheets: rendered frames of a record (:func:`still`, :func:`stills`), and a grid of
 such frames, each with a few lines of text under it (:func:`contact_sheet`, :func:`write_png`):
 what ``snake-mj sweep --contact-sheet`` draws for chosen points of a sweep.
 
@@ -20,7 +20,7 @@ from snake_mj.presentation.video.render import FrameRenderer
 from snake_mj.presentation.video.write import VideoScene, record_captioner
 from snake_mj.simulation.record import RunRecord
 
-__all__ = ["still", "contact_sheet", "write_png", "TEXT_LINES"]
+__all__ = ["still", "stills", "contact_sheet", "write_png", "TEXT_LINES"]
 
 TEXT_LINES = 3
 """Lines of text under each cell of a contact sheet."""
@@ -32,17 +32,30 @@ def still(record: RunRecord, *, width: int = 320, height: int = 240, camera: str
     """The frame of ``record``'s video at ``fps`` nearest time ``t`` [s] (default: the last),
     (height, width, 3) uint8 RGB (the camera planned over all the video's frames, only this
     one drawn); ``caption``: with the video's captions."""
+    return stills(record, times=None if t is None else [t], width=width, height=height,
+                  camera=camera, caption=caption, fps=fps)[0]
+
+
+def stills(record: RunRecord, *, times=None, width: int = 320, height: int = 240,
+           camera: str = "top", caption: bool = False, fps: float = 10) -> list[np.ndarray]:
+    """The frames of ``record``'s video at ``fps`` nearest each of ``times`` [s] (default: the
+    last sample's), each (height, width, 3) uint8 RGB: one scene and one OpenGL context for
+    all of them, the camera planned over all the video's frames (as :func:`still`)."""
     if len(record.t) == 0:
         raise ValueError("the record has no samples")
     scene = VideoScene(record, fps=fps, width=width, height=height, camera=camera)
-    k = scene.n_frames - 1 if t is None else int(cameras.nearest(scene.times, np.array([t]))[0])
+    ks = ([scene.n_frames - 1] if times is None else
+          [int(k) for k in cameras.nearest(scene.times, np.asarray(times, float).reshape(-1))])
+    cap = record_captioner(record, width, height, float(scene.times[-1]),
+                           faults=scene.faults is not None) if caption else None
+    frames = []
     with FrameRenderer(scene.model, width, height) as renderer:
-        frame = renderer.draw(scene.scene, scene.pose(k))
-    if caption:
-        record_captioner(record, width, height, float(scene.times[-1]),
-                         faults=scene.faults is not None).draw(
-            frame, float(scene.times[k]), scene.values[k], scene.fault_line(k))
-    return frame
+        for k in ks:
+            frame = renderer.draw(scene.scene, scene.pose(k))
+            if cap is not None:
+                cap.draw(frame, float(scene.times[k]), scene.values[k], scene.fault_line(k))
+            frames.append(frame)
+    return frames
 
 
 def contact_sheet(cells: list[tuple[np.ndarray, list[str], bool]], *, columns: int | None = None,
