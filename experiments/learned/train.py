@@ -3,6 +3,7 @@
     python experiments/learned/train.py [--out DIR] [--iterations N] [--seed S]
                                         [--train-task formation]
                                         [--train-time 15] [--eval-time 60] [--episodes 3]
+    python experiments/learned/train.py --policy experiments/learned/policy.json   # no training
 
 1. **Policy**: per robot, with features f = (cross_track / 1 m, heading_error / 0.5 rad,
    speed_error / 0.1 m/s, sync_error / 1 m (0 on ``track``)) of that robot's observation,
@@ -17,12 +18,18 @@
    below its path), ``--train-time`` s episodes; both rollouts of a direction share the
    episode seed.
    Rollouts run in 2 processes. The policy is saved as ``policy.json`` in ``--out``.
-3. **Evaluation**: the learned policy and :class:`snake_mj.envs.policy.PaperPolicy` on
-   both plants and both tasks, the same ``--episodes`` seeds (1000, 1001, ...),
-   ``--eval-time`` s each. Metrics from the observations: return (sum of rewards), mean
-   |cross_track| over the last 10 s (mean over robots), |mean v_t - v_d| / v_d over the last
-   10 s (worst robot), final |sync_error| (worst robot, formation). The markdown table
-   (means over episodes) is printed and saved as ``table.md``, the rows as ``eval.json``.
+3. **Evaluation** (``evaluation.py``, shared with ``sb3_ppo.py``): the learned policy and
+   :class:`snake_mj.envs.policy.PaperPolicy` on both plants and both tasks, the same
+   ``--episodes`` seeds (1000, 1001, ...), ``--eval-time`` s each. Metrics from the
+   observations: return (sum of rewards), mean |cross_track| over the last 10 s (mean over
+   robots), |mean v_t - v_d| / v_d over the last 10 s (worst robot), final |sync_error|
+   (worst robot, formation), episodes that diverged. The markdown table (means over
+   episodes; README prints it) is printed and saved as ``table.md``, the rows as
+   ``eval.json``.
+
+The policy of README's table (the defaults: seed 0, 40 iterations) and its evaluation are
+committed beside this script as ``policy.json`` and ``eval.json``; ``--policy`` evaluates a
+saved policy without training (tests/test_learned.py re-runs two of its episodes).
 """
 
 from __future__ import annotations
@@ -36,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from snake_mj.envs import load
+from evaluation import EVAL_SEED, PLANTS, TASKS, dm_row, env, rollout, table
 from snake_mj.envs.policy import PaperPolicy
 from snake_mj.envs.tasks import LAMBDA_DOT_MAX, PHI_O_MAX
 
@@ -46,8 +53,6 @@ SCALES = np.array([1.0, 0.5, 0.1, 1.0])
 CENTRE = np.array([0.0, LAMBDA_DOT_MAX / 2])
 HALF = np.array([PHI_O_MAX, LAMBDA_DOT_MAX / 2])
 N_PARAMS = 2 * len(FEATURES) + 2
-PLANTS, TASKS = ("simplified", "mujoco"), ("track", "formation")
-LAST_S = 10.0
 
 
 class LinearPolicy:
@@ -82,32 +87,6 @@ class LinearPolicy:
         return cls(np.concatenate([np.ravel(data["W"]), data["b"]]))
 
 
-_ENVS: dict = {}
-
-
-def _env(task, plant, time_limit):
-    key = (task, plant, time_limit)
-    if key not in _ENVS:
-        _ENVS[key] = load(task, plant=plant, random=0, time_limit=time_limit)
-    return _ENVS[key]
-
-
-def rollout(policy, *, task, plant, seed, time_limit, record=False):
-    """Run one episode; returns the return, or (return, observations, diverged) if record."""
-    env = _env(task, plant, time_limit)
-    env.task.random.seed(seed)
-    ts = env.reset()
-    total, obs = 0.0, [ts.observation]
-    while not ts.last():
-        ts = env.step(policy(ts))
-        total += float(ts.reward or 0.0)
-        if record:
-            obs.append(ts.observation)
-    if not record:
-        return total
-    return total, obs, bool(ts.discount == 0.0)
-
-
 def _linear_rollout(args):
     theta, kw, tasks = args
     return sum(rollout(LinearPolicy(theta), task=t, **kw) for t in tasks)
@@ -115,27 +94,10 @@ def _linear_rollout(args):
 
 def _eval_job(args):
     name, theta, kw = args
-    env = _env(kw["task"], kw["plant"], kw["time_limit"])
-    policy = (PaperPolicy(env.physics.scenario, env.action_spec()) if name == "paper"
-              else LinearPolicy(theta))
-    ret, obs, diverged = rollout(policy, record=True, **kw)
-    sc = env.physics.scenario
-    return {"policy": name, "plant": kw["plant"], "task": kw["task"], "seed": kw["seed"],
-            **metrics(obs, dt=float(sc.simulation.dt), v_d=float(sc.formation.v_d)),
-            "return": ret, "diverged": diverged}
-
-
-def metrics(observations, *, dt: float, v_d: float) -> dict:
-    """Tracking metrics of one episode's observations (control period dt [s], v_d [m/s])."""
-    k = max(1, int(round(LAST_S / dt)))
-    last = observations[-k:]
-    ct = np.array([o["cross_track"] for o in last])
-    vt = np.array([o["vt"] for o in last])
-    out = {"ct_last10": float(np.mean(np.abs(ct))), "vt_last10": float(vt.mean()),
-           "speed_rel": float(np.max(np.abs(vt.mean(axis=0) - v_d)) / v_d)}
-    if "sync_error" in observations[-1]:
-        out["sync_final"] = float(np.max(np.abs(observations[-1]["sync_error"])))
-    return out
+    policy = (PaperPolicy(env(kw["task"], kw["plant"], kw["time_limit"]).physics.scenario,
+                          env(kw["task"], kw["plant"], kw["time_limit"]).action_spec())
+              if name == "paper" else LinearPolicy(theta))
+    return dm_row(name, policy, **kw)
 
 
 def train(*, iterations: int, seed: int, time_limit: float, n_dirs: int = 8, top: int = 4,
@@ -167,32 +129,12 @@ def train(*, iterations: int, seed: int, time_limit: float, n_dirs: int = 8, top
 
 def evaluate(theta, *, episodes: int, time_limit: float, processes: int = 2) -> list[dict]:
     """Rows (policy, plant, task, seed, metrics) for both policies on both plants and tasks."""
-    jobs = [(name, theta, {"task": task, "plant": plant, "seed": 1000 + e,
+    jobs = [(name, theta, {"task": task, "plant": plant, "seed": EVAL_SEED + e,
                            "time_limit": time_limit})
             for task in TASKS for plant in PLANTS for name in ("learned", "paper")
             for e in range(episodes)]
     with mp.get_context("fork").Pool(processes) as pool:
         return pool.map(_eval_job, jobs)
-
-
-def table(rows: list[dict]) -> str:
-    """Markdown table: the mean over episodes per (task, policy, plant)."""
-    lines = ["| task | policy | plant | return | mean abs cross-track, last 10 s [m] | "
-             "abs(mean v_t - v_d)/v_d | final abs sync error [m] | diverged |",
-             "|---|---|---|---|---|---|---|---|"]
-    for task in TASKS:
-        for name in ("learned", "paper"):
-            for plant in PLANTS:
-                g = [r for r in rows if (r["task"], r["policy"], r["plant"]) == (task, name, plant)]
-                if not g:
-                    continue
-                m = {k: np.mean([r[k] for r in g]) for k in ("return", "ct_last10", "speed_rel")}
-                sync = (f"{np.mean([r['sync_final'] for r in g]):.3f}" if "sync_final" in g[0]
-                        else "-")
-                lines.append(f"| {task} | {name} | {plant} | {m['return']:.1f} | "
-                             f"{m['ct_last10']:.3f} | {m['speed_rel']:.3f} | {sync} | "
-                             f"{sum(r['diverged'] for r in g)}/{len(g)} |")
-    return "\n".join(lines)
 
 
 def main(argv=None) -> str:
