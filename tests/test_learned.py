@@ -98,7 +98,7 @@ def test_readme_prints_the_table_of_the_committed_evaluation():
 def test_the_committed_policy_reproduces_its_evaluation(task, plant):
     """One committed episode per plant (the first seed; both tasks covered), re-run from
     policy.json: every metric as committed, to the bound between machines (helpers:
-    bit for bit on the machine that wrote it). 3-6 s each. All 24 episodes:
+    bit for bit on the machine that wrote it). 2-3 s each (quiet 2-core machine). All 24:
     ``python experiments/learned/train.py --policy experiments/learned/policy.json``."""
     from helpers import CROSS_MACHINE_ATOL, CROSS_MACHINE_RTOL
 

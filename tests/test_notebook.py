@@ -115,7 +115,8 @@ def test_run_result_shows_the_video_it_wrote_else_renders_one(paper_formation, g
 @pytest.mark.slow
 def test_the_notebook_runs_headless_and_shows_video_and_stills(gl_ready):
     """experiments/notebook.ipynb executed by a fresh kernel: every cell runs; it shows two
-    videos (rendered: 3 s at 15 fps; written by run()) and 4 + 2 stills (10-15 s here)."""
+    videos (rendered: 3 s at 15 fps; written by run()) and 4 + 2 stills (7 s on a quiet 2-core
+    machine, 19 s at load 10)."""
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")
     nb = nbformat.read(ROOT / "experiments" / "notebook.ipynb", as_version=4)
