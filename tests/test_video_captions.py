@@ -294,3 +294,18 @@ def test_cli_sweep_contact_sheet(tmp_path, gl_ready, capsys):
     assert cli.main(["sweep", str(toml), "--out", str(out), "--replot", "--quiet",
                      "--contact-sheet", "7"]) == 2                     # no point 7
     assert "points are 0 .. 1" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("width", [320, 480, 640, 1280])
+def test_a_long_failure_banner_fits_the_frame(paper_formation, width):
+    """Every line of a stopped run's banner, as the font draws it, fits between the frame's
+    margins (a 640-px banner once ran off the right edge: "...(robot 3 joi"), and the text's
+    start is kept."""
+    why = ("joint torque: robot 3 joint 7: |tau| = 1.23e+04 N m > mujoco.max_torque = 1000 "
+           "(robot 3 joint 7 limit reached while the gait frequency ran away at start-up)")
+    cap = video.Captioner(caption.caption_spec(paper_formation, "mujoco", meta={
+        "completed": False, "failure": why, "failure_time_s": 3.21}), width, width * 3 // 4,
+        t_end=10.0)
+    lines = cap.banner_lines(cap.spec.banner(10.0, 10.0))
+    assert 1 <= len(lines) <= 2 and lines[0].startswith("MuJoCo run stopped at t = 3.21 s")
+    assert all(cap.font.getlength(line) <= width - 2 * cap.pad for line in lines)

@@ -283,10 +283,21 @@ class Captioner:
         self._shade(band)
         self._ink(band, mask)
 
+    def banner_lines(self, text: str, max_lines: int = 2) -> list[str]:
+        """``text`` wrapped into at most ``max_lines`` lines that each fit the frame's width
+        between the margins, as the font draws them (measured, not counted in rounded
+        character cells: a rounded-down advance once let a banner run off the right edge)."""
+        room = self.width - 2 * self.pad
+        per_line = max(8, int(room // self.font.getlength("0")))
+        while True:
+            lines = textwrap.wrap(text, per_line, max_lines=max_lines, placeholder=" ...") or [""]
+            if per_line <= 8 or all(self.font.getlength(line) <= room for line in lines):
+                return lines
+            per_line -= 1
+
     def _banner(self, frame: np.ndarray, text: str) -> None:
         """A red band across the frame above the panel, the text wrapped on 2 lines."""
-        per_line = max(8, (self.width - 2 * self.pad) // self.char)
-        lines = textwrap.wrap(text, per_line, max_lines=2, placeholder=" ...") or [""]
+        lines = self.banner_lines(text)
         h = len(lines) * self.line + self.pad
         y0 = max(self.top_h + (self.line if self.spec.faults else 0), self.panel_y - h - self.pad)
         band = frame[y0:y0 + h]
