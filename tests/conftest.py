@@ -54,16 +54,16 @@ def compiled_kernels() -> dict[str, float]:
 
 
 HEAVY_FIRST = (
-    "test_safe_output.py", "test_faults.py", "test_envelope.py", "test_sweep_engine.py",
-    "test_command_signals.py", "test_readme_numbers.py", "test_faults_effects.py",
-    "test_output_paths.py", "test_library_api.py", "test_video.py", "test_calibrate.py",
-    "test_figures.py", "test_law_recipe.py", "test_sweep_report.py", "test_regression.py",
-    "test_envs.py", "test_sweep_calibrated.py", "test_calibration.py", "test_outcome.py",
-    "test_sweep_processes.py", "test_video_captions.py", "test_transfer_calibrated.py")
-"""Test files by their measured time, heaviest first (``--durations=0`` on 2 workers, each over
-9 s). Under xdist's ``--dist loadfile`` the files are handed out in collection order
-(pyproject's ``--no-loadscope-reorder``), so the longest start first and the run does not end
-waiting on one long file: only the order changes, never what runs."""
+    "test_sweep_engine.py", "test_faults_effects.py", "test_command_signals.py", "test_envelope.py",
+    "test_faults.py", "test_readme_numbers.py", "test_output_paths.py", "test_safe_output.py",
+    "test_library_api.py", "test_calibrate.py", "test_figures.py", "test_sweep_report.py",
+    "test_law_recipe.py", "test_video.py", "test_regression.py", "test_envs.py",
+    "test_sweep_calibrated.py", "test_calibration.py", "test_sweep_processes.py", "test_outcome.py",
+    "test_video_captions.py")
+"""Test files by their measured time, heaviest first (``--durations=0`` of the whole suite on 2
+workers, 2026-12-22, each file over 9 s). Under xdist's ``--dist loadfile`` the files are handed
+out in collection order (pyproject's ``--no-loadscope-reorder``), so the longest start first and
+the run does not end waiting on one long file: only the order changes, never what runs."""
 
 
 def pytest_collection_modifyitems(config, items):

@@ -204,12 +204,15 @@ def test_one_point_of_every_committed_fault_sweep_is_what_this_tree_gives(experi
     """The robustness table is measured on this tree: the middle severity of every family's
     sweep, run again here on its plants, gives the committed rows (status and failure exactly,
     a failure time within one control period, a completed run's metrics within the spread
-    measured between machines: helpers.committed_row_differences)."""
+    measured between machines: helpers.committed_row_differences). Each row is the one a sweep
+    worker computes (the sweep's planned tasks run in this process: ``execute``, what every
+    worker runs; the engine and its table are tested in test_sweep_engine.py)."""
     import re
 
     from helpers import committed_row_differences
-    from snake_mj.studies.sweep.engine import run_sweep
+    from snake_mj.studies.sweep.engine import plan
     from snake_mj.studies.sweep.spec import load_sweep
+    from snake_mj.studies.sweep.task import execute
     from snake_mj.studies.sweep.table import read_table
     from snake_mj.studies.sweep.task import NONDETERMINISTIC
     skip = {"point", "key", "code_version", *NONDETERMINISTIC}
@@ -226,7 +229,7 @@ def test_one_point_of_every_committed_fault_sweep_is_what_this_tree_gives(experi
         one = tmp_path / f"{family}.toml"
         one.write_text(text, encoding="utf-8")
         sweep = load_sweep(one)
-        rows = run_sweep(sweep, out=tmp_path / family, workers=2).rows
+        rows = [execute(task) for task in plan(sweep)]
         axis = next(k for k in rows[0] if k.startswith("axis."))
         for row in rows:
             old = [r for r in committed if r["plant"] == row["plant"] and r[axis] == row[axis]]
