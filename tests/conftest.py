@@ -44,12 +44,24 @@ def compiled_kernels() -> dict[str, float]:
     that ``--durations`` times the tests and not the compiler: what ``snake-mj warmup`` runs
     (snake_mj.simulation.warmup.WARMUPS: a few periods of each plant's configurations).
     Returns :func:`snake_mj.core.compiled.compile_times`; nothing to do without numba
-    (SNAKE_MJ_NO_JIT=1)."""
+    (SNAKE_MJ_NO_JIT=1). Under xdist the plants are shared out between the workers: worker i
+    warms plant i mod 2 first, then the others (by then, on a fresh cache, mostly compiled by
+    another worker and loaded from the cache), so each worker has every kernel before its first
+    test and the workers compile less of it twice."""
+    import os
+
     from snake_mj.core import compiled
+    from snake_mj.plants import PLANTS
     from snake_mj.simulation.warmup import warm_up
     if not compiled.enabled():
         return {}
-    warm_up()
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw")
+    first = PLANTS if workers < 2 or not worker.isdigit() else (PLANTS[int(worker) % len(PLANTS)],)
+    warm_up(plants=first)
+    rest = tuple(p for p in PLANTS if p not in first)
+    if rest:
+        warm_up(plants=rest)
     return compiled.compile_times()
 
 
