@@ -265,3 +265,26 @@ def test_a_fresh_environment_steps_into_its_reset_ignoring_the_action():
     assert env.physics.time() == 0.0 and env.physics.lam_dot_end[0] == 0.0
     ts = env.step(np.array([[PHI_O_MAX, LAMBDA_DOT_MAX]]))
     assert ts.mid() and env.physics.lam_dot[0] == LAMBDA_DOT_MAX
+
+
+def test_the_period_command_is_the_gait_10_along_the_ramp_of_the_action():
+    """SnakePhysics.command(): the gait (10) at the period's start, with λ̇ and φ_o ramping to
+    the action over the period (λ̈ = Δλ̇ / dt, φ̇_o = Δφ_o / dt held), written out here."""
+    from snake_mj.control.gait import scenario_phases
+    env = load("formation", plant="simplified", random=0)
+    ph = env.physics
+    ph.lam, ph.lam_dot, ph.phi_o = np.array([0.3, 1.1, -2.0]), np.array([5.0, 9.0, 0.0]), \
+        np.array([0.01, -0.02, 0.0])
+    ph.set_control(np.array([[0.03, 7.0], [-0.02, 12.0], [0.05, 40.0]]))
+    cmd, lam_ddot = ph.command()
+    a, dt = ph.scenario.gait.amplitude, ph.dt
+    arg = ph.lam[:, None] + scenario_phases(ph.scenario)[None, :]
+    ld, ldd = ph.lam_dot[:, None], ((ph.lam_dot_end - ph.lam_dot) / dt)[:, None]
+    s, c = a * np.sin(arg), a * np.cos(arg)
+    np.testing.assert_allclose(lam_ddot, ldd[:, 0], rtol=1e-15)
+    np.testing.assert_allclose(cmd.phi_ref, s + ph.phi_o[:, None], rtol=1e-13, atol=1e-16)
+    np.testing.assert_allclose(cmd.phi_dot_ref, ld * c + ((ph.phi_o_end - ph.phi_o) / dt)[:, None],
+                               rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(cmd.phi_ddot_ref, ldd * c - ld ** 2 * s, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(cmd.phi_dddot_ref, -3 * ld * ldd * s - ld ** 3 * c, rtol=1e-13,
+                               atol=1e-11)
