@@ -6,8 +6,7 @@ fail to send their rows (and, as each holds multiprocessing's "alive" pipe, the 
 and the resource tracker with them). :class:`~.executors.LocalExecutor` names itself in
 ``$SNAKE_MJ_SWEEP_PARENT`` while it starts its processes; the fork server imports this module
 first of its preloads (so the variable is read there and removed), and each worker, forked
-from it, calls :func:`worker_dies_with_server`. The fork server also warms the kernels up before
-it forks the first worker (:func:`_warm`). Imported anywhere else it does nothing.
+from it, calls :func:`worker_dies_with_server`. Imported anywhere else it does nothing.
 """
 
 from __future__ import annotations
@@ -32,22 +31,6 @@ def _as_server() -> None:
     # the fork server is started by the thread that runs LocalExecutor.run, which outlives it
     if not die_with_parent(signal.SIGKILL, int(parent)):
         os._exit(0)   # the sweep died before the line above: nothing will ask for workers
-    _warm()
-
-
-def _warm() -> None:
-    """In the fork server: load (or compile) every kernel once (snake_mj.simulation.warmup),
-    so that each worker forked from it starts with them in memory instead of loading them
-    from numba's cache itself, and a machine's first sweep compiles them in one process, not
-    in every worker at once. A failure here only leaves that to the workers."""
-    from snake_mj.core import compiled
-    if not compiled.enabled():
-        return
-    try:
-        from snake_mj.simulation.warmup import warm_up
-        warm_up()
-    except Exception:  # noqa: BLE001 - the workers compile what they need themselves
-        pass
 
 
 def worker_dies_with_server() -> None:
