@@ -8,9 +8,8 @@ the sweep goes on. Ctrl-C / SIGTERM in the caller stop every worker at once (the
 flight are lost and run again by ``--resume``); on Linux a caller killed outright (SIGKILL)
 takes its local workers with it (studies.sweep.forkserver).
 
-:class:`LocalExecutor` keeps ``workers`` processes, each running one task at a time and
-serving many; they are forked from a fork server that has loaded (or compiled) the kernels
-once, so each starts with them in memory (studies.sweep.forkserver).
+:class:`LocalExecutor` keeps ``workers`` processes, each running one task at a time (a
+process loads the compiled kernels once, then serves many tasks).
 :class:`RayExecutor` submits :func:`~.task.execute` as a Ray task (one CPU, no retries),
 at most twice the cluster's CPUs in flight; :meth:`RayExecutor.connect` joins the cluster
 first, waiting at most ``timeout`` seconds, and before the first task each node runs the
